@@ -1,0 +1,1 @@
+"""Stateless actor processes: ViZDoom with the thesis's preprocessing, streaming experience."""

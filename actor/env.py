@@ -1,0 +1,141 @@
+"""ViZDoom with the thesis's preprocessing (section 5.2): history frames, action repeat, frame
+skip, sign-normalized rewards, a time limit that truncates, a random action for the first stack."""
+from __future__ import annotations
+
+import collections
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import vizdoom as vzd
+
+from common.config import EnvConfig
+from common.preprocess import FramePreprocessor
+from protos.experience import ObsSpec
+
+# Thesis 5.2: "attack, move left, move right, move forward, move backward, turn left, turn right".
+THESIS_BUTTONS = ["ATTACK", "MOVE_LEFT", "MOVE_RIGHT", "MOVE_FORWARD", "MOVE_BACKWARD", "TURN_LEFT", "TURN_RIGHT"]
+
+
+class EnvError(RuntimeError):
+    """The game could not be set up as configured; the message says what to fix."""
+
+
+def scenario_path(scenario: str) -> str:
+    if scenario.endswith(".cfg"):
+        path = scenario
+    else:
+        path = os.path.join(vzd.scenarios_path, f"{scenario}.cfg")
+    if not os.path.isfile(path):
+        bundled = sorted(f[:-4] for f in os.listdir(vzd.scenarios_path) if f.endswith(".cfg"))
+        raise EnvError(f"no scenario {scenario!r}: give a path to a .cfg or one of {', '.join(bundled)}")
+    return path
+
+
+@dataclass
+class StepResult:
+    frames: np.ndarray  # (k, h, w) uint8, the newest frames this step produced (k = 0 at a terminal)
+    reward: float  # normalized (reward_clip) sum over the repeated frames
+    raw_reward: float
+    terminal: bool
+    truncated: bool
+
+
+class DoomEnv:
+    def __init__(self, cfg: EnvConfig, seed: int = 0):
+        self.cfg = cfg
+        game = vzd.DoomGame()
+        game.load_config(scenario_path(cfg.scenario))
+        game.set_window_visible(False)
+        game.set_sound_enabled(False)
+        try:
+            game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen))
+        except AttributeError:
+            raise EnvError(f"unknown screen resolution {cfg.screen!r} (e.g. RES_160X120)") from None
+        game.set_screen_format(vzd.ScreenFormat.RGB24)
+        names = list(cfg.buttons) or (THESIS_BUTTONS if os.path.basename(scenario_path(cfg.scenario)) == "deathmatch.cfg" else [])
+        if names:
+            try:
+                game.set_available_buttons([getattr(vzd.Button, n) for n in names])
+            except AttributeError as e:
+                raise EnvError(f"unknown ViZDoom button: {e}") from None
+        # The time limit is enforced here, not by ViZDoom: at ViZDoom's own timeout the game
+        # ends without a final screen, and a truncated step needs its next state.
+        own_timeout = game.get_episode_timeout()
+        game.set_episode_timeout(0)
+        self.limit_tics = cfg.max_episode_frames * cfg.frame_skip if cfg.max_episode_frames else own_timeout
+        game.set_seed(seed % (2**31))
+        game.init()
+        self.game = game
+        self.action_names = [str(b).split(".")[-1] for b in game.get_available_buttons()]
+        self.n_actions = len(self.action_names)
+        self._buttons = np.eye(self.n_actions, dtype=np.float64).tolist()
+        self.frames_per_step = min(cfg.action_repeat, cfg.history)
+        self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames)
+        self._stack: collections.deque = collections.deque(maxlen=cfg.history)
+        self._rng = np.random.default_rng(seed)
+        self._tics = 0
+        state = game.get_state()
+        self.height, self.width = self._pre(state.screen_buffer).shape
+        self.episode_raw_score = 0.0
+
+    def obs_spec(self) -> ObsSpec:
+        return ObsSpec(self.height, self.width, self.cfg.history, self.frames_per_step, self.n_actions)
+
+    @property
+    def stack(self) -> np.ndarray:
+        """The current observation: (history, h, w) uint8."""
+        return np.stack(self._stack)
+
+    def _frame(self) -> np.ndarray:
+        frame = self._pre(self.game.get_state().screen_buffer)
+        self._stack.append(frame)
+        return frame
+
+    def _act(self, action: int) -> float:
+        self._tics += self.cfg.frame_skip
+        return self.game.make_action(self._buttons[action], self.cfg.frame_skip)
+
+    def reset(self) -> np.ndarray:
+        """Start an episode; returns its first stack, collected with one random action (5.2)."""
+        while True:
+            self.game.new_episode()
+            self._pre.reset()
+            self._stack.clear()
+            self._tics = 0
+            self.episode_raw_score = 0.0
+            action = int(self._rng.integers(self.n_actions))
+            frames = [self._frame()]  # the screen at the episode's start
+            while len(frames) < self.cfg.history and not self.game.is_episode_finished():
+                self.episode_raw_score += self._act(action)
+                if not self.game.is_episode_finished():
+                    frames.append(self._frame())
+            if len(frames) == self.cfg.history:
+                return np.stack(frames)
+            # The episode ended inside its first stack: nothing to learn from, start again.
+
+    def step(self, action: int) -> StepResult:
+        raw, frames, terminal = 0.0, [], False
+        for _ in range(self.cfg.action_repeat):
+            raw += self._act(action)
+            if self.game.is_episode_finished():
+                terminal = True
+                break
+            frames.append(self._frame())
+        self.episode_raw_score += raw
+        truncated = not terminal and bool(self.limit_tics) and self._tics >= self.limit_tics
+        reward = float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw
+        if terminal:
+            out = np.zeros((0, self.height, self.width), np.uint8)
+        else:
+            out = np.stack(frames[-self.frames_per_step:])
+        return StepResult(out, reward, raw, terminal, truncated)
+
+    def kills(self) -> float:
+        try:
+            return float(self.game.get_game_variable(vzd.GameVariable.KILLCOUNT))
+        except Exception:
+            return 0.0
+
+    def close(self) -> None:
+        self.game.close()

@@ -1,0 +1,76 @@
+"""Starts N actor processes and keeps them running: a worker that dies is started again, with a
+back-off; one that exits cleanly (the run is over) is not. SIGINT/SIGTERM stop them all."""
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import signal
+import time
+
+from actor.worker import worker_main
+
+log = logging.getLogger("actors")
+
+
+def cpu_plan(workers: int, pin: str) -> list:
+    """Core for each worker: round-robin over the cores this process may use, or None."""
+    if pin == "none" or not hasattr(os, "sched_getaffinity"):
+        return [None] * workers
+    cores = sorted(os.sched_getaffinity(0))
+    return [cores[i % len(cores)] for i in range(workers)]
+
+
+def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
+              log_level: str = "INFO", max_restarts: int = 1000) -> int:
+    ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
+    cpus = cpu_plan(workers, pin)
+    stopping = False
+
+    def _stop(signum, frame):
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+
+    def start(i: int):
+        s = None if seed is None else seed + 1000 * (i + 1)
+        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level), name=f"actor{i}", daemon=False)
+        p.start()
+        return p
+
+    procs = {i: start(i) for i in range(workers)}
+    restarts = {i: 0 for i in range(workers)}
+    done: set = set()
+    log.info("started %d actor processes for %s (cores %s)", workers, address, cpus)
+    while not stopping and len(done) < workers:
+        time.sleep(0.2)
+        for i, p in list(procs.items()):
+            if i in done or p.is_alive():
+                continue
+            if p.exitcode == 0:
+                done.add(i)
+                continue
+            if p.exitcode == 2:  # configuration error: restarting will not help
+                log.error("actor %d cannot run with this learner's configuration; not restarting", i)
+                done.add(i)
+                continue
+            restarts[i] += 1
+            if restarts[i] > max_restarts:
+                log.error("actor %d died %d times; giving up on it", i, restarts[i])
+                done.add(i)
+                continue
+            log.warning("actor %d exited with %s; restarting (%d)", i, p.exitcode, restarts[i])
+            time.sleep(min(5.0, 0.2 * restarts[i]))
+            procs[i] = start(i)
+    for p in procs.values():
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + 10
+    for p in procs.values():
+        p.join(max(0.1, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+    return 0

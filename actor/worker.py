@@ -1,0 +1,253 @@
+"""One actor process: join the learner, play, stream experience, follow the weights.
+
+The actor keeps nothing that must survive it: a killed actor loses its current episode only.
+It learns its whole configuration from the learner's welcome, so `--learner ADDRESS` is all it
+needs to be told.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import time
+import uuid
+
+import numpy as np
+import torch
+import zmq
+
+from actor.env import DoomEnv, EnvError
+from actor.policy import EpsilonGreedy
+from common.config import Config, ConfigError
+from common.logs import Rejections
+from common.sockets import connected, parse_address
+from protos import ProtocolError, decode, encode
+
+log = logging.getLogger("actor")
+
+HEARTBEAT_S = 1.0
+STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
+
+
+class Actor:
+    def __init__(self, address: str, index: int = 0, seed: int | None = None):
+        self.address = address
+        self.host, self.port = parse_address(address)
+        self.index = index
+        self.seed_override = seed
+        self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.stopping = False
+        self.frames = self.episodes = self.dropped = self.sent = 0
+        self.rejected = Rejections(log, "message")
+        self.latest_version = 0
+        self._announced_at = None
+        self._last_request = 0.0
+
+    # -- control channel ------------------------------------------------------------------
+    def _send_control(self, kind: str, meta: dict) -> None:
+        try:
+            self.control.send_multipart(encode(kind, meta), zmq.NOBLOCK)
+        except zmq.Again:
+            self.dropped += 1  # the learner is away; heartbeats are not worth queueing
+
+    def _handshake(self) -> dict:
+        hello = {"actor_id": self.actor_id, "host": socket.gethostname(), "pid": os.getpid(), "role": "actor"}
+        waited, t0 = 0, time.monotonic()
+        while not self.stopping:
+            self._send_control("hello", hello)
+            if self.control.poll(2000, zmq.POLLIN):
+                try:
+                    msg = decode(self.control.recv_multipart(), expect=("welcome", "error"))
+                except ProtocolError as e:
+                    self.rejected(e.reason, str(e), "learner")
+                    continue
+                if msg.kind == "error":
+                    raise SystemExit(f"learner refused this actor: {msg.meta['reason']}")
+                return msg.meta
+            waited += 1
+            if waited % 5 == 1:
+                log.info("waiting for the learner at %s (%.0f s) ...", self.address, time.monotonic() - t0)
+        raise SystemExit(0)
+
+    def _handle(self, frames) -> None:
+        try:
+            msg = decode(frames, expect=("status", "weights", "welcome", "error"))
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e), "learner")
+            return
+        if msg.kind == "status":
+            m = msg.meta
+            self.policy.epsilon = float(m["epsilon"])
+            if m["stop"]:
+                log.info("learner says the run is over")
+                self.stopping = True
+            if not m["registered"]:
+                # The learner restarted and does not know us: introduce ourselves again.
+                self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
+                                             "pid": os.getpid(), "role": "actor"})
+            if m["version"] > self.latest_version:
+                self.latest_version = m["version"]
+        elif msg.kind == "weights":
+            self._load_weights(msg)
+
+    def _load_weights(self, msg) -> None:
+        m = msg.meta
+        if m["net"] != self.policy.net_desc or m["algo"] != self.algo:
+            self.rejected("wrong_network", f"weights for {m['net']}", "learner")
+            return
+        self.policy.epsilon = float(m["epsilon"])
+        self.latest_version = max(self.latest_version, m["version"])
+        if m["version"] <= self.policy.version:
+            return
+        try:
+            self.policy.load(m["version"], msg.arrays)
+        except ValueError as e:
+            self.rejected("bad_weights", str(e), "learner")
+
+    def _service(self, timeout_ms: int = 0) -> None:
+        """Drain the control and weights sockets; ask for a snapshot if ours are stale."""
+        events = dict(self.poller.poll(timeout_ms))
+        if self.control in events:
+            while self.control.poll(0, zmq.POLLIN):
+                self._handle(self.control.recv_multipart())
+        if self.weights in events:
+            newest = None
+            while self.weights.poll(0, zmq.POLLIN):
+                newest = self.weights.recv_multipart()  # only the newest broadcast matters
+            if newest is not None:
+                self._handle(newest)
+        now = time.monotonic()
+        if self.latest_version > self.policy.version:
+            self._announced_at = self._announced_at or now
+            if now - self._announced_at > STALE_WEIGHTS_S and now - self._last_request > STALE_WEIGHTS_S:
+                self._request_weights()
+        else:
+            self._announced_at = None
+        if now - self._last_beat > HEARTBEAT_S:
+            self._last_beat = now
+            self._send_control("heartbeat", {
+                "actor_id": self.actor_id, "frames": self.frames, "episodes": self.episodes,
+                "version": max(self.policy.version, 0), "dropped": self.dropped})
+
+    def _request_weights(self) -> None:
+        self._last_request = time.monotonic()
+        self._send_control("weights_request", {"actor_id": self.actor_id, "have_version": max(self.policy.version, 0)})
+
+    # -- experience -------------------------------------------------------------------------
+    def _send_chunk(self, meta: dict, frames: list, actions: list, rewards: list, raw: list) -> None:
+        msg = encode("experience", meta, {
+            "frames": np.concatenate(frames) if frames else np.zeros((0, self.env.height, self.env.width), np.uint8),
+            "actions": np.asarray(actions, np.int32),
+            "rewards": np.asarray(rewards, np.float32),
+            "raw_rewards": np.asarray(raw, np.float32),
+        })
+        # Block while the learner's queue is full (back-pressure), but keep serving the
+        # control and weights sockets so heartbeats and new weights still flow.
+        while not self.stopping:
+            try:
+                self.push.send_multipart(msg, zmq.NOBLOCK, copy=False)
+                self.sent += 1
+                return
+            except zmq.Again:
+                self._service(timeout_ms=50)
+        self.dropped += 1
+
+    def _episode(self, chunk_steps: int) -> None:
+        env, policy = self.env, self.policy
+        episode_id = int.from_bytes(os.urandom(8), "little") >> 1
+        seq, first = 0, True
+        frames, actions, rewards, raw = [env.reset()], [], [], []
+        self.frames += env.cfg.history
+        score, steps = 0.0, 0
+        while not self.stopping:
+            self._service()
+            version = max(policy.version, 0)
+            action = policy.act(env.stack)
+            r = env.step(action)
+            steps += 1
+            self.frames += max(len(r.frames), 1)
+            score += r.reward
+            frames.append(r.frames)
+            actions.append(action)
+            rewards.append(r.reward)
+            raw.append(r.raw_reward)
+            done = r.terminal or r.truncated
+            if done or len(actions) >= chunk_steps:
+                meta = {"actor_id": self.actor_id, "episode_id": episode_id, "seq": seq, "first": first,
+                        "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(actions),
+                        "policy_version": version}
+                if done:
+                    meta["episode"] = {"score": score, "raw_score": float(env.episode_raw_score),
+                                       "steps": steps, "frames": env._tics // env.cfg.frame_skip,
+                                       "kills": env.kills()}
+                self._send_chunk(meta, frames, actions, rewards, raw)
+                seq, first = seq + 1, False
+                frames, actions, rewards, raw = [], [], [], []
+            if done:
+                self.episodes += 1
+                return
+
+    # -- main ---------------------------------------------------------------------------------
+    def run(self) -> int:
+        ctx = zmq.Context()
+        ident = self.actor_id.encode()
+        self.control = connected(ctx, zmq.DEALER, self.address, identity=ident, sndhwm=16, rcvhwm=64)
+        welcome = self._handshake()
+        try:
+            cfg = Config.from_dict(welcome["config"])
+        except ConfigError as e:
+            log.error("learner sent a config this actor cannot use: %s", e)
+            return 2
+        self.algo = welcome["algo"]
+        ports = welcome["ports"]
+        seed = self.seed_override if self.seed_override is not None else cfg.run.seed + 1000 * (self.index + 1)
+        torch.manual_seed(seed)
+        try:
+            self.env = DoomEnv(cfg.env, seed)
+        except EnvError as e:
+            log.error("%s", e)
+            return 2
+        net = dict(welcome["net"])
+        spec = self.env.obs_spec()
+        if (net.get("height"), net.get("width"), net.get("n_actions")) != (spec.height, spec.width, spec.n_actions):
+            log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
+            return 2
+        self.policy = EpsilonGreedy(self.algo, net, seed)
+        self.weights = connected(ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
+                                 max_bytes=256 << 20)
+        self.weights.setsockopt(zmq.SUBSCRIBE, b"")
+        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=4)
+        self.poller = zmq.Poller()
+        self.poller.register(self.control, zmq.POLLIN)
+        self.poller.register(self.weights, zmq.POLLIN)
+        self._last_beat = 0.0
+        self._request_weights()
+        log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], self.algo, cfg.env.scenario)
+        try:
+            while not self.stopping:
+                self._episode(cfg.run.chunk_steps)
+        finally:
+            self.env.close()
+            ctx.destroy(linger=0)
+        return 0
+
+
+def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO") -> int:
+    """Entry point of one actor process."""
+    from common.logs import setup_logging
+
+    setup_logging(log_level, f"actor{index}")
+    if pin_cpu is not None and hasattr(os, "sched_setaffinity"):
+        # One core per actor: ViZDoom and its engine otherwise bounce between cores (about
+        # half the frames/s measured here). Children (the engine) inherit the mask.
+        os.sched_setaffinity(0, {pin_cpu})
+    torch.set_num_threads(1)
+    actor = Actor(address, index, seed)
+
+    def _stop(signum, frame):
+        actor.stopping = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    return actor.run()

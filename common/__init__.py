@@ -1,0 +1,1 @@
+"""Pieces shared by the actor and the learner: config, preprocessing, networks, sockets."""

@@ -1,0 +1,99 @@
+"""Atomic checkpoints that load without executing code.
+
+A checkpoint is a torch file of tensors and plain values, read back with weights_only=True.
+It is written to a temporary file, fsynced, renamed into place, and only then named in
+`latest.json` together with its sha256; a file that does not match its checksum is refused, so
+a checkpoint is either whole or ignored.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+
+import torch
+
+CHECKPOINT_FORMAT = 1
+MANIFEST = "latest.json"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used; the message says which file and why."""
+
+
+def _sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_write(path: str, write) -> None:
+    folder = os.path.dirname(path) or "."
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    dfd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
+    """Write state to folder/name atomically and make it the latest; keep the newest `keep`
+    periodic files (0 keeps all)."""
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, name)
+    state = dict(state, format=CHECKPOINT_FORMAT)
+    _atomic_write(path, lambda fh: torch.save(state, fh))
+    manifest = {"file": name, "sha256": _sha256(path), "format": CHECKPOINT_FORMAT}
+    _atomic_write(os.path.join(folder, MANIFEST), lambda fh: fh.write(json.dumps(manifest).encode()))
+    if keep:
+        pattern = re.compile(r"^ckpt_\d+\.pt$")
+        olds = sorted(f for f in os.listdir(folder) if pattern.match(f) and f != name)
+        for f in olds[:-keep] if len(olds) >= keep else []:
+            os.unlink(os.path.join(folder, f))
+    return path
+
+
+def load_file(path: str, sha256: str | None = None) -> dict:
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no checkpoint file at {path}")
+    if sha256 is not None and _sha256(path) != sha256:
+        raise CheckpointError(f"{path} does not match its recorded checksum (partial or corrupt write)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise CheckpointError(f"{path} is not a readable doomfleet checkpoint ({type(e).__name__}: {str(e)[:200]})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(f"{path} has checkpoint format {got!r}; this doomfleet reads format {CHECKPOINT_FORMAT}")
+    return state
+
+
+def load_latest(folder: str) -> dict:
+    """The checkpoint named by folder/latest.json, verified against its checksum."""
+    mpath = os.path.join(folder, MANIFEST)
+    try:
+        with open(mpath) as fh:
+            manifest = json.load(fh)
+        name, digest = manifest["file"], manifest["sha256"]
+        if not (isinstance(name, str) and isinstance(digest, str)) or os.sep in name or name.startswith("."):
+            raise ValueError("bad manifest fields")
+    except FileNotFoundError:
+        raise CheckpointError(f"no checkpoint in {folder} (missing {MANIFEST})") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"{mpath} is corrupt: {e}") from None
+    return load_file(os.path.join(folder, name), digest)

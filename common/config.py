@@ -1,0 +1,211 @@
+"""Typed configuration: one dataclass per concern, thesis values as defaults.
+
+Every field carries a one-line help that becomes its `--section.field` flag's `--help`.
+Precedence: defaults < TOML file (`--config FILE`, sections named like the dataclasses below) <
+command-line flags. The resolved config is written to the run directory and reused on resume.
+Units: an *observation* is one agent step (one stack of `history` frames); a *frame* (the
+thesis's "time step") is one rendered screen, `frame_skip` game tics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+
+class ConfigError(ValueError):
+    """A config file or flag that cannot be used; the message says what to change."""
+
+
+def opt(default, help: str, choices=None):
+    kw = {"default_factory": lambda: list(default)} if isinstance(default, list) else {"default": default}
+    return field(metadata={"help": help, "choices": choices}, **kw)
+
+
+@dataclass
+class EnvConfig:
+    """The game and the thesis's preprocessing (section 5.2, "Applied Preprocessing")."""
+
+    scenario: str = opt("deathmatch", "bundled ViZDoom scenario name (deathmatch, basic, defend_the_center, ...) or a path to a .cfg")
+    screen: str = opt("RES_160X120", "ViZDoom screen resolution; the thesis uses the smallest, 160x120 (5.2)")
+    downsample: int = opt(2, "average-pool factor applied to the grayscale screen: 160x120 -> 80x60 (5.2)")
+    delta_frames: bool = opt(False, "feed the difference to the previous frame instead of the frame (5.2)")
+    history: int = opt(6, "frames stacked into one observation (5.4: history 6)")
+    action_repeat: int = opt(6, "frames the chosen action is repeated while the next stack is collected (5.2)")
+    frame_skip: int = opt(1, "game tics per rendered frame (thesis 1; 4 is the other common setting)")
+    max_episode_frames: int = opt(10_000, "time limit in frames (thesis: 10^4 time steps); a time-out truncates, it is not terminal; 0 = scenario's own timeout only")
+    reward_clip: str = opt("sign", "reward normalization of each agent step's summed reward: sign(r) (5.2) or none", ["sign", "none"])
+    buttons: list = opt([], "ViZDoom buttons, one action each; empty = thesis's 7 for deathmatch, the .cfg's own otherwise")
+
+
+@dataclass
+class NetConfig:
+    """The convolutional Q-network (thesis 4.1 and its source, Mnih et al. 2013)."""
+
+    arch: str = opt("mnih2013", "mnih2013: conv16 8x8/4, conv32 4x4/2, fc256 (the thesis's two-layer CNN); nature: conv32/64/64, fc512", ["mnih2013", "nature"])
+
+
+@dataclass
+class DQNConfig:
+    """DQN learning (thesis 4.1, 5.3, 5.4)."""
+
+    replay_capacity: int = opt(10_000, "replay memory size in transitions (observations) (5.4)")
+    batch_size: int = opt(64, "transitions sampled per update (5.4)")
+    gamma: float = opt(0.99, "discount factor")
+    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)")
+    lr_final: float = opt(0.0, "learning rate at the end of training")
+    rmsprop_alpha: float = opt(0.99, "RMSProp decay (5.4)")
+    rmsprop_eps: float = opt(1e-6, "RMSProp epsilon")
+    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables")
+    learning_starts: int = opt(10_000, "observations collected before training and epsilon annealing start (5.4)")
+    epsilon_start: float = opt(1.0, "exploration epsilon before and at the start of annealing (5.4)")
+    epsilon_final: float = opt(0.1, "epsilon after annealing (5.4)")
+    epsilon_anneal_frames: int = opt(2_000_000, "frames (time steps) over which epsilon anneals (5.4: 2*10^6)")
+    eval_epsilon: float = opt(0.05, "epsilon during evaluation (5.4)")
+    target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)")
+    replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors")
+    loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
+
+
+@dataclass
+class RunConfig:
+    """The run: budget, seeds, where things go."""
+
+    algo: str = opt("dqn", "learning algorithm", ["dqn"])
+    seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
+    epochs: int = opt(20, "training epochs (5.4)")
+    epoch_observations: int = opt(50_000, "observations per epoch (5.4: 5*10^4 for DQN)")
+    total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations")
+    run_root: str = opt("runs", "folder that holds run directories")
+    checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)")
+    keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk")
+    publish_interval_s: float = opt(0.5, "seconds between weight broadcasts")
+    progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows")
+    chunk_steps: int = opt(8, "agent steps per experience message an actor sends")
+    torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default")
+
+    def budget(self) -> int:
+        return self.total_observations or self.epochs * self.epoch_observations
+
+
+@dataclass
+class ServiceConfig:
+    """Where the learner listens. Actors need only the control address."""
+
+    host: str = opt("127.0.0.1", "interface the learner binds; 0.0.0.0 for actors on other machines")
+    port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB)")
+    max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB")
+    rcvhwm: int = opt(64, "experience messages queued at the learner before actors block")
+    actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone")
+
+
+@dataclass
+class Config:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    net: NetConfig = field(default_factory=NetConfig)
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Config":
+        cfg = cls()
+        merge(cfg, data, "")
+        return cfg
+
+
+SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)}
+
+
+def _coerce(name: str, f: dataclasses.Field, value):
+    want = type(f.default) if f.default is not dataclasses.MISSING else list
+    if want is float and type(value) is int:
+        value = float(value)
+    if type(value) is not want:
+        raise ConfigError(f"{name} must be {want.__name__}, got {value!r}")
+    choices = f.metadata.get("choices")
+    if choices and value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def merge(cfg: Config, data: dict, origin: str) -> None:
+    """Apply a nested dict onto cfg, rejecting unknown sections, keys and wrong types."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{origin or 'config'}: expected a table of sections")
+    for section, values in data.items():
+        if section not in SECTIONS:
+            raise ConfigError(f"{origin}unknown section [{section}]; known: {', '.join(SECTIONS)}")
+        obj = getattr(cfg, section)
+        if not isinstance(values, dict):
+            raise ConfigError(f"{origin}[{section}] must be a table")
+        fields = {f.name: f for f in dataclasses.fields(obj)}
+        for key, value in values.items():
+            if key not in fields:
+                raise ConfigError(f"{origin}unknown key {section}.{key}; known: {', '.join(fields)}")
+            setattr(obj, key, _coerce(f"{section}.{key}", fields[key], value))
+
+
+def load_toml(path: str) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as e:
+        raise ConfigError(f"cannot read config file {path}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+
+
+def load_json(path: str) -> dict:
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror}") from None
+    except ValueError as e:
+        raise ConfigError(f"{path} is not valid JSON: {e}") from None
+
+
+def add_flags(parser, sections=tuple(SECTIONS)) -> None:
+    """One `--section.field` flag per config field; help from the field's metadata."""
+    for section in sections:
+        cls = SECTIONS[section]
+        group = parser.add_argument_group(f"[{section}]", (cls.__doc__ or "").strip())
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else []
+            help_ = f"{f.metadata['help']} (default: {default!r})"
+            kw = {"dest": f"{section}.{f.name}", "default": None, "help": help_, "metavar": f.name.upper()}
+            if isinstance(default, bool):
+                kw.update(type=_parse_bool, metavar="{true,false}")
+            elif isinstance(default, list):
+                kw.update(type=str, nargs="*")
+            else:
+                kw.update(type=type(default), choices=f.metadata.get("choices"))
+                if kw["choices"]:
+                    kw.pop("metavar")
+            group.add_argument(f"--{section}.{f.name}", **kw)
+
+
+def _parse_bool(s: str) -> bool:
+    if s.lower() in ("1", "true", "yes", "on"):
+        return True
+    if s.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(s)
+
+
+def flags_to_dict(ns) -> dict:
+    out: dict = {}
+    for key, value in vars(ns).items():
+        if "." in key and value is not None:
+            section, name = key.split(".", 1)
+            out.setdefault(section, {})[name] = value
+    return out

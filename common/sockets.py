@@ -1,0 +1,57 @@
+"""ZeroMQ socket helpers: deliberate high-water marks, MAXMSGSIZE on bound sockets, linger,
+reconnect intervals, and receives that poll with a timeout instead of hanging."""
+from __future__ import annotations
+
+import re
+
+import zmq
+
+_ADDR = re.compile(r"^tcp://(?P<host>[^:/]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
+
+
+def parse_address(address: str) -> tuple[str, int]:
+    """'tcp://HOST:PORT' -> (HOST, PORT), with an error that says what is expected."""
+    m = _ADDR.match(address)
+    if not m or not 0 < int(m["port"]) < 65536:
+        raise ValueError(f"learner address {address!r} is not of the form tcp://HOST:PORT")
+    return m["host"], int(m["port"])
+
+
+def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
+          rcvhwm: int = 1000, sndhwm: int = 1000) -> zmq.Socket:
+    """A bound socket that refuses messages over max_bytes (peers sending them are dropped)."""
+    s = ctx.socket(kind)
+    s.setsockopt(zmq.LINGER, 0)
+    s.setsockopt(zmq.MAXMSGSIZE, max_bytes)
+    s.setsockopt(zmq.RCVHWM, rcvhwm)
+    s.setsockopt(zmq.SNDHWM, sndhwm)
+    if kind == zmq.ROUTER:
+        s.setsockopt(zmq.ROUTER_MANDATORY, 0)
+    s.bind(f"tcp://{host}:{port}")
+    return s
+
+
+def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
+              rcvhwm: int = 1000, identity: bytes | None = None,
+              max_bytes: int | None = None) -> zmq.Socket:
+    """A connecting socket: linger 0 (a dying actor must not hang on unsent data), quick
+    reconnects with back-off, and bounded queues."""
+    s = ctx.socket(kind)
+    s.setsockopt(zmq.LINGER, 0)
+    s.setsockopt(zmq.SNDHWM, sndhwm)
+    s.setsockopt(zmq.RCVHWM, rcvhwm)
+    s.setsockopt(zmq.RECONNECT_IVL, 100)
+    s.setsockopt(zmq.RECONNECT_IVL_MAX, 2000)
+    if max_bytes:
+        s.setsockopt(zmq.MAXMSGSIZE, max_bytes)
+    if identity:
+        s.setsockopt(zmq.IDENTITY, identity)
+    s.connect(address)
+    return s
+
+
+def recv_frames(sock: zmq.Socket, timeout_ms: int) -> list | None:
+    """One multipart message, or None after timeout_ms."""
+    if sock.poll(timeout_ms, zmq.POLLIN):
+        return sock.recv_multipart(copy=True)
+    return None

@@ -1,0 +1,2 @@
+"""doomfleet: distributed deep RL from raw pixels in ViZDoom."""
+__version__ = "0.1.0"

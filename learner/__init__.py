@@ -1,0 +1,1 @@
+"""The central learner: receives experience, keeps the replay memory, trains, broadcasts weights."""

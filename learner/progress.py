@@ -1,0 +1,41 @@
+"""The progress line shown while training, and rate bookkeeping."""
+from __future__ import annotations
+
+import sys
+import time
+
+
+class Rates:
+    """Per-second rates of growing counters between two calls."""
+
+    def __init__(self):
+        self._last, self._t = {}, time.monotonic()
+
+    def __call__(self, **counters) -> dict:
+        now = time.monotonic()
+        dt = max(now - self._t, 1e-9)
+        out = {k: (v - self._last.get(k, v)) / dt for k, v in counters.items()}
+        self._last, self._t = dict(counters), now
+        return out
+
+
+def fmt_duration(s: float) -> str:
+    s = int(s)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def progress_line(row: dict) -> str:
+    score = row.get("charts/score_mean")
+    score_s = "   n/a" if score is None else f"{score:6.2f}"
+    return (f"[{fmt_duration(row['time/elapsed_s'])}] "
+            f"frames {row['charts/frames']:,} ({row['charts/frames_per_s']:,.0f}/s) | "
+            f"obs {row['charts/observations']:,}/{row['charts/budget']:,} | "
+            f"updates {row['charts/updates']:,} ({row['charts/updates_per_s']:,.1f}/s) | "
+            f"episodes {row['charts/episodes']:,} score(100) {score_s} | "
+            f"replay {row['charts/replay_size']:,}/{row['charts/replay_capacity']:,} | "
+            f"eps {row['charts/epsilon']:.3f} | weights v{row['charts/weights_version']} | "
+            f"actors {row['charts/actors']}")
+
+
+def show(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)

@@ -1,0 +1,86 @@
+"""DQN replay memory that stores every frame once, as uint8, and builds stacks when sampled.
+
+Frames live in a ring addressed by an absolute frame id that only grows; a transition records
+the ids of its state's and its next state's frames. A transition is valid while all its frames
+are still in the ring, so no sampled stack can straddle the write cursor; stacks never straddle
+an episode start because an episode's first state is its own first `history` frames. Terminal
+and truncated are kept apart: only a terminal stops the bootstrap.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class ReplayMemory:
+    def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int,
+                 seed: int = 0, frame_capacity: int | None = None):
+        self.capacity, self.history = capacity, history
+        # Each transition adds frames_per_step frames and each episode `history` more; the slack
+        # keeps the frames of the oldest transitions alive in the common case.
+        self.frame_capacity = frame_capacity or capacity * frames_per_step * 5 // 4 + 64 * history
+        self.frames = np.zeros((self.frame_capacity, *frame_shape), np.uint8)
+        self.next_frame_id = 0
+        self.state_ids = np.zeros((capacity, history), np.int64)
+        self.next_ids = np.zeros((capacity, history), np.int64)
+        self.actions = np.zeros(capacity, np.int64)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.terminals = np.zeros(capacity, np.bool_)
+        self.truncations = np.zeros(capacity, np.bool_)
+        self.size = self.cursor = 0
+        self.added = 0  # transitions ever added
+        self.rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add_frames(self, frames: np.ndarray) -> np.ndarray:
+        """Write frames into the ring; returns their absolute ids."""
+        n = len(frames)
+        ids = np.arange(self.next_frame_id, self.next_frame_id + n, dtype=np.int64)
+        self.frames[ids % self.frame_capacity] = frames
+        self.next_frame_id += n
+        return ids
+
+    def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids) -> None:
+        i = self.cursor
+        self.state_ids[i] = state_ids
+        self.next_ids[i] = next_ids
+        self.actions[i], self.rewards[i] = action, reward
+        self.terminals[i], self.truncations[i] = terminal, truncated
+        self.cursor = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def _valid(self, idx: np.ndarray) -> np.ndarray:
+        oldest = self.next_frame_id - self.frame_capacity
+        return (self.state_ids[idx, 0] >= oldest) & (self.next_ids[idx, 0] >= oldest)
+
+    def valid_count(self) -> int:
+        return int(self._valid(np.arange(self.size)).sum())
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay memory")
+        idx = self.rng.integers(0, self.size, batch_size)
+        for _ in range(8):  # rejection sampling; invalid transitions are rare
+            bad = ~self._valid(idx)
+            if not bad.any():
+                return idx
+            idx[bad] = self.rng.integers(0, self.size, int(bad.sum()))
+        valid = np.flatnonzero(self._valid(np.arange(self.size)))
+        if len(valid) == 0:
+            raise ValueError("no valid transition in the replay memory")
+        return self.rng.choice(valid, batch_size)
+
+    def gather(self, idx: np.ndarray) -> dict:
+        f = self.frame_capacity
+        return {
+            "states": self.frames[self.state_ids[idx] % f],
+            "actions": self.actions[idx],
+            "rewards": self.rewards[idx],
+            "terminals": self.terminals[idx],
+            "next_states": self.frames[self.next_ids[idx] % f],
+        }
+
+    def sample(self, batch_size: int) -> dict:
+        return self.gather(self.sample_indices(batch_size))

@@ -1,0 +1,53 @@
+"""Run directories: runs/{scenario}__{algo}__{seed}__{time}/ with the resolved config,
+metrics as JSON lines, and checkpoints."""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+from common.config import Config, ConfigError, load_json
+
+
+def scenario_name(scenario: str) -> str:
+    return os.path.splitext(os.path.basename(scenario))[0]
+
+
+def create(cfg: Config) -> str:
+    name = f"{scenario_name(cfg.env.scenario)}__{cfg.run.algo}__{cfg.run.seed}__{int(time.time())}"
+    path = os.path.join(cfg.run.run_root, name)
+    suffix = 1
+    while os.path.exists(path):
+        path = os.path.join(cfg.run.run_root, f"{name}_{suffix}")
+        suffix += 1
+    os.makedirs(os.path.join(path, "checkpoints"))
+    save_config(path, cfg)
+    return path
+
+
+def save_config(path: str, cfg: Config) -> None:
+    tmp = os.path.join(path, ".config.json.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(cfg.to_dict(), fh, indent=2)
+    os.replace(tmp, os.path.join(path, "config.json"))
+
+
+def load_config(path: str) -> Config:
+    cfg_path = os.path.join(path, "config.json")
+    if not os.path.isfile(cfg_path):
+        raise ConfigError(f"{path} is not a doomfleet run directory (no config.json)")
+    return Config.from_dict(load_json(cfg_path))
+
+
+class MetricsWriter:
+    """Appends one JSON object per line to metrics.jsonl; flushed after every row."""
+
+    def __init__(self, path: str):
+        self._fh = open(os.path.join(path, "metrics.jsonl"), "a")
+
+    def write(self, row: dict) -> None:
+        self._fh.write(json.dumps(row) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()

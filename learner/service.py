@@ -1,0 +1,311 @@
+"""The learner service: one process, one loop, three sockets.
+
+- control (ROUTER, `port`): hello -> welcome, heartbeat -> status, weights_request -> weights.
+- experience (PULL, `port+1`): actors' chunks, validated, then inserted into the replay.
+- weights (PUB, `port+2`): versioned snapshots, every `publish_interval_s`. PUB/SUB drops
+  messages for slow joiners, so the status replies announce the current version and an actor
+  that is behind asks for a snapshot on the control socket.
+
+The replay ratio is enforced by back-pressure: while the learner is ahead on data it stops
+reading experience, the actors' send queues fill up and they wait (never an unbounded queue).
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import time
+
+import numpy as np
+import torch
+import zmq
+
+from common import checkpoint
+from common.config import Config
+from common.logs import Rejections
+from common.networks import to_arrays
+from common.sockets import bound
+from learner.dqn import DQN
+from learner.ingest import Assembler
+from learner.progress import Rates, progress_line, show
+from learner.replay import ReplayMemory
+from learner.rundir import MetricsWriter
+from protos import ProtocolError, decode, encode
+from protos.experience import ObsSpec
+from protos.messages import Limits
+
+log = logging.getLogger("learner")
+
+COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s")
+
+
+def probe_env(cfg: Config) -> tuple[ObsSpec, list]:
+    """Open the game once to learn the observation shape and the action names."""
+    from actor.env import DoomEnv  # the learner needs the same game to know the spec
+
+    env = DoomEnv(cfg.env, seed=0)
+    try:
+        return env.obs_spec(), env.action_names
+    finally:
+        env.close()
+
+
+class Learner:
+    def __init__(self, cfg: Config, run_dir: str, spec: ObsSpec, action_names: list, resume: bool = False):
+        self.cfg, self.run_dir, self.spec = cfg, run_dir, spec
+        self.action_names = action_names
+        self.run_id = os.path.basename(run_dir.rstrip("/"))
+        self.net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height,
+                    "width": spec.width, "n_actions": spec.n_actions}
+        if cfg.run.torch_threads:
+            torch.set_num_threads(cfg.run.torch_threads)
+        self.algo = DQN(cfg, self.net)
+        self.replay = ReplayMemory(cfg.dqn.replay_capacity, spec.history, (spec.height, spec.width),
+                                   spec.frames_per_step, seed=cfg.run.seed)
+        self.assembler = Assembler(self.replay, spec)
+        self.c = {k: 0 for k in COUNTERS}
+        self.c["anneal_start_frames"] = -1
+        self.observations_at_start = 0
+        self.rejected = Rejections(log, "message")
+        self.actors: dict = {}
+        self.scores: collections.deque = collections.deque(maxlen=100)
+        self.raw_scores: collections.deque = collections.deque(maxlen=100)
+        self.lags: collections.deque = collections.deque(maxlen=1000)
+        self.stopping = False
+        self.last_losses: dict = {}
+        self.ckpt_dir = os.path.join(run_dir, "checkpoints")
+        if resume:
+            self._restore(checkpoint.load_latest(self.ckpt_dir))
+        self._weights_frames = None
+        self.epsilon = self.algo.epsilon(None)
+
+    # -- state ------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"algo": self.algo.state_dict(), "counters": dict(self.c), "run_id": self.run_id,
+                "torch_rng": torch.get_rng_state(),
+                "replay_rng": repr(self.replay.rng.bit_generator.state)}
+
+    def _restore(self, state: dict) -> None:
+        self.algo.load_state_dict(state["algo"])
+        for k in COUNTERS:
+            self.c[k] = type(self.c[k])(state["counters"][k])
+        torch.set_rng_state(state["torch_rng"])
+        self.observations_at_start = self.c["observations"]
+        log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
+                 self.c["observations"], self.algo.updates, self.c["version"])
+
+    def save_checkpoint(self, final: bool = False) -> str:
+        name = f"ckpt_{self.c['observations']:012d}.pt"
+        path = checkpoint.save(self.ckpt_dir, name, self.state_dict(), keep=self.cfg.run.keep_checkpoints)
+        log.info("%scheckpoint %s", "final " if final else "", path)
+        return path
+
+    # -- schedules --------------------------------------------------------------------------
+    @property
+    def learning(self) -> bool:
+        """Training starts after learning_starts observations, and once the replay (empty again
+        after a restart without a replay snapshot) holds as many transitions again."""
+        return self.c["observations"] >= self.cfg.dqn.learning_starts and len(self.replay) >= min(
+            self.cfg.dqn.learning_starts, self.cfg.dqn.replay_capacity)
+
+    def _update_epsilon(self) -> None:
+        if self.c["anneal_start_frames"] < 0 and self.c["observations"] >= self.cfg.dqn.learning_starts:
+            self.c["anneal_start_frames"] = self.c["frames"]
+        start = self.c["anneal_start_frames"]
+        self.epsilon = self.algo.epsilon(None if start < 0 else self.c["frames"] - start)
+
+    def _updates_due(self) -> bool:
+        ratio = self.cfg.dqn.replay_ratio
+        if not self.learning:
+            return False
+        if ratio <= 0:
+            return True
+        return self.algo.updates - self._updates0 < ratio * (self.c["observations"] - self._obs0)
+
+    def _may_ingest(self) -> bool:
+        ratio = self.cfg.dqn.replay_ratio
+        if ratio <= 0 or not self.learning:
+            return True
+        # Ahead on data by more than a few chunks: let the actors wait for the learner.
+        slack = 4 * self.cfg.run.chunk_steps * max(1, len(self.actors))
+        return self.c["observations"] - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
+
+    # -- messages ---------------------------------------------------------------------------
+    def _reply(self, ident: bytes, kind: str, meta: dict, arrays=None) -> None:
+        try:
+            self.control.send_multipart([ident] + encode(kind, meta, arrays), zmq.NOBLOCK)
+        except zmq.ZMQError:
+            pass  # peer gone or its queue full: it will ask again
+
+    def _status(self, registered: bool) -> dict:
+        return {"registered": registered, "version": self.c["version"], "epsilon": self.epsilon,
+                "global_frames": self.c["frames"], "stop": self.stopping}
+
+    def _on_control(self, frames: list) -> None:
+        if len(frames) < 2:
+            self.rejected("empty", "no message after the identity")
+            return
+        ident, body = frames[0], frames[1:]
+        peer = ident[:64].decode("utf-8", "replace")
+        try:
+            msg = decode(body, self.limits, expect=("hello", "heartbeat", "weights_request"))
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e), peer)
+            self._reply(ident, "error", {"reason": str(e)[:500]})
+            return
+        m, now = msg.meta, time.monotonic()
+        if msg.kind == "hello":
+            if m["actor_id"] not in self.actors:
+                log.info("actor %s joined from %s (pid %d)", m["actor_id"], m["host"], m["pid"])
+            self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "frames": 0, "version": 0}
+            self._reply(ident, "welcome", {
+                "actor_id": m["actor_id"], "run_id": self.run_id, "algo": self.cfg.run.algo,
+                "config": self.cfg.to_dict(), "net": self.net, "version": self.c["version"],
+                "ports": {"experience": self.cfg.service.port + 1, "weights": self.cfg.service.port + 2}})
+        elif msg.kind == "heartbeat":
+            known = m["actor_id"] in self.actors
+            if known:
+                self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"])
+            self._reply(ident, "status", self._status(known))
+        elif msg.kind == "weights_request":
+            if self._weights_frames is not None:
+                try:
+                    self.control.send_multipart([ident] + self._weights_frames, zmq.NOBLOCK, copy=False)
+                except zmq.ZMQError:
+                    pass
+
+    def _on_experience(self, frames: list) -> None:
+        try:
+            msg = decode(frames, self.limits, expect="experience")
+            n = self.assembler.add(msg)
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e))
+            return
+        m = msg.meta
+        if m["actor_id"] in self.actors:
+            self.actors[m["actor_id"]]["seen"] = time.monotonic()
+        self.c["observations"] += n
+        self.c["frames"] += len(msg.arrays["frames"]) + int(m["terminal"])
+        self.lags.append(max(0, self.c["version"] - m["policy_version"]))
+        for ep in self.assembler.episodes:
+            self.c["episodes"] += 1
+            self.scores.append(ep.get("score", 0.0))
+            self.raw_scores.append(ep.get("raw_score", 0.0))
+        self.assembler.episodes.clear()
+
+    def publish(self) -> None:
+        self.c["version"] = max(self.c["version"] + 1, self.algo.updates)
+        meta = {"version": self.c["version"], "epsilon": self.epsilon, "global_frames": self.c["frames"],
+                "algo": self.cfg.run.algo, "net": self.net}
+        self._weights_frames = encode("weights", meta, to_arrays(self.algo.online))
+        self._published_updates = self.algo.updates
+        self.pub.send_multipart(self._weights_frames, copy=False)
+
+    # -- loop ---------------------------------------------------------------------------------
+    def _bind(self, ctx: zmq.Context) -> None:
+        s = self.cfg.service
+        self.limits = Limits(max_message_bytes=s.max_message_mb << 20, max_array_bytes=s.max_message_mb << 20)
+        maxb = (s.max_message_mb << 20) + (1 << 20)
+        try:
+            self.control = bound(ctx, zmq.ROUTER, s.host, s.port, max_bytes=1 << 20)
+            self.pull = bound(ctx, zmq.PULL, s.host, s.port + 1, max_bytes=maxb, rcvhwm=s.rcvhwm)
+            self.pub = bound(ctx, zmq.PUB, s.host, s.port + 2, max_bytes=1 << 16, sndhwm=4)
+        except zmq.ZMQError as e:
+            raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 2} ({e}); is another learner "
+                             f"running? pick another --service.port") from None
+
+    def metrics_row(self, rates: Rates, started: float) -> dict:
+        now = time.monotonic()
+        alive = sum(1 for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s)
+        r = rates(frames=self.c["frames"], updates=self.algo.updates)
+        row = {
+            "time/elapsed_s": self.c["elapsed_s"] + (now - started),
+            "charts/frames": self.c["frames"], "charts/observations": self.c["observations"],
+            "charts/budget": self.cfg.run.budget(), "charts/updates": self.algo.updates,
+            "charts/frames_per_s": r["frames"], "charts/updates_per_s": r["updates"],
+            "charts/episodes": self.c["episodes"],
+            "charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
+            "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
+            "charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
+            "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
+            "charts/actors": alive,
+            "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
+            "charts/rejected": self.rejected.total,
+        }
+        row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
+        row.update(self.last_losses)
+        return row
+
+    def run(self, max_seconds: float | None = None) -> dict:
+        ctx = zmq.Context()
+        self._bind(ctx)
+        self._obs0, self._updates0 = self.c["observations"], self.algo.updates
+        self._published_updates = -1
+        self._update_epsilon()
+        self.publish()
+        metrics = MetricsWriter(self.run_dir)
+        poller = zmq.Poller()
+        poller.register(self.control, zmq.POLLIN)
+        poller.register(self.pull, zmq.POLLIN)
+        rates, started = Rates(), time.monotonic()
+        last_pub = last_progress = last_ckpt = started
+        budget = self.cfg.run.budget()
+        log.info("learner %s listening on %s:%d (experience %d, weights %d)", self.run_id,
+                 self.cfg.service.host, self.cfg.service.port, self.cfg.service.port + 1, self.cfg.service.port + 2)
+        row = {}
+        was_learning = self.learning
+        try:
+            while not self.stopping and self.c["observations"] < budget:
+                now = time.monotonic()
+                if max_seconds is not None and now - started > max_seconds:
+                    break
+                while self.control.poll(0, zmq.POLLIN):
+                    self._on_control(self.control.recv_multipart())
+                ingested = 0
+                while ingested < 8 and self._may_ingest() and self.pull.poll(0, zmq.POLLIN):
+                    self._on_experience(self.pull.recv_multipart())
+                    ingested += 1
+                if self.learning and not was_learning:
+                    was_learning = True
+                    self._obs0, self._updates0 = self.c["observations"], self.algo.updates
+                    log.info("replay holds %d transitions: training starts", len(self.replay))
+                self._update_epsilon()
+                trained = False
+                if self._updates_due():
+                    batch = self.replay.sample(self.cfg.dqn.batch_size)
+                    self.last_losses = self.algo.update(batch, self.c["observations"])
+                    trained = True
+                if now - last_pub >= self.cfg.run.publish_interval_s and self.algo.updates != self._published_updates:
+                    self.publish()
+                    last_pub = now
+                if now - last_progress >= self.cfg.run.progress_interval_s:
+                    row = self.metrics_row(rates, started)
+                    metrics.write(row)
+                    show(progress_line(row))
+                    last_progress = now
+                if now - last_ckpt >= self.cfg.run.checkpoint_interval_s:
+                    self.c["elapsed_s"] += now - started
+                    started = now
+                    self.save_checkpoint()
+                    last_ckpt = now
+                if not trained and not ingested:
+                    poller.poll(5)
+        finally:
+            self.c["elapsed_s"] += time.monotonic() - started
+            started = time.monotonic()
+            self.save_checkpoint(final=True)
+            row = self.metrics_row(rates, started)
+            metrics.write(row)
+            show(progress_line(row))
+            metrics.close()
+            self._farewell()
+            ctx.destroy(linger=0)
+        return row
+
+    def _farewell(self, seconds: float = 1.5) -> None:
+        """Tell actors the run is over: answer their heartbeats with stop for a moment."""
+        self.stopping = True
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and self.actors:
+            if self.control.poll(100, zmq.POLLIN):
+                self._on_control(self.control.recv_multipart())

@@ -1,0 +1,222 @@
+"""Encode and decode doomfleet messages as ZeroMQ multipart frames.
+
+Frame 0 is a msgpack map (the header); frames 1..n carry the arrays' bytes, raw or as an lz4
+block whose decompressed size is fixed by the declared dtype and shape. Decoding validates
+everything before it allocates or returns anything and raises ProtocolError with a reason.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import lz4.block
+import msgpack
+import numpy as np
+
+from protos.messages import (
+    DTYPES, KINDS, PROTOCOL_NAME, PROTOCOL_VERSION, ArraySpec, KindSpec, Limits,
+)
+
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")
+_U63 = 2**63
+
+
+class ProtocolError(ValueError):
+    """A message that does not follow the protocol. `reason` is a short stable tag."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass
+class Message:
+    kind: str
+    meta: dict
+    arrays: dict = field(default_factory=dict)
+
+
+def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = True) -> list:
+    """Return the multipart frames for one message. The sender is trusted to follow the schema,
+    but the same checks as on receipt run here in debug use (see tests)."""
+    arrays = arrays or {}
+    descs, payloads = [], []
+    for name, arr in arrays.items():
+        arr = np.ascontiguousarray(arr)
+        dtype = arr.dtype.name
+        if dtype == "bool":
+            arr, dtype = arr.astype(np.uint8), "uint8"
+        raw = arr.tobytes()
+        if compress and len(raw) > 0:
+            data, codec = lz4.block.compress(raw, store_size=False), "lz4"
+            if len(data) >= len(raw):
+                data, codec = raw, "raw"
+        else:
+            data, codec = raw, "raw"
+        descs.append([name, dtype, list(arr.shape), codec])
+        payloads.append(data)
+    header = {"p": PROTOCOL_NAME, "v": PROTOCOL_VERSION, "kind": kind, "meta": meta, "arrays": descs}
+    return [msgpack.packb(header, use_bin_type=True)] + payloads
+
+
+def _no_ext(code, data):
+    raise ProtocolError("bad_header", "msgpack extension types are not allowed")
+
+
+def _unpack_header(frame: bytes, limits: Limits) -> dict:
+    if len(frame) > limits.max_header_bytes:
+        raise ProtocolError("oversized", f"header of {len(frame)} bytes")
+    try:
+        header = msgpack.unpackb(
+            frame, raw=False, strict_map_key=True, ext_hook=_no_ext, use_list=True,
+            max_str_len=limits.max_header_bytes, max_bin_len=limits.max_header_bytes,
+            max_array_len=limits.max_container_len, max_map_len=limits.max_container_len,
+        )
+    except ProtocolError:
+        raise
+    except Exception as e:  # msgpack raises several types for garbage
+        raise ProtocolError("bad_header", f"not msgpack ({type(e).__name__})") from None
+    if not isinstance(header, dict):
+        raise ProtocolError("bad_header", "header is not a map")
+    return header
+
+
+def _check_meta_value(name: str, kind_: str, value, limits: Limits, depth: int = 0):
+    if kind_ == "uint":
+        ok = type(value) is int and 0 <= value < _U63
+    elif kind_ == "int":
+        ok = type(value) is int and -_U63 <= value < _U63
+    elif kind_ == "float":
+        ok = type(value) in (float, int) and math.isfinite(value)
+    elif kind_ == "bool":
+        ok = type(value) is bool
+    elif kind_ == "str":
+        ok = type(value) is str and len(value) <= limits.max_str_len
+    elif kind_ == "map":
+        ok = type(value) is dict and all(type(k) is str for k in value)
+    elif kind_ == "list":
+        ok = type(value) is list
+    else:  # pragma: no cover - schema bug
+        ok = False
+    if not ok:
+        raise ProtocolError("bad_field", f"{name} must be {kind_}, got {type(value).__name__}")
+
+
+def _check_meta(spec: KindSpec, meta, limits: Limits) -> dict:
+    if not isinstance(meta, dict):
+        raise ProtocolError("bad_header", "meta is not a map")
+    for name, (kind_, required) in spec.meta.items():
+        if name not in meta:
+            if required:
+                raise ProtocolError("missing_field", name)
+            continue
+        _check_meta_value(name, kind_, meta[name], limits)
+    unknown = set(meta) - set(spec.meta)
+    if unknown:
+        raise ProtocolError("unknown_field", ", ".join(sorted(map(str, unknown)))[:200])
+    return meta
+
+
+def _check_desc(desc, limits: Limits):
+    if not (isinstance(desc, list) and len(desc) == 4):
+        raise ProtocolError("bad_array", "descriptor must be [name, dtype, shape, codec]")
+    name, dtype, shape, codec = desc
+    if type(name) is not str or not _NAME.match(name):
+        raise ProtocolError("bad_array", "bad array name")
+    if dtype not in DTYPES:
+        raise ProtocolError("bad_dtype", f"{name}: {dtype!r}")
+    if (not isinstance(shape, list) or len(shape) > limits.max_ndim
+            or not all(type(d) is int and 0 <= d < _U63 for d in shape)):
+        raise ProtocolError("bad_shape", f"{name}: {shape!r}"[:200])
+    if codec not in ("raw", "lz4"):
+        raise ProtocolError("bad_codec", f"{name}: {codec!r}")
+    return name, dtype, tuple(shape), codec
+
+
+def _bind_shapes(spec: KindSpec, meta: dict, descs: dict):
+    """Check declared shapes against the schema's symbols."""
+    bound: dict = {}
+    for name, aspec in spec.arrays.items():
+        if name not in descs:
+            if aspec.required:
+                raise ProtocolError("missing_array", name)
+            continue
+        _, dtype, shape, _ = descs[name]
+        if dtype != aspec.dtype:
+            raise ProtocolError("bad_dtype", f"{name} must be {aspec.dtype}, got {dtype}")
+        if len(shape) != len(aspec.shape):
+            raise ProtocolError("bad_shape", f"{name} must have {len(aspec.shape)} dims")
+        for dim, sym in zip(shape, aspec.shape):
+            if isinstance(sym, int):
+                want = sym
+            elif sym in spec.meta and type(meta.get(sym)) is int:
+                want = meta[sym]
+            else:
+                want = bound.setdefault(sym, dim)
+            if dim != want:
+                raise ProtocolError("bad_shape", f"{name}: dim {sym} is {dim}, expected {want}")
+    if spec.free_arrays_dtype is None:
+        extra = set(descs) - set(spec.arrays)
+        if extra:
+            raise ProtocolError("unknown_array", ", ".join(sorted(extra))[:200])
+    else:
+        for name, (_, dtype, _, _) in descs.items():
+            if dtype != spec.free_arrays_dtype:
+                raise ProtocolError("bad_dtype", f"{name} must be {spec.free_arrays_dtype}")
+    return bound
+
+
+def decode(frames, limits: Limits = Limits(), expect: str | tuple | None = None) -> Message:
+    """Decode and validate a multipart message. `expect` restricts the accepted kinds."""
+    if not isinstance(frames, (list, tuple)) or len(frames) < 1:
+        raise ProtocolError("empty", "no frames")
+    frames = [bytes(f) if not isinstance(f, bytes) else f for f in frames]
+    header = _unpack_header(frames[0], limits)
+    if header.get("p") != PROTOCOL_NAME:
+        raise ProtocolError("bad_header", "not a doomfleet message")
+    if header.get("v") != PROTOCOL_VERSION:
+        raise ProtocolError("wrong_version", f"got {header.get('v')!r}, speak {PROTOCOL_VERSION}")
+    kind = header.get("kind")
+    if type(kind) is not str or kind not in KINDS:
+        raise ProtocolError("unknown_kind", repr(kind)[:64])
+    if expect is not None and kind not in ((expect,) if isinstance(expect, str) else expect):
+        raise ProtocolError("unexpected_kind", kind)
+    spec = KINDS[kind]
+    meta = _check_meta(spec, header.get("meta"), limits)
+    raw_descs = header.get("arrays", [])
+    if not isinstance(raw_descs, list) or len(raw_descs) > limits.max_arrays:
+        raise ProtocolError("bad_array", "arrays must be a short list")
+    if len(raw_descs) != len(frames) - 1:
+        raise ProtocolError("frame_count", f"{len(raw_descs)} arrays declared, {len(frames) - 1} sent")
+    descs, total = {}, 0
+    for d in raw_descs:
+        name, dtype, shape, codec = _check_desc(d, limits)
+        if name in descs:
+            raise ProtocolError("bad_array", f"duplicate array {name}")
+        nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+        if nbytes > limits.max_array_bytes:
+            raise ProtocolError("oversized", f"{name} declares {nbytes} bytes")
+        total += nbytes
+        if total > limits.max_message_bytes:
+            raise ProtocolError("oversized", f"message declares {total} bytes")
+        descs[name] = (name, dtype, shape, codec)
+    _bind_shapes(spec, meta, descs)
+    arrays = {}
+    for (name, dtype, shape, codec), payload in zip(descs.values(), frames[1:]):
+        nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+        if codec == "lz4":
+            if nbytes == 0:
+                raise ProtocolError("bad_codec", f"{name}: lz4 on an empty array")
+            try:
+                # The decompressed size comes from the declared shape, already bounded above:
+                # an lz4 bomb cannot make us allocate more.
+                data = lz4.block.decompress(payload, uncompressed_size=nbytes)
+            except Exception:
+                raise ProtocolError("bad_payload", f"{name}: lz4 block does not decompress") from None
+        else:
+            data = payload
+        if len(data) != nbytes:
+            raise ProtocolError("bad_payload", f"{name}: {len(data)} bytes, shape needs {nbytes}")
+        arrays[name] = np.frombuffer(data, dtype=dtype).reshape(shape)
+    return Message(kind, meta, arrays)

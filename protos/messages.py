@@ -1,0 +1,103 @@
+"""Message kinds and their schemas (the single source of truth; PROTOCOL.md documents it).
+
+A schema names each metadata field with its type and whether it is required, and each array
+with its dtype and symbolic shape. Symbols in shapes are dimension names: a symbol that is also
+an integer metadata field must equal that field; other symbols must agree across the arrays of
+one message.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+PROTOCOL_NAME = "doomfleet"
+PROTOCOL_VERSION = 1
+
+# Types a metadata field may have. "uint" is a non-negative int below 2**63.
+META_TYPES = ("uint", "int", "float", "bool", "str", "map", "list")
+
+DTYPES = ("uint8", "int32", "int64", "float32")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Bounds every decoder enforces before allocating anything."""
+
+    max_header_bytes: int = 256 * 1024
+    max_arrays: int = 128
+    max_ndim: int = 4
+    max_array_bytes: int = 64 * 1024 * 1024  # decompressed, per array
+    max_message_bytes: int = 128 * 1024 * 1024  # decompressed, all arrays together
+    max_str_len: int = 4096
+    max_container_len: int = 4096
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    dtype: str
+    shape: tuple  # ints and symbol strings
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class KindSpec:
+    meta: dict  # name -> (type, required)
+    arrays: dict = field(default_factory=dict)  # name -> ArraySpec
+    # Free-form arrays (weights): any name matching the pattern, this dtype, any shape.
+    free_arrays_dtype: str | None = None
+
+
+R, O = True, False  # required, optional
+
+KINDS: dict[str, KindSpec] = {
+    # actor -> learner (control DEALER -> ROUTER): join the run.
+    "hello": KindSpec(meta={
+        "actor_id": ("str", R), "host": ("str", R), "pid": ("uint", R), "role": ("str", R),
+    }),
+    # learner -> actor: the run's configuration and where to connect.
+    "welcome": KindSpec(meta={
+        "actor_id": ("str", R), "run_id": ("str", R), "algo": ("str", R),
+        "config": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
+    }),
+    # actor -> learner, about once a second: liveness and counters.
+    "heartbeat": KindSpec(meta={
+        "actor_id": ("str", R), "frames": ("uint", R), "episodes": ("uint", R),
+        "version": ("uint", R), "dropped": ("uint", R), "restarts": ("uint", O),
+    }),
+    # learner -> actor, answer to hello-less heartbeats and heartbeats.
+    "status": KindSpec(meta={
+        "registered": ("bool", R), "version": ("uint", R), "epsilon": ("float", R),
+        "global_frames": ("uint", R), "stop": ("bool", R),
+    }),
+    # actor -> learner: send me the current weights (join, or a missed broadcast).
+    "weights_request": KindSpec(meta={"actor_id": ("str", R), "have_version": ("uint", R)}),
+    # learner -> actors (PUB, or ROUTER reply): a full parameter snapshot.
+    "weights": KindSpec(
+        meta={
+            "version": ("uint", R), "epsilon": ("float", R), "global_frames": ("uint", R),
+            "algo": ("str", R), "net": ("map", R),
+        },
+        free_arrays_dtype="float32",
+    ),
+    # actor -> learner (PUSH -> PULL): a chunk of consecutive agent steps of one episode.
+    "experience": KindSpec(
+        meta={
+            "actor_id": ("str", R), "episode_id": ("uint", R), "seq": ("uint", R),
+            "first": ("bool", R), "terminal": ("bool", R), "truncated": ("bool", R),
+            "n_steps": ("uint", R), "policy_version": ("uint", R),
+            "episode": ("map", O),  # summary, on the chunk that ends an episode
+        },
+        arrays={
+            "frames": ArraySpec("uint8", ("n_frames", "height", "width")),
+            "actions": ArraySpec("int32", ("n_steps",)),
+            "rewards": ArraySpec("float32", ("n_steps",)),
+            "raw_rewards": ArraySpec("float32", ("n_steps",)),
+            # Recurrent policies (A3C): behaviour log-probabilities of the chosen actions and
+            # the LSTM state at the chunk's first step.
+            "behaviour_logp": ArraySpec("float32", ("n_steps",), required=False),
+            "lstm_h": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
+            "lstm_c": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
+        },
+    ),
+    # any -> peer: the request was rejected.
+    "error": KindSpec(meta={"reason": ("str", R)}),
+}
