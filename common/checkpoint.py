@@ -62,9 +62,10 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
     _atomic_write(os.path.join(folder, MANIFEST), lambda fh: fh.write(json.dumps(manifest).encode()))
     if keep:
         pattern = re.compile(r"^ckpt_\d+\.pt$")
-        olds = sorted(f for f in os.listdir(folder) if pattern.match(f) and f != name)
-        for f in olds[:-keep] if len(olds) >= keep else []:
-            os.unlink(os.path.join(folder, f))
+        periodic = sorted(f for f in os.listdir(folder) if pattern.match(f))  # zero-padded: oldest first
+        for f in periodic[:-keep]:
+            if f != name:
+                os.unlink(os.path.join(folder, f))
     return path
 
 
@@ -94,6 +95,8 @@ def load_latest(folder: str) -> dict:
             raise ValueError("bad manifest fields")
     except FileNotFoundError:
         raise CheckpointError(f"no checkpoint in {folder} (missing {MANIFEST})") from None
+    except OSError as e:
+        raise CheckpointError(f"cannot read {mpath}: {e.strerror}") from None
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"{mpath} is corrupt: {e}") from None
     return load_file(os.path.join(folder, name), digest)

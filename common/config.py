@@ -131,6 +131,8 @@ def _coerce(name: str, f: dataclasses.Field, value):
         value = float(value)
     if type(value) is not want:
         raise ConfigError(f"{name} must be {want.__name__}, got {value!r}")
+    if want is list and not all(type(v) is str for v in value):
+        raise ConfigError(f"{name} must be a list of strings, got {value!r}")
     choices = f.metadata.get("choices")
     if choices and value not in choices:
         raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {value!r}")

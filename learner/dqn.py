@@ -74,7 +74,7 @@ class DQN:
         self.updates += 1
         if self.updates % self.d.target_update_period == 0:
             self.target.load_state_dict(self.online.state_dict())
-        return {"losses/td_loss": float(loss), "losses/q_values": float(q.detach().mean()), "charts/learning_rate": lr}
+        return {"losses/td_loss": float(loss.detach()), "losses/q_values": float(q.detach().mean()), "charts/learning_rate": lr}
 
     def state_dict(self) -> dict:
         return {"online": self.online.state_dict(), "target": self.target.state_dict(),

@@ -65,7 +65,6 @@ class Learner:
         self.assembler = Assembler(self.replay, spec)
         self.c = {k: 0 for k in COUNTERS}
         self.c["anneal_start_frames"] = -1
-        self.observations_at_start = 0
         self.rejected = Rejections(log, "message")
         self.actors: dict = {}
         self.scores: collections.deque = collections.deque(maxlen=100)
@@ -82,6 +81,7 @@ class Learner:
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {"algo": self.algo.state_dict(), "counters": dict(self.c), "run_id": self.run_id,
+                "net": dict(self.net), "algo_name": self.cfg.run.algo,
                 "torch_rng": torch.get_rng_state(),
                 "replay_rng": repr(self.replay.rng.bit_generator.state)}
 
@@ -90,7 +90,6 @@ class Learner:
         for k in COUNTERS:
             self.c[k] = type(self.c[k])(state["counters"][k])
         torch.set_rng_state(state["torch_rng"])
-        self.observations_at_start = self.c["observations"]
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
                  self.c["observations"], self.algo.updates, self.c["version"])
 
@@ -216,7 +215,8 @@ class Learner:
 
     def metrics_row(self, rates: Rates, started: float) -> dict:
         now = time.monotonic()
-        alive = sum(1 for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s)
+        live = [a for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s]
+        alive = len(live)
         r = rates(frames=self.c["frames"], updates=self.algo.updates)
         row = {
             "time/elapsed_s": self.c["elapsed_s"] + (now - started),
@@ -229,6 +229,8 @@ class Learner:
             "charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
             "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
             "charts/actors": alive,
+            "charts/actor_version_min": min((a["version"] for a in live), default=None),
+            "charts/actor_version_max": max((a["version"] for a in live), default=None),
             "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
             "charts/rejected": self.rejected.total,
         }

@@ -43,7 +43,7 @@ def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = T
     arrays = arrays or {}
     descs, payloads = [], []
     for name, arr in arrays.items():
-        arr = np.ascontiguousarray(arr)
+        arr = np.require(np.asarray(arr), requirements="C")  # keeps 0-d arrays 0-d
         dtype = arr.dtype.name
         if dtype == "bool":
             arr, dtype = arr.astype(np.uint8), "uint8"
@@ -58,6 +58,35 @@ def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = T
         payloads.append(data)
     header = {"p": PROTOCOL_NAME, "v": PROTOCOL_VERSION, "kind": kind, "meta": meta, "arrays": descs}
     return [msgpack.packb(header, use_bin_type=True)] + payloads
+
+
+def _as_bytes(frame) -> bytes:
+    if isinstance(frame, bytes):
+        return frame
+    if isinstance(frame, (bytearray, memoryview)):
+        return bytes(frame)
+    if hasattr(frame, "bytes"):  # zmq.Frame
+        return frame.bytes
+    raise ProtocolError("bad_frame", f"frame of type {type(frame).__name__}")
+
+
+_PLAIN = (type(None), bool, int, float, str, bytes)
+
+
+def _check_plain(name: str, value, depth: int = 0) -> None:
+    """Nested metadata holds only plain msgpack values (no Timestamp or other extension)."""
+    if depth > 8:
+        raise ProtocolError("bad_field", f"{name} nests too deeply")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if type(k) is not str:
+                raise ProtocolError("bad_field", f"{name} has a non-string key")
+            _check_plain(name, v, depth + 1)
+    elif isinstance(value, list):
+        for v in value:
+            _check_plain(name, v, depth + 1)
+    elif type(value) not in _PLAIN:
+        raise ProtocolError("bad_field", f"{name} holds a {type(value).__name__}")
 
 
 def _no_ext(code, data):
@@ -82,7 +111,7 @@ def _unpack_header(frame: bytes, limits: Limits) -> dict:
     return header
 
 
-def _check_meta_value(name: str, kind_: str, value, limits: Limits, depth: int = 0):
+def _check_meta_value(name: str, kind_: str, value, limits: Limits):
     if kind_ == "uint":
         ok = type(value) is int and 0 <= value < _U63
     elif kind_ == "int":
@@ -101,6 +130,8 @@ def _check_meta_value(name: str, kind_: str, value, limits: Limits, depth: int =
         ok = False
     if not ok:
         raise ProtocolError("bad_field", f"{name} must be {kind_}, got {type(value).__name__}")
+    if kind_ in ("map", "list"):
+        _check_plain(name, value)
 
 
 def _check_meta(spec: KindSpec, meta, limits: Limits) -> dict:
@@ -171,11 +202,12 @@ def decode(frames, limits: Limits = Limits(), expect: str | tuple | None = None)
     """Decode and validate a multipart message. `expect` restricts the accepted kinds."""
     if not isinstance(frames, (list, tuple)) or len(frames) < 1:
         raise ProtocolError("empty", "no frames")
-    frames = [bytes(f) if not isinstance(f, bytes) else f for f in frames]
+    frames = [_as_bytes(f) for f in frames]
     header = _unpack_header(frames[0], limits)
     if header.get("p") != PROTOCOL_NAME:
         raise ProtocolError("bad_header", "not a doomfleet message")
-    if header.get("v") != PROTOCOL_VERSION:
+    version = header.get("v")
+    if type(version) is not int or version != PROTOCOL_VERSION:
         raise ProtocolError("wrong_version", f"got {header.get('v')!r}, speak {PROTOCOL_VERSION}")
     kind = header.get("kind")
     if type(kind) is not str or kind not in KINDS:

@@ -1,0 +1,88 @@
+"""The real ViZDoom environment with the thesis's preprocessing."""
+import numpy as np
+import pytest
+
+from actor.env import THESIS_BUTTONS, DoomEnv, EnvError
+from common.config import EnvConfig
+from common.preprocess import grayscale_downsample
+
+
+@pytest.fixture
+def basic():
+    env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0), seed=3)
+    yield env
+    env.close()
+
+
+def test_deathmatch_has_the_thesis_actions_and_observation_shape():
+    env = DoomEnv(EnvConfig(), seed=1)
+    try:
+        assert env.action_names == THESIS_BUTTONS
+        spec = env.obs_spec()
+        assert (spec.height, spec.width, spec.history, spec.frames_per_step, spec.n_actions) == (60, 80, 6, 6, 7)
+        first = env.reset()
+        assert first.shape == (6, 60, 80) and first.dtype == np.uint8
+    finally:
+        env.close()
+
+
+def test_observation_frames_are_the_preprocessed_screen(basic):
+    basic.reset()
+    r = basic.step(0)
+    screen = basic.game.get_state().screen_buffer
+    assert screen.shape == (120, 160, 3)
+    assert np.array_equal(r.frames[-1], grayscale_downsample(screen, 2))
+    # action repeat 6 = history 6: the new stack is exactly the six frames of this step
+    assert np.array_equal(basic.stack, r.frames)
+
+
+def test_reward_is_the_sign_of_the_repeated_frames_reward(basic):
+    basic.reset()
+    r = basic.step(basic.action_names.index("MOVE_LEFT"))  # no shot: living reward -1 per tic
+    assert r.raw_reward == pytest.approx(-6.0)
+    assert r.reward == -1.0
+
+
+def test_time_limit_truncates_with_a_next_state():
+    # deathmatch: nothing can end the episode in its first 17 tics
+    env = DoomEnv(EnvConfig(max_episode_frames=12), seed=0)
+    try:
+        env.reset()  # 6 frames: the start screen and 5 tics of one random action
+        assert env.game.get_episode_timeout() == 0  # the limit is ours, not ViZDoom's
+        r1 = env.step(env.action_names.index("TURN_LEFT"))
+        r2 = env.step(env.action_names.index("TURN_RIGHT"))
+        assert not r1.truncated and not r1.terminal
+        assert r2.truncated and not r2.terminal and r2.frames.shape == (6, 60, 80)
+    finally:
+        env.close()
+
+
+def test_game_over_is_terminal_without_frames(basic):
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        basic.reset()
+        while True:
+            r = basic.step(int(rng.integers(3)))
+            if r.terminal or r.truncated:
+                break
+        if r.terminal:
+            assert r.frames.shape == (0, 60, 80) and not r.truncated
+            return
+    pytest.fail("no episode of basic ended by killing the monster in 40 random episodes")
+
+
+def test_frame_skip_advances_that_many_tics_per_frame():
+    env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4, action_repeat=1, history=4), seed=0)
+    try:
+        env.reset()
+        t0 = env.game.get_episode_time()
+        r = env.step(0)
+        assert env.game.get_episode_time() - t0 == 4
+        assert r.frames.shape == (1, 60, 80)
+    finally:
+        env.close()
+
+
+def test_unknown_scenario_names_the_bundled_ones():
+    with pytest.raises(EnvError, match="deathmatch"):
+        DoomEnv(EnvConfig(scenario="no_such_map"))

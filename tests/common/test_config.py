@@ -1,0 +1,266 @@
+"""Typed config: thesis defaults, defaults < TOML < flags, strict validation, dict round trip."""
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from common.config import (
+    Config, ConfigError, add_flags, flags_to_dict, load_json, load_toml, merge,
+)
+
+
+def _parser():
+    p = argparse.ArgumentParser()
+    p.add_argument("--config", default=None)
+    add_flags(p)
+    return p
+
+
+def _resolve(tmp_path, toml_text=None, argv=()):
+    """defaults < TOML < flags, the way the CLI does it."""
+    args = _parser().parse_args(list(argv))
+    cfg = Config()
+    if toml_text is not None:
+        path = tmp_path / "run.toml"
+        path.write_text(toml_text)
+        merge(cfg, load_toml(str(path)), f"{path}: ")
+    merge(cfg, flags_to_dict(args), "flag ")
+    return cfg
+
+
+# --------------------------------------------------------------------------------------------
+# defaults
+# --------------------------------------------------------------------------------------------
+
+def test_defaults_are_the_thesis_values():
+    c = Config()
+    assert c.env.history == 6
+    assert c.env.action_repeat == 6
+    assert c.env.frame_skip == 1
+    assert c.env.downsample == 2
+    assert c.env.screen == "RES_160X120"
+    assert c.env.reward_clip == "sign"
+    assert c.env.delta_frames is False
+    assert c.net.arch == "mnih2013"
+    assert c.dqn.replay_capacity == 10_000
+    assert c.dqn.batch_size == 64
+    assert c.dqn.lr == pytest.approx(2e-5)
+    assert c.dqn.rmsprop_alpha == pytest.approx(0.99)
+    assert c.dqn.grad_clip == pytest.approx(10.0)
+    assert c.dqn.learning_starts == 10_000
+    assert c.dqn.epsilon_start == pytest.approx(1.0)
+    assert c.dqn.epsilon_final == pytest.approx(0.1)
+    assert c.dqn.epsilon_anneal_frames == 2_000_000
+    assert c.dqn.eval_epsilon == pytest.approx(0.05)
+    assert c.dqn.target_update_period == 1
+    assert c.run.epochs == 20
+    assert c.run.epoch_observations == 50_000
+    assert c.run.algo == "dqn"
+
+
+def test_default_budget_is_epochs_times_epoch_observations():
+    c = Config()
+    assert c.run.budget() == 20 * 50_000
+    c.run.total_observations = 123
+    assert c.run.budget() == 123
+
+
+def test_list_defaults_are_not_shared_between_instances():
+    a, b = Config(), Config()
+    a.env.buttons.append("ATTACK")
+    assert b.env.buttons == []
+
+
+# --------------------------------------------------------------------------------------------
+# TOML and flags
+# --------------------------------------------------------------------------------------------
+
+def test_toml_overrides_defaults(tmp_path):
+    cfg = _resolve(tmp_path, "[env]\nhistory = 4\ndelta_frames = true\n[dqn]\nlr = 1e-4\n")
+    assert cfg.env.history == 4
+    assert cfg.env.delta_frames is True
+    assert cfg.dqn.lr == pytest.approx(1e-4)
+    assert cfg.env.action_repeat == 6  # untouched
+
+
+def test_toml_int_is_accepted_for_float_field(tmp_path):
+    cfg = _resolve(tmp_path, "[dqn]\ngrad_clip = 5\n")
+    assert cfg.dqn.grad_clip == 5.0 and type(cfg.dqn.grad_clip) is float
+
+
+def test_flags_override_toml(tmp_path):
+    cfg = _resolve(
+        tmp_path, "[env]\nhistory = 4\naction_repeat = 3\n[dqn]\nbatch_size = 16\n",
+        ["--env.history", "8", "--dqn.lr", "3e-4", "--env.delta_frames", "true",
+         "--env.buttons", "ATTACK", "MOVE_LEFT", "--net.arch", "nature"],
+    )
+    assert cfg.env.history == 8             # flag beats TOML
+    assert cfg.env.action_repeat == 3       # TOML, no flag
+    assert cfg.dqn.batch_size == 16         # TOML, no flag
+    assert cfg.dqn.lr == pytest.approx(3e-4)
+    assert cfg.env.delta_frames is True
+    assert cfg.env.buttons == ["ATTACK", "MOVE_LEFT"]
+    assert cfg.net.arch == "nature"
+    assert cfg.dqn.replay_capacity == 10_000  # default
+
+
+def test_absent_flags_produce_no_overrides():
+    args = _parser().parse_args([])
+    assert flags_to_dict(args) == {}
+
+
+def test_flags_to_dict_nests_by_section_and_ignores_plain_options():
+    args = _parser().parse_args(["--config", "x.toml", "--run.seed", "7", "--dqn.gamma", "0.9"])
+    assert flags_to_dict(args) == {"run": {"seed": 7}, "dqn": {"gamma": 0.9}}
+
+
+@pytest.mark.parametrize("text,value", [("1", True), ("yes", True), ("ON", True), ("0", False),
+                                        ("false", False), ("off", False)])
+def test_bool_flag_spellings(text, value):
+    assert flags_to_dict(_parser().parse_args(["--env.delta_frames", text])) == {"env": {"delta_frames": value}}
+
+
+@pytest.mark.parametrize("argv", [
+    ["--net.arch", "resnet"],           # bad choice
+    ["--env.reward_clip", "clip"],      # bad choice
+    ["--env.history", "six"],           # not an int
+    ["--env.history", "6.5"],
+    ["--env.delta_frames", "maybe"],    # not a bool
+    ["--dqn.lr", "fast"],
+    ["--env.nonexistent", "1"],         # unknown flag
+])
+def test_bad_flags_are_refused_by_argparse(argv, capsys):
+    with pytest.raises(SystemExit):
+        _parser().parse_args(argv)
+
+
+def test_add_flags_of_some_sections_only():
+    p = argparse.ArgumentParser()
+    add_flags(p, sections=("env",))
+    assert flags_to_dict(p.parse_args(["--env.history", "3"])) == {"env": {"history": 3}}
+    with pytest.raises(SystemExit):
+        p.parse_args(["--dqn.lr", "1e-3"])
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+# --------------------------------------------------------------------------------------------
+
+def test_unknown_section_is_an_error(tmp_path):
+    with pytest.raises(ConfigError, match="unknown section"):
+        _resolve(tmp_path, "[learner]\nlr = 1.0\n")
+
+
+def test_unknown_key_is_an_error(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key env.histroy"):
+        _resolve(tmp_path, "[env]\nhistroy = 4\n")
+
+
+def test_section_that_is_not_a_table_is_an_error(tmp_path):
+    with pytest.raises(ConfigError, match="must be a table"):
+        _resolve(tmp_path, "env = 3\n")
+
+
+def test_top_level_that_is_not_a_table_is_an_error():
+    with pytest.raises(ConfigError):
+        merge(Config(), [1, 2], "")
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("env", "history", "6"),
+    ("env", "history", 6.0),
+    ("env", "history", True),       # bool is not an int here
+    ("env", "delta_frames", 1),     # nor an int a bool
+    ("env", "delta_frames", "true"),
+    ("dqn", "lr", "2e-5"),
+    ("dqn", "lr", True),
+    ("env", "buttons", "ATTACK"),
+    ("env", "scenario", 3),
+    ("run", "seed", None),
+])
+def test_wrong_type_is_an_error(section, key, value):
+    with pytest.raises(ConfigError, match=f"{section}.{key} must be"):
+        merge(Config(), {section: {key: value}}, "")
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("net", "arch", "resnet"), ("env", "reward_clip", "clip"), ("run", "algo", "ppo"),
+    ("dqn", "loss", "l1"),
+])
+def test_bad_choice_is_an_error(section, key, value):
+    with pytest.raises(ConfigError, match="must be one of"):
+        merge(Config(), {section: {key: value}}, "")
+
+
+def test_error_message_names_the_origin(tmp_path):
+    with pytest.raises(ConfigError, match="run.toml"):
+        _resolve(tmp_path, "[bogus]\n")
+
+
+def test_invalid_toml_is_a_config_error(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[env\nhistory = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_toml(str(path))
+
+
+def test_missing_toml_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_toml(str(tmp_path / "nope.toml"))
+
+
+def test_invalid_or_missing_json_is_a_config_error(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_json(str(path))
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_json(str(tmp_path / "nope.json"))
+
+
+# --------------------------------------------------------------------------------------------
+# dict round trip
+# --------------------------------------------------------------------------------------------
+
+def test_to_dict_from_dict_round_trip():
+    c = Config()
+    c.env.history = 4
+    c.env.buttons = ["ATTACK", "TURN_LEFT"]
+    c.env.delta_frames = True
+    c.dqn.lr = 1e-3
+    c.net.arch = "nature"
+    c.run.seed = 99
+    c.service.host = "0.0.0.0"
+    d = c.to_dict()
+    assert set(d) == {"env", "net", "dqn", "run", "service"}
+    assert d["env"]["history"] == 4
+    back = Config.from_dict(d)
+    assert back == c
+    assert back.to_dict() == d
+
+
+def test_round_trip_through_json(tmp_path):
+    c = Config()
+    c.dqn.grad_clip = 0.0
+    c.env.buttons = ["USE"]
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(c.to_dict()))
+    assert Config.from_dict(load_json(str(path))) == c
+
+
+def test_from_dict_of_defaults_is_default():
+    assert Config.from_dict(Config().to_dict()) == Config()
+    assert Config.from_dict({}) == Config()
+
+
+def test_from_dict_validates():
+    d = Config().to_dict()
+    d["env"]["history"] = "6"
+    with pytest.raises(ConfigError):
+        Config.from_dict(d)
+    d = Config().to_dict()
+    d["extra"] = {}
+    with pytest.raises(ConfigError):
+        Config.from_dict(d)

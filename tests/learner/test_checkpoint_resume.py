@@ -1,0 +1,71 @@
+"""A learner resumed from its checkpoint carries on exactly: weights, optimizer, counters, schedule."""
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from common.checkpoint import CheckpointError
+from common.config import Config
+from learner.service import Learner
+from protos.experience import ObsSpec
+
+SPEC = ObsSpec(60, 80, 6, 6, 3)
+
+
+def batch(seed):
+    rng = np.random.default_rng(seed)
+    return {"states": rng.integers(0, 255, (16, 6, 60, 80), dtype=np.uint8),
+            "next_states": rng.integers(0, 255, (16, 6, 60, 80), dtype=np.uint8),
+            "actions": rng.integers(0, 3, 16), "rewards": rng.standard_normal(16).astype(np.float32),
+            "terminals": rng.random(16) < 0.2}
+
+
+def make_cfg(tmp_path):
+    cfg = Config()
+    cfg.dqn.lr = 1e-3
+    cfg.dqn.target_update_period = 3
+    cfg.run.run_root = str(tmp_path)
+    return cfg
+
+
+def tensors_equal(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(tensors_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(tensors_equal(x, y) for x, y in zip(a, b))
+    if isinstance(a, torch.Tensor):
+        return torch.equal(a, b)
+    return a == b
+
+
+def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path):
+    run_dir = str(tmp_path / "run")
+    os.makedirs(run_dir)
+    first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
+    for i in range(5):
+        first.algo.update(batch(i), observations=12_000 + i)
+    first.c.update(frames=80_000, observations=13_000, episodes=42, version=5, anneal_start_frames=60_000)
+    first._update_epsilon()
+    first.save_checkpoint()
+
+    second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
+    assert second.c == first.c
+    assert second.algo.updates == first.algo.updates == 5
+    assert tensors_equal(second.algo.online.state_dict(), first.algo.online.state_dict())
+    assert tensors_equal(second.algo.target.state_dict(), first.algo.target.state_dict())
+    assert tensors_equal(second.algo.optimizer.state_dict(), first.algo.optimizer.state_dict())
+    second._update_epsilon()
+    assert second.epsilon == first.epsilon == pytest.approx(1.0 - 0.9 * 20_000 / 2_000_000)
+    # The next update is the same update in both: same weights, same RMSProp statistics.
+    b = batch(99)
+    out1, out2 = first.algo.update(b, 13_000), second.algo.update(b, 13_000)
+    assert out1 == out2
+    assert tensors_equal(second.algo.online.state_dict(), first.algo.online.state_dict())
+
+
+def test_resume_without_checkpoint_says_so(tmp_path):
+    run_dir = str(tmp_path / "empty")
+    os.makedirs(run_dir)
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)

@@ -1,0 +1,88 @@
+"""DQN loss, targets, clipping, schedules against values computed by hand."""
+import numpy as np
+import pytest
+import torch
+
+from common.config import Config
+from learner.dqn import DQN, clip_gradients, dqn_loss, td_targets
+
+NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+
+
+def test_td_targets_bootstrap_except_at_terminals():
+    next_q = torch.tensor([[1.0, 3.0, 2.0], [0.5, -1.0, 0.0], [4.0, 4.0, 5.0]])
+    rewards = torch.tensor([1.0, -1.0, 0.0])
+    terminals = torch.tensor([False, True, False])
+    got = td_targets(next_q, rewards, terminals, gamma=0.9)
+    # by hand: 1 + 0.9*3 ; -1 (terminal) ; 0 + 0.9*5
+    assert torch.allclose(got, torch.tensor([3.7, -1.0, 4.5]))
+
+
+def test_mse_loss_is_half_the_mean_squared_td_error_of_the_chosen_actions():
+    q = torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    actions = torch.tensor([2, 0])
+    targets = torch.tensor([2.0, 7.0])
+    # chosen 3 and 4: errors 1 and -3 -> 0.5 * (1 + 9) / 2
+    assert float(dqn_loss(q, actions, targets, "mse")) == pytest.approx(2.5)
+    # huber: 0.5*1^2 and 3-0.5 -> mean 1.5
+    assert float(dqn_loss(q, actions, targets, "huber")) == pytest.approx(1.5)
+
+
+def test_dqn_update_matches_a_hand_computed_target_and_gradient_step():
+    cfg = Config()
+    cfg.dqn.gamma, cfg.dqn.grad_clip = 0.5, 0.0
+    dqn = DQN(cfg, NET)
+    rng = np.random.default_rng(0)
+    batch = {"states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+             "actions": np.array([0, 1, 2, 1]), "rewards": np.array([1, 0, -1, 1], np.float32),
+             "terminals": np.array([False, False, True, False])}
+    with torch.no_grad():
+        nq = dqn.target(torch.from_numpy(batch["next_states"])).numpy()
+        q = dqn.online(torch.from_numpy(batch["states"])).numpy()
+    target = batch["rewards"] + 0.5 * (1 - batch["terminals"]) * nq.max(1)
+    want_loss = 0.5 * np.mean((q[np.arange(4), batch["actions"]] - target) ** 2)
+    out = dqn.update(batch, observations=0)
+    assert out["losses/td_loss"] == pytest.approx(want_loss, rel=1e-4)
+    assert dqn.updates == 1
+
+
+def test_gradient_elements_are_clipped_to_ten():
+    p = torch.nn.Parameter(torch.zeros(4))
+    p.grad = torch.tensor([-50.0, -3.0, 9.99, 1e6])
+    clip_gradients([p], 10.0)
+    assert p.grad.tolist() == pytest.approx([-10.0, -3.0, 9.99, 10.0])
+
+
+def test_learning_rate_decays_linearly_over_the_budget():
+    cfg = Config()
+    cfg.run.total_observations = 1000
+    dqn = DQN(cfg, NET)
+    assert dqn.learning_rate(0) == pytest.approx(2e-5)
+    assert dqn.learning_rate(500) == pytest.approx(1e-5)
+    assert dqn.learning_rate(1000) == pytest.approx(0.0)
+
+
+def test_epsilon_is_one_before_learning_then_anneals_over_frames():
+    dqn = DQN(Config(), NET)
+    assert dqn.epsilon(None) == 1.0
+    assert dqn.epsilon(1_000_000) == pytest.approx(0.55)
+    assert dqn.epsilon(5_000_000) == pytest.approx(0.1)
+
+
+def test_target_network_syncs_every_period():
+    cfg = Config()
+    cfg.dqn.target_update_period = 2
+    dqn = DQN(cfg, NET)
+    rng = np.random.default_rng(1)
+    batch = {"states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "actions": np.zeros(8, np.int64), "rewards": np.ones(8, np.float32), "terminals": np.zeros(8, bool)}
+    cfg.dqn.lr = 1e-2
+    dqn.d.lr = 1e-2
+    dqn.update(batch, 0)
+    same = all(torch.equal(a, b) for a, b in zip(dqn.online.state_dict().values(), dqn.target.state_dict().values()))
+    assert not same
+    dqn.update(batch, 0)
+    same = all(torch.equal(a, b) for a, b in zip(dqn.online.state_dict().values(), dqn.target.state_dict().values()))
+    assert same

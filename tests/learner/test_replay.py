@@ -1,0 +1,142 @@
+"""Replay memory and episode assembly: each frame stored once, stacks built at sample time."""
+import numpy as np
+import pytest
+
+from learner.ingest import Assembler
+from learner.replay import ReplayMemory
+from protos import ProtocolError, decode, encode
+from protos.experience import ObsSpec
+
+H, W = 2, 3
+
+
+def frames_of(values):
+    """Frames whose every pixel holds its label, so stacks can be read back as labels."""
+    return np.stack([np.full((H, W), v, np.uint8) for v in values]) if len(values) else np.zeros((0, H, W), np.uint8)
+
+
+def chunk(actor, episode, seq, first, values, actions, terminal=False, truncated=False, rewards=None):
+    n = len(actions)
+    rewards = np.zeros(n, np.float32) if rewards is None else np.asarray(rewards, np.float32)
+    meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
+            "truncated": truncated, "n_steps": n, "policy_version": 0}
+    return decode(encode("experience", meta, {"frames": frames_of(values), "actions": np.asarray(actions, np.int32),
+                                               "rewards": rewards, "raw_rewards": rewards}))
+
+
+def labels(stack):
+    return [int(f[0, 0]) for f in stack]
+
+
+def all_transitions(replay):
+    idx = np.arange(len(replay))
+    idx = idx[replay._valid(idx)]
+    return replay.gather(idx)
+
+
+def make(history=3, per_step=3, capacity=100, frame_capacity=None, n_actions=4):
+    spec = ObsSpec(H, W, history, per_step, n_actions)
+    replay = ReplayMemory(capacity, history, (H, W), per_step, seed=0, frame_capacity=frame_capacity)
+    return Assembler(replay, spec), replay
+
+
+def test_next_state_is_the_stack_after_the_action():
+    asm, replay = make()
+    # first stack 1,2,3 then two steps producing 4,5,6 and 7,8,9
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6, 7, 8, 9], [0, 1], rewards=[1, -1]))
+    t = all_transitions(replay)
+    assert [labels(s) for s in t["states"]] == [[1, 2, 3], [4, 5, 6]]
+    assert [labels(s) for s in t["next_states"]] == [[4, 5, 6], [7, 8, 9]]
+    assert t["actions"].tolist() == [0, 1] and t["rewards"].tolist() == [1, -1]
+
+
+def test_chunks_of_one_episode_continue_each_other():
+    asm, replay = make()
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
+    asm.add(chunk("a", 1, 1, False, [7, 8, 9], [2]))
+    t = all_transitions(replay)
+    assert [labels(s) for s in t["states"]] == [[1, 2, 3], [4, 5, 6]]
+    assert [labels(s) for s in t["next_states"]] == [[4, 5, 6], [7, 8, 9]]
+
+
+def test_overlapping_stacks_when_action_repeat_is_shorter_than_history():
+    asm, replay = make(history=4, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0, 1]))
+    t = all_transitions(replay)
+    assert [labels(s) for s in t["states"]] == [[1, 2, 3, 4], [2, 3, 4, 5]]
+    assert [labels(s) for s in t["next_states"]] == [[2, 3, 4, 5], [3, 4, 5, 6]]
+
+
+def test_interleaved_actors_never_mix_their_frames():
+    asm, replay = make(history=2, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [10, 11, 12], [0]))
+    asm.add(chunk("b", 7, 0, True, [50, 51, 52], [1]))
+    asm.add(chunk("a", 1, 1, False, [13], [0]))
+    asm.add(chunk("b", 7, 1, False, [53], [1]))
+    t = all_transitions(replay)
+    for s, n in zip(t["states"], t["next_states"]):
+        group = {lab // 10 for lab in labels(s) + labels(n)}
+        assert len(group) == 1
+    assert sorted(map(labels, t["next_states"])) == [[11, 12], [12, 13], [51, 52], [52, 53]]
+
+
+def test_stack_never_straddles_an_episode_start():
+    asm, replay = make(history=3, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0], terminal=False, truncated=True))
+    asm.add(chunk("a", 2, 0, True, [20, 21, 22, 23], [1]))
+    t = all_transitions(replay)
+    assert labels(t["states"][1]) == [20, 21, 22]  # not [3, 4, 20] or similar
+
+
+def test_terminal_stops_bootstrap_and_truncation_does_not():
+    asm, replay = make()
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0, 1], terminal=True))
+    asm.add(chunk("a", 2, 0, True, [7, 8, 9, 10, 11, 12], [2], truncated=True))
+    t = all_transitions(replay)
+    assert t["terminals"].tolist() == [False, True, False]
+    assert replay.truncations[:3].tolist() == [False, False, True]
+    assert labels(t["next_states"][2]) == [10, 11, 12]  # truncated: a real next state
+
+
+def test_chunk_that_skips_a_sequence_number_is_rejected_and_closes_the_episode():
+    asm, replay = make()
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
+    with pytest.raises(ProtocolError, match="bad_sequence"):
+        asm.add(chunk("a", 1, 2, False, [7, 8, 9], [0]))
+    size, frames = len(replay), replay.next_frame_id
+    with pytest.raises(ProtocolError):  # the episode is closed: even the right seq is refused now
+        asm.add(chunk("a", 1, 1, False, [7, 8, 9], [0]))
+    assert (len(replay), replay.next_frame_id) == (size, frames)
+
+
+def test_rejected_chunk_leaves_replay_untouched():
+    asm, replay = make(n_actions=2)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
+    before = (len(replay), replay.next_frame_id, replay.frames.copy())
+    with pytest.raises(ProtocolError):
+        asm.add(chunk("a", 1, 1, False, [7, 8, 9], [5]))  # action out of range
+    with pytest.raises(ProtocolError):
+        asm.add(chunk("b", 3, 0, True, [1, 2, 3, 4, 5], [0]))  # one frame short
+    assert (len(replay), replay.next_frame_id) == before[:2]
+    assert np.array_equal(replay.frames, before[2])
+
+
+def test_wraparound_keeps_only_transitions_whose_frames_survive():
+    # 6 frame slots: each episode writes 3 + 3 frames; older transitions lose their frames.
+    asm, replay = make(history=3, per_step=3, capacity=10, frame_capacity=6)
+    for e in range(4):
+        base = 10 * (e + 1)
+        asm.add(chunk("a", e, 0, True, [base + i for i in range(6)], [e % 4], truncated=True))
+    t = all_transitions(replay)
+    assert [labels(s) for s in t["states"]] == [[40, 41, 42]]
+    assert [labels(n) for n in t["next_states"]] == [[43, 44, 45]]
+    batch = replay.sample(32)  # sampling only ever returns the surviving transition
+    assert all(labels(s) == [40, 41, 42] for s in batch["states"])
+
+
+def test_transition_ring_overwrites_oldest_first():
+    asm, replay = make(history=1, per_step=1, capacity=3)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0, 1, 2, 3, 0]))
+    assert len(replay) == 3 and replay.added == 5
+    t = all_transitions(replay)
+    assert sorted(map(labels, t["states"])) == [[3], [4], [5]]

@@ -1,0 +1,104 @@
+"""A learner and 2 actor processes over real loopback sockets, for a bounded number of frames."""
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import run_cmd
+
+pytestmark = pytest.mark.slow
+
+SMALL = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "200",
+         "--dqn.batch_size", "16", "--dqn.replay_ratio", "0", "--run.publish_interval_s", "0.2",
+         "--run.progress_interval_s", "0.5"]
+
+
+def rows(run_dir):
+    with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
+        return [json.loads(line) for line in fh]
+
+
+def only_run(root):
+    runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+    assert len(runs) == 1, runs
+    return runs[0]
+
+
+def test_learner_and_two_actor_processes_train_and_spread_weights(tmp_path, base_port):
+    root = str(tmp_path)
+    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "1200",
+                                "--run.run_root", root, "--service.port", str(base_port)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                               "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = learner.communicate(timeout=240)
+        actor_out, _ = actors.communicate(timeout=30)  # the actors leave when told the run is over
+    finally:
+        for p in (learner, actors):
+            if p.poll() is None:
+                p.kill()
+    assert learner.returncode == 0, out[-3000:]
+    assert actors.returncode == 0, actor_out[-3000:]
+    run_dir = only_run(root)
+    last = rows(run_dir)[-1]
+    assert last["charts/observations"] >= 1200  # transitions arrived
+    assert last["charts/frames"] >= 1200 * 6
+    assert last["charts/updates"] > 0  # training happened
+    assert last["charts/episodes"] > 0
+    assert last["charts/rejected"] == 0
+    # new weight versions reached both actors: each reports a version past the first broadcast
+    seen = [r for r in rows(run_dir) if r["charts/actors"] == 2 and (r["charts/actor_version_min"] or 0) > 1]
+    assert seen, "no metrics row shows both actors running with trained weights"
+    assert "actors 2" in out  # the progress line shows connected actors
+    assert os.path.isfile(os.path.join(run_dir, "checkpoints", "latest.json"))
+    with open(os.path.join(run_dir, "config.json")) as fh:
+        assert json.load(fh)["env"]["scenario"] == "basic"
+
+
+def test_train_resume_continues_counters(tmp_path, base_port, doomfleet_cmd):
+    root = str(tmp_path)
+    common = [*SMALL, "--run.run_root", root, "--service.port", str(base_port), "--workers", "1"]
+    r = run_cmd([*doomfleet_cmd, "train", *common, "--run.total_observations", "400"], timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    run_dir = only_run(root)
+    first = rows(run_dir)[-1]
+    r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "800",
+                 "--workers", "1"], timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resumed" in r.stderr
+    after = rows(run_dir)
+    resumed = after[len(after) - 1]
+    assert resumed["charts/observations"] >= 800
+    assert resumed["charts/updates"] > first["charts/updates"]
+    assert resumed["charts/weights_version"] > first["charts/weights_version"]
+    # the resumed learner's first row starts from the saved counters, not from zero
+    second_run_rows = [x for x in after[len(rows(run_dir)) - len(after):] if x["charts/observations"] < first["charts/observations"]]
+    assert not second_run_rows
+
+
+def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port, doomfleet_cmd):
+    root = str(tmp_path)
+    p = subprocess.Popen([*doomfleet_cmd, "train", *SMALL, "--run.run_root", root, "--service.port", str(base_port),
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+        if runs and os.path.exists(os.path.join(runs[0], "metrics.jsonl")) and any(
+                r["charts/observations"] > 300 for r in rows(runs[0])):
+            break
+        time.sleep(0.5)
+    else:
+        p.kill()
+        pytest.fail("training did not get going")
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err[-3000:]
+    assert "final checkpoint" in err
+    leftover = subprocess.run(["pgrep", "-f", f"tcp://127.0.0.1:{base_port}"], capture_output=True, text=True)
+    assert leftover.stdout.strip() == "", "actor processes outlived doomfleet train"
