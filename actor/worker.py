@@ -217,7 +217,7 @@ class Actor:
         self.weights = connected(ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
                                  max_bytes=256 << 20)
         self.weights.setsockopt(zmq.SUBSCRIBE, b"")
-        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=4)
+        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2)
         self.poller = zmq.Poller()
         self.poller.register(self.control, zmq.POLLIN)
         self.poller.register(self.weights, zmq.POLLIN)

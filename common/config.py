@@ -100,7 +100,7 @@ class ServiceConfig:
     host: str = opt("127.0.0.1", "interface the learner binds; 0.0.0.0 for actors on other machines")
     port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB)")
     max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB")
-    rcvhwm: int = opt(64, "experience messages queued at the learner before actors block")
+    rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)")
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone")
 
 

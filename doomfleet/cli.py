@@ -78,19 +78,32 @@ def resolve_config(args) -> tuple[Config, bool]:
     return cfg, bool(args.resume)
 
 
+def probe_env(cfg: Config):
+    """Open the game once to learn the observation shape and action names the learner's
+    network must fit."""
+    from actor.env import DoomEnv
+
+    env = DoomEnv(cfg.env, seed=0)
+    try:
+        return env.obs_spec(), env.action_names
+    finally:
+        env.close()
+
+
 def run_learner(args, actor_cmd: list | None = None) -> int:
+    from actor.env import EnvError
     from common.checkpoint import CheckpointError
     from learner import rundir
-    from learner.service import Learner, probe_env
+    from learner.service import Learner
 
     cfg, resume = resolve_config(args)
+    spec, actions = probe_env(cfg)
     if resume:
         run_dir = args.resume.rstrip("/")
         rundir.save_config(run_dir, cfg)
     else:
         run_dir = rundir.create(cfg)
     log.info("run directory %s", run_dir)
-    spec, actions = probe_env(cfg)
     try:
         learner = Learner(cfg, run_dir, spec, actions, resume=resume)
     except CheckpointError as e:
@@ -124,6 +137,8 @@ def run_learner(args, actor_cmd: list | None = None) -> int:
 
 
 def main(argv=None) -> int:
+    from actor.env import EnvError
+
     args = build_parser().parse_args(argv)
     from common.logs import setup_logging
 
@@ -140,7 +155,7 @@ def main(argv=None) -> int:
         if args.command == "train":
             return run_learner(args, ["--workers", str(args.workers), "--pin-cpus", args.pin_cpus,
                                       "--log-level", args.log_level])
-    except (ConfigError, ValueError) as e:
+    except (ConfigError, ValueError, EnvError) as e:
         log.error("%s", e)
         return 2
     return 1

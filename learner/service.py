@@ -36,18 +36,7 @@ from protos.messages import Limits
 
 log = logging.getLogger("learner")
 
-COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s")
-
-
-def probe_env(cfg: Config) -> tuple[ObsSpec, list]:
-    """Open the game once to learn the observation shape and the action names."""
-    from actor.env import DoomEnv  # the learner needs the same game to know the spec
-
-    env = DoomEnv(cfg.env, seed=0)
-    try:
-        return env.obs_spec(), env.action_names
-    finally:
-        env.close()
+COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s", "wire_bytes")
 
 
 class Learner:
@@ -174,6 +163,7 @@ class Learner:
                     pass
 
     def _on_experience(self, frames: list) -> None:
+        self.c["wire_bytes"] += sum(len(f) for f in frames)
         try:
             msg = decode(frames, self.limits, expect="experience")
             n = self.assembler.add(msg)
@@ -233,6 +223,7 @@ class Learner:
             "charts/actor_version_max": max((a["version"] for a in live), default=None),
             "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
             "charts/rejected": self.rejected.total,
+            "charts/wire_bytes": self.c["wire_bytes"],
         }
         row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
         row.update(self.last_losses)

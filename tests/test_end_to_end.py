@@ -67,19 +67,20 @@ def test_train_resume_continues_counters(tmp_path, base_port, doomfleet_cmd):
     r = run_cmd([*doomfleet_cmd, "train", *common, "--run.total_observations", "400"], timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     run_dir = only_run(root)
-    first = rows(run_dir)[-1]
+    first_rows = rows(run_dir)
+    first = first_rows[-1]
     r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "800",
                  "--workers", "1"], timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "resumed" in r.stderr
-    after = rows(run_dir)
-    resumed = after[len(after) - 1]
+    second = rows(run_dir)[len(first_rows):]
+    resumed = second[-1]
     assert resumed["charts/observations"] >= 800
     assert resumed["charts/updates"] > first["charts/updates"]
     assert resumed["charts/weights_version"] > first["charts/weights_version"]
-    # the resumed learner's first row starts from the saved counters, not from zero
-    second_run_rows = [x for x in after[len(rows(run_dir)) - len(after):] if x["charts/observations"] < first["charts/observations"]]
-    assert not second_run_rows
+    # every row of the resumed learner starts from the saved counters, not from zero
+    assert all(x["charts/observations"] >= first["charts/observations"] for x in second)
+    assert all(x["charts/episodes"] >= first["charts/episodes"] for x in second)
 
 
 def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port, doomfleet_cmd):

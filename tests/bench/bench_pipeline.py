@@ -1,0 +1,168 @@
+"""Env frames/s of the whole pipeline (ViZDoom, preprocessing, encoding, ZeroMQ, decoding,
+replay insert) with N actor processes, beside a bare ViZDoom loop in N processes, with the
+learner's training off and on; wire bytes per frame; learner updates/s beside a bare torch loop.
+
+    python tests/bench/bench_pipeline.py --workers 2 --seconds 30
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from harness import report  # noqa: E402
+
+
+def _bare_worker(cpu, seconds, out):
+    import vizdoom as vzd
+
+    from actor.env import THESIS_BUTTONS
+
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    g = vzd.DoomGame()
+    g.load_config(os.path.join(vzd.scenarios_path, "deathmatch.cfg"))
+    g.set_window_visible(False)
+    g.set_sound_enabled(False)
+    g.set_screen_resolution(vzd.ScreenResolution.RES_160X120)
+    g.set_screen_format(vzd.ScreenFormat.RGB24)
+    g.set_available_buttons([getattr(vzd.Button, b) for b in THESIS_BUTTONS])
+    g.init()
+    rng = np.random.default_rng(cpu or 0)
+    acts = np.eye(7).tolist()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        if g.is_episode_finished():
+            g.new_episode()
+        a = acts[rng.integers(7)]
+        for _ in range(6):  # the thesis's action repeat, same as the actors
+            g.make_action(a, 1)
+            n += 1
+            if g.is_episode_finished():
+                break
+            g.get_state().screen_buffer
+    out.put(n / (time.perf_counter() - t0))
+    g.close()
+
+
+def bare_loop(workers: int, seconds: float, pin: bool) -> float:
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    cores = sorted(os.sched_getaffinity(0))
+    procs = [ctx.Process(target=_bare_worker, args=(cores[i % len(cores)] if pin else None, seconds, q))
+             for i in range(workers)]
+    for p in procs:
+        p.start()
+    total = sum(q.get() for _ in procs)
+    for p in procs:
+        p.join()
+    return total
+
+
+def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float = 8.0) -> dict:
+    root = tempfile.mkdtemp(prefix="bench-pipeline-")
+    flags = ["--run.total_observations", "100000000", "--run.progress_interval_s", "1",
+             "--run.checkpoint_interval_s", "100000", "--service.port", str(port), "--run.run_root", root,
+             "--dqn.replay_ratio", "0", "--dqn.learning_starts", "500" if train else "1000000000",
+             "--workers", str(workers)]
+    p = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *flags],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(warmup + seconds)
+    p.send_signal(signal.SIGINT)
+    p.wait(60)
+    (run_dir,) = glob.glob(os.path.join(root, "*"))
+    rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
+    rows = [r for r in rows if r["time/elapsed_s"] >= warmup][:-1]  # drop the final (partial) row
+    a, b = rows[0], rows[-1]
+    dt = b["time/elapsed_s"] - a["time/elapsed_s"]
+    frames = b["charts/frames"] - a["charts/frames"]
+    return {"frames_per_s": frames / dt, "updates_per_s": (b["charts/updates"] - a["charts/updates"]) / dt,
+            "wire_bytes_per_frame": (b["charts/wire_bytes"] - a["charts/wire_bytes"]) / max(frames, 1)}
+
+
+def bare_torch_updates(seconds: float) -> float:
+    import torch
+
+    from common.networks import QNetwork
+
+    online, target = QNetwork("mnih2013", 6, 60, 80, 7), QNetwork("mnih2013", 6, 60, 80, 7)
+    opt = torch.optim.RMSprop(online.parameters(), lr=2e-5, alpha=0.99)
+    s = torch.randint(0, 255, (64, 6, 60, 80), dtype=torch.uint8)
+    a = torch.randint(0, 7, (64,))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        with torch.no_grad():
+            y = target(s).max(1).values
+        loss = ((online(s).gather(1, a[:, None]).squeeze(1) - y) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def learner_updates(seconds: float) -> float:
+    """The learner's own update path: replay sampling, the DQN update, clipping."""
+    from common.config import Config
+    from learner.dqn import DQN
+    from learner.ingest import Assembler
+    from learner.replay import ReplayMemory
+    from protos import decode, encode
+    from protos.experience import ObsSpec
+
+    cfg = Config()
+    dqn = DQN(cfg, {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7})
+    replay = ReplayMemory(10_000, 6, (60, 80), 6)
+    asm = Assembler(replay, ObsSpec(60, 80, 6, 6, 7))
+    rng = np.random.default_rng(0)
+    for e in range(20):
+        n = 100
+        meta = {"actor_id": "a", "episode_id": e, "seq": 0, "first": True, "terminal": False, "truncated": True,
+                "n_steps": n, "policy_version": 0}
+        asm.add(decode(encode("experience", meta, {
+            "frames": rng.integers(0, 255, (6 + 6 * n, 60, 80), dtype=np.uint8),
+            "actions": rng.integers(0, 7, n).astype(np.int32),
+            "rewards": np.zeros(n, np.float32), "raw_rewards": np.zeros(n, np.float32)})))
+    k, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        dqn.update(replay.sample(64), 0)
+        k += 1
+    return k / (time.perf_counter() - t0)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workers", type=int, nargs="+", default=[2])
+    ap.add_argument("--seconds", type=float, default=30)
+    ap.add_argument("--port", type=int, default=47100)
+    args = ap.parse_args()
+    rows = []
+    for n in args.workers:
+        bare_pinned = bare_loop(n, args.seconds, pin=True)
+        bare_free = bare_loop(n, args.seconds, pin=False)
+        off = pipeline(n, args.seconds, train=False, port=args.port)
+        on = pipeline(n, args.seconds, train=True, port=args.port)
+        rows.append({"workers": n, "bare_unpinned_fps": bare_free, "bare_pinned_fps": bare_pinned,
+                     "pipeline_fps_train_off": off["frames_per_s"], "pipeline_fps_train_on": on["frames_per_s"],
+                     "ratio_off": off["frames_per_s"] / bare_pinned, "ratio_on": on["frames_per_s"] / bare_pinned,
+                     "wire_bytes_per_frame": off["wire_bytes_per_frame"], "updates_per_s_train_on": on["updates_per_s"]})
+    report("pipeline frames/s (deathmatch, thesis preprocessing)", rows)
+    bare_u = bare_torch_updates(args.seconds / 2)
+    ours_u = learner_updates(args.seconds / 2)
+    report("learner updates/s (batch 64, mnih2013, 6x60x80)",
+           [{"bare_torch_updates_per_s": bare_u, "learner_updates_per_s": ours_u}],
+           {"learner/bare": ours_u / bare_u})
+
+
+if __name__ == "__main__":
+    main()
