@@ -28,6 +28,7 @@ log = logging.getLogger("actor")
 
 HEARTBEAT_S = 1.0
 STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
+CREDIT_TIMEOUT_S = 3.0  # no credit for this long: assume the learner lost ours (restart) and send
 
 
 class Actor:
@@ -72,11 +73,15 @@ class Actor:
 
     def _handle(self, frames) -> None:
         try:
-            msg = decode(frames, expect=("status", "weights", "welcome", "error"))
+            msg = decode(frames, expect=("status", "weights", "welcome", "error", "credit"))
         except ProtocolError as e:
             self.rejected(e.reason, str(e), "learner")
             return
-        if msg.kind == "status":
+        if msg.kind == "credit":
+            self.credits = min(self.credits + msg.meta["n"], self.window)
+        elif msg.kind == "welcome":
+            self.credits = self.window  # (re-)registered: the learner starts our window afresh
+        elif msg.kind == "status":
             m = msg.meta
             self.policy.epsilon = float(m["epsilon"])
             if m["stop"]:
@@ -142,8 +147,16 @@ class Actor:
             "rewards": np.asarray(rewards, np.float32),
             "raw_rewards": np.asarray(raw, np.float32),
         })
-        # Block while the learner's queue is full (back-pressure), but keep serving the
-        # control and weights sockets so heartbeats and new weights still flow.
+        # Wait for credit (the learner acknowledges each chunk it reads), then for room in the
+        # socket's queue; meanwhile keep serving the control and weights sockets so heartbeats
+        # and new weights still flow. At most `window` chunks are ever queued towards the
+        # learner, so the data it reads is fresh.
+        waited = time.monotonic()
+        while self.credits <= 0 and not self.stopping:
+            self._service(timeout_ms=20)
+            if time.monotonic() - waited > CREDIT_TIMEOUT_S:
+                self.credits = 1
+        self.credits -= 1
         while not self.stopping:
             try:
                 self.push.send_multipart(msg, zmq.NOBLOCK, copy=False)
@@ -200,6 +213,7 @@ class Actor:
             log.error("learner sent a config this actor cannot use: %s", e)
             return 2
         self.algo = welcome["algo"]
+        self.window = self.credits = max(1, cfg.run.send_window)
         ports = welcome["ports"]
         seed = self.seed_override if self.seed_override is not None else cfg.run.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)

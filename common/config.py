@@ -87,6 +87,7 @@ class RunConfig:
     publish_interval_s: float = opt(0.5, "seconds between weight broadcasts")
     progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows")
     chunk_steps: int = opt(8, "agent steps per experience message an actor sends")
+    send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)")
     torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default")
 
     def budget(self) -> int:

@@ -114,8 +114,9 @@ class Learner:
         ratio = self.cfg.dqn.replay_ratio
         if ratio <= 0 or not self.learning:
             return True
-        # Ahead on data by more than a few chunks: let the actors wait for the learner.
-        slack = 4 * self.cfg.run.chunk_steps * max(1, len(self.actors))
+        # Ahead on data by more than a chunk per actor: stop reading; without credits the
+        # actors wait for the learner.
+        slack = self.cfg.run.chunk_steps * max(1, len(self.actors))
         return self.c["observations"] - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
 
     # -- messages ---------------------------------------------------------------------------
@@ -162,15 +163,22 @@ class Learner:
                 except zmq.ZMQError:
                     pass
 
+    def _credit(self, actor_id: str) -> None:
+        self._reply(actor_id.encode(), "credit", {"n": 1})
+
     def _on_experience(self, frames: list) -> None:
         self.c["wire_bytes"] += sum(len(f) for f in frames)
+        msg = None
         try:
             msg = decode(frames, self.limits, expect="experience")
             n = self.assembler.add(msg)
         except ProtocolError as e:
             self.rejected(e.reason, str(e))
+            if msg is not None:  # decoded, so we know whose window to reopen
+                self._credit(msg.meta["actor_id"])
             return
         m = msg.meta
+        self._credit(m["actor_id"])
         if m["actor_id"] in self.actors:
             self.actors[m["actor_id"]]["seen"] = time.monotonic()
         self.c["observations"] += n

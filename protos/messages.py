@@ -98,6 +98,8 @@ KINDS: dict[str, KindSpec] = {
             "lstm_c": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
         },
     ),
+    # learner -> actor: you may send n more experience chunks (credit-based flow control).
+    "credit": KindSpec(meta={"n": ("uint", R)}),
     # any -> peer: the request was rejected.
     "error": KindSpec(meta={"reason": ("str", R)}),
 }

@@ -4,7 +4,7 @@ then the final checkpoint evaluated against a uniformly random policy on the sam
     python tests/bench/learn_basic.py --observations 6000
 
 Settings that differ from the thesis, for a scenario that learns in minutes on 2 cores: frame
-skip 2 (12 tics per agent step, as ViZDoom's own DQN example), learning rate 2.5e-4, target
+skip 4 (24 tics per agent step; the other published setting), learning rate 2.5e-4, target
 network synced every 100 updates, learning from 500 observations on, epsilon annealed within the
 first half of the budget, basic's own 300-tic timeout.
 """
@@ -25,7 +25,7 @@ from harness import report  # noqa: E402
 
 def settings(observations: int, port: int, root: str, workers: int = 2) -> list:
     anneal_frames = observations // 2 * 6
-    return ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "2",
+    return ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
             "--dqn.learning_starts", "500", "--dqn.lr", "2.5e-4", "--dqn.lr_final", "2.5e-5",
             "--dqn.epsilon_anneal_frames", str(anneal_frames), "--dqn.target_update_period", "100",
             "--dqn.replay_ratio", "1", "--run.total_observations", str(observations),

@@ -73,6 +73,7 @@ SAMPLES = {
     "experience": (_experience_meta(episode={"reward": 3.0, "frames": 100}),
                    _experience_arrays(recurrent=True)),
     "error": ({"reason": "unknown actor"}, {}),
+    "credit": ({"n": 1}, {}),
 }
 
 

@@ -1,0 +1,145 @@
+"""The learner service over real loopback sockets, driven by a protocol peer written from
+protos/ (as a third-party actor would be)."""
+import threading
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from common.config import Config
+from common.networks import QNetwork, load_arrays
+from learner.service import Learner
+from protos import decode, encode
+from protos.experience import ObsSpec
+
+SPEC = ObsSpec(60, 80, 6, 6, 3)
+
+
+@pytest.fixture
+def learner(tmp_path, base_port):
+    cfg = Config()
+    cfg.env.scenario = "basic"
+    cfg.service.port = base_port
+    cfg.dqn.learning_starts = 64
+    cfg.dqn.batch_size = 8
+    cfg.dqn.replay_ratio = 0
+    cfg.run.publish_interval_s = 0.1
+    cfg.run.progress_interval_s = 0.5
+    cfg.run.total_observations = 10**9
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    ln = Learner(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    t = threading.Thread(target=ln.run, daemon=True)
+    t.start()
+    yield ln
+    ln.stopping = True
+    t.join(15)
+    assert not t.is_alive()
+
+
+@pytest.fixture
+def ctx():
+    c = zmq.Context()
+    yield c
+    c.destroy(linger=0)
+
+
+def dealer(ctx, port, ident=b"peer-1"):
+    s = ctx.socket(zmq.DEALER)
+    s.setsockopt(zmq.IDENTITY, ident)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(f"tcp://127.0.0.1:{port}")
+    return s
+
+
+def ask(sock, kind, meta, expect):
+    """Send a request and return its answer, skipping the credits the learner returns for
+    experience chunks."""
+    sock.send_multipart(encode(kind, meta))
+    while True:
+        assert sock.poll(5000), f"no answer to {kind}"
+        msg = decode(sock.recv_multipart(), expect=(expect, "credit"))
+        if msg.kind != "credit":
+            return msg
+
+
+def hello(sock, actor_id="peer-1"):
+    return ask(sock, "hello", {"actor_id": actor_id, "host": "test", "pid": 1, "role": "actor"}, "welcome")
+
+
+def chunk(episode, seq, first, n, rng, actor_id="peer-1", truncated=False):
+    frames = rng.integers(0, 255, (6 * first + 6 * n, 60, 80), dtype=np.uint8)
+    meta = {"actor_id": actor_id, "episode_id": episode, "seq": seq, "first": first, "terminal": False,
+            "truncated": truncated, "n_steps": n, "policy_version": 0}
+    if truncated:
+        meta["episode"] = {"score": -3.0, "raw_score": -40.0, "steps": 20, "frames": 120, "kills": 0}
+    return encode("experience", meta, {"frames": frames, "actions": rng.integers(0, 3, n).astype(np.int32),
+                                        "rewards": -np.ones(n, np.float32), "raw_rewards": -np.ones(n, np.float32)})
+
+
+def wait_for(pred, timeout=10.0):
+    end = time.time() + timeout
+    while time.time() < end:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_hello_gets_the_run_config_and_a_weights_snapshot_that_fits(learner, ctx, base_port):
+    s = dealer(ctx, base_port)
+    w = hello(s)
+    assert w.meta["ports"] == {"experience": base_port + 1, "weights": base_port + 2}
+    assert w.meta["net"] == {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+    assert Config.from_dict(w.meta["config"]).env.scenario == "basic"
+    snap = ask(s, "weights_request", {"actor_id": "peer-1", "have_version": 0}, "weights")
+    assert snap.meta["version"] >= 1
+    load_arrays(QNetwork("mnih2013", 6, 60, 80, 3), snap.arrays)
+
+
+def test_unknown_actor_is_told_to_register(learner, ctx, base_port):
+    s = dealer(ctx, base_port, b"stranger")
+    beat = {"actor_id": "stranger", "frames": 0, "episodes": 0, "version": 0, "dropped": 0}
+    assert ask(s, "heartbeat", beat, "status").meta["registered"] is False
+    hello(s, "stranger")
+    assert ask(s, "heartbeat", beat, "status").meta["registered"] is True
+
+
+def test_malformed_control_message_gets_an_error_and_the_learner_carries_on(learner, ctx, base_port):
+    s = dealer(ctx, base_port)
+    s.send_multipart([b"\xc1garbage"])
+    assert s.poll(5000)
+    err = decode(s.recv_multipart(), expect="error")
+    assert "bad_header" in err.meta["reason"]
+    assert learner.rejected.counts["bad_header"] == 1
+    hello(s)  # still serving
+
+
+def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx, base_port):
+    s = dealer(ctx, base_port)
+    hello(s)
+    push = ctx.socket(zmq.PUSH)
+    push.setsockopt(zmq.LINGER, 0)
+    push.connect(f"tcp://127.0.0.1:{base_port + 1}")
+    rng = np.random.default_rng(0)
+    push.send_multipart(chunk(1, 0, True, 40, rng))
+    push.send_multipart(chunk(1, 1, False, 40, rng, truncated=True))
+    push.send_multipart([b"not a message"])  # rejected, counted, harmless
+    assert wait_for(lambda: learner.algo.updates > 5)
+    assert len(learner.replay) == 80 and learner.c["episodes"] == 1
+    assert learner.rejected.total == 1
+    credits = 0
+    while s.poll(200):  # one credit back for each chunk read
+        credits += decode(s.recv_multipart(), expect="credit").meta["n"]
+    assert credits == 2
+    # a subscriber that joins late sees a current broadcast within a second
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.SUBSCRIBE, b"")
+    sub.connect(f"tcp://127.0.0.1:{base_port + 2}")
+    assert sub.poll(1000)
+    got = decode(sub.recv_multipart(), expect="weights")
+    assert got.meta["version"] > 1
+    # and a snapshot request returns the newest version at once
+    snap = ask(s, "weights_request", {"actor_id": "peer-1", "have_version": 0}, "weights")
+    assert snap.meta["version"] >= got.meta["version"]
