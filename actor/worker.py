@@ -201,6 +201,23 @@ class Actor:
                 self.episodes += 1
                 return
 
+    @staticmethod
+    def _read_welcome(welcome: dict):
+        """The run's config, network description and ports, checked before use."""
+        from common.networks import ARCHS
+
+        cfg = Config.from_dict(welcome["config"])
+        net = dict(welcome["net"])
+        if net.get("arch") not in ARCHS or not all(
+                type(net.get(k)) is int and 0 < net[k] < 4096 for k in ("history", "height", "width", "n_actions")):
+            raise ValueError(f"bad network description {net}")
+        ports = {k: welcome["ports"][k] for k in ("experience", "weights")}
+        if not all(type(p) is int and 0 < p < 65536 for p in ports.values()):
+            raise ValueError(f"bad ports {ports}")
+        if welcome["algo"] != "dqn":
+            raise ValueError(f"this actor does not know algorithm {welcome['algo']!r}")
+        return cfg, net, ports
+
     # -- main ---------------------------------------------------------------------------------
     def run(self) -> int:
         ctx = zmq.Context()
@@ -208,13 +225,12 @@ class Actor:
         self.control = connected(ctx, zmq.DEALER, self.address, identity=ident, sndhwm=16, rcvhwm=64)
         welcome = self._handshake()
         try:
-            cfg = Config.from_dict(welcome["config"])
-        except ConfigError as e:
-            log.error("learner sent a config this actor cannot use: %s", e)
+            cfg, net, ports = self._read_welcome(welcome)
+        except (ConfigError, KeyError, TypeError, ValueError) as e:
+            log.error("learner sent a welcome this actor cannot use: %s", e)
             return 2
         self.algo = welcome["algo"]
         self.window = self.credits = max(1, cfg.run.send_window)
-        ports = welcome["ports"]
         seed = self.seed_override if self.seed_override is not None else cfg.run.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)
         try:
@@ -222,9 +238,8 @@ class Actor:
         except EnvError as e:
             log.error("%s", e)
             return 2
-        net = dict(welcome["net"])
         spec = self.env.obs_spec()
-        if (net.get("height"), net.get("width"), net.get("n_actions")) != (spec.height, spec.width, spec.n_actions):
+        if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
             log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
             return 2
         self.policy = EpsilonGreedy(self.algo, net, seed)

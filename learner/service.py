@@ -36,6 +36,8 @@ from protos.messages import Limits
 
 log = logging.getLogger("learner")
 
+MAX_ACTORS = 4096  # actor table entries; the longest-silent one goes first
+
 COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s", "wire_bytes")
 
 
@@ -147,6 +149,8 @@ class Learner:
             if m["actor_id"] not in self.actors:
                 log.info("actor %s joined from %s (pid %d)", m["actor_id"], m["host"], m["pid"])
             self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "frames": 0, "version": 0}
+            if len(self.actors) > MAX_ACTORS:
+                del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
             self._reply(ident, "welcome", {
                 "actor_id": m["actor_id"], "run_id": self.run_id, "algo": self.cfg.run.algo,
                 "config": self.cfg.to_dict(), "net": self.net, "version": self.c["version"],
