@@ -75,8 +75,8 @@ class DoomEnv:
         self._stack: collections.deque = collections.deque(maxlen=cfg.history)
         self._rng = np.random.default_rng(seed)
         self._tics = 0
-        state = game.get_state()
-        self.height, self.width = self._pre(state.screen_buffer).shape
+        self.height, self.width = self._pre(self._screen()).shape
+        self._pre.reset()
         self.episode_raw_score = 0.0
 
     def obs_spec(self) -> ObsSpec:
@@ -87,10 +87,14 @@ class DoomEnv:
         """The current observation: (history, h, w) uint8."""
         return np.stack(self._stack)
 
-    def _frame(self) -> np.ndarray:
-        frame = self._pre(self.game.get_state().screen_buffer)
-        self._stack.append(frame)
-        return frame
+    def _screen(self) -> np.ndarray:
+        return self.game.get_state().screen_buffer
+
+    def _frames(self, screens: list) -> np.ndarray:
+        """Preprocess a step's screens in one call and push them onto the stack."""
+        frames = self._pre(np.stack(screens))
+        self._stack.extend(frames)
+        return frames
 
     def _act(self, action: int) -> float:
         self._tics += self.cfg.frame_skip
@@ -105,30 +109,30 @@ class DoomEnv:
             self._tics = 0
             self.episode_raw_score = 0.0
             action = int(self._rng.integers(self.n_actions))
-            frames = [self._frame()]  # the screen at the episode's start
-            while len(frames) < self.cfg.history and not self.game.is_episode_finished():
+            screens = [self._screen()]  # the screen at the episode's start
+            while len(screens) < self.cfg.history and not self.game.is_episode_finished():
                 self.episode_raw_score += self._act(action)
                 if not self.game.is_episode_finished():
-                    frames.append(self._frame())
-            if len(frames) == self.cfg.history:
-                return np.stack(frames)
+                    screens.append(self._screen())
+            if len(screens) == self.cfg.history:
+                return self._frames(screens)
             # The episode ended inside its first stack: nothing to learn from, start again.
 
     def step(self, action: int) -> StepResult:
-        raw, frames, terminal = 0.0, [], False
+        raw, screens, terminal = 0.0, [], False
         for _ in range(self.cfg.action_repeat):
             raw += self._act(action)
             if self.game.is_episode_finished():
                 terminal = True
                 break
-            frames.append(self._frame())
+            screens.append(self._screen())
         self.episode_raw_score += raw
         truncated = not terminal and bool(self.limit_tics) and self._tics >= self.limit_tics
         reward = float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw
-        if terminal:
+        if terminal:  # the game is over: no next state, and the screens of this step don't matter
             out = np.zeros((0, self.height, self.width), np.uint8)
         else:
-            out = np.stack(frames[-self.frames_per_step:])
+            out = self._frames(screens)[-self.frames_per_step:]
         return StepResult(out, reward, raw, terminal, truncated)
 
     def kills(self) -> float:

@@ -1,19 +1,40 @@
 """The thesis's frame preprocessing (section 5.2): grayscale by averaging the color channels,
-down-sampling by block averaging, optional delta frames. Frames stay uint8."""
+down-sampling by block averaging, optional delta frames. Frames stay uint8.
+
+Functions take one screen (H, W, 3) or a batch (N, H, W, 3): the actor preprocesses all the
+frames of an agent step in one call, which is several times cheaper per frame than one call
+per frame (numpy's per-call cost dominates at 160x120).
+"""
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
 
+@functools.lru_cache(maxsize=None)
+def _rounding_table(n: int) -> np.ndarray:
+    """table[s] = round-half-up(s / n) for every possible block sum s."""
+    return ((np.arange(255 * n + 1, dtype=np.uint32) + n // 2) // n).astype(np.uint8)
+
+
 def grayscale_downsample(screen: np.ndarray, factor: int) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (H/f, W/f) uint8: the mean of the f*f*3 values, rounded half up."""
-    h, w, c = screen.shape
+    """(..., H, W, 3) uint8 RGB -> (..., H/f, W/f) uint8: the mean of each f*f*3 block of
+    values, rounded half up."""
+    *lead, h, w, c = screen.shape
     if h % factor or w % factor:
         raise ValueError(f"screen {w}x{h} is not divisible by downsample factor {factor}")
-    n = factor * factor * c
-    blocks = screen.reshape(h // factor, factor, w // factor, factor * c)
-    total = blocks.sum(axis=(1, 3), dtype=np.uint32)
-    return ((total + n // 2) // n).astype(np.uint8)
+    if 255 * factor * factor * c > 65535:  # block sums are uint16
+        raise ValueError(f"downsample factor {factor} is too large")
+    x = screen.reshape(-1, h // factor, factor, w * c)
+    rows = x[:, :, 0].astype(np.uint16) if factor == 1 else np.add(x[:, :, 0], x[:, :, 1], dtype=np.uint16)
+    for i in range(2, factor):  # the block's rows
+        rows = rows + x[:, :, i]
+    cols = rows.reshape(-1, h // factor, w // factor, factor * c)
+    total = cols[..., 0] + cols[..., 1]
+    for i in range(2, factor * c):  # then its columns and channels (chained adds beat .sum here)
+        total = total + cols[..., i]
+    return _rounding_table(factor * factor * c)[total].reshape(*lead, h // factor, w // factor)
 
 
 def delta_frame(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -34,10 +55,13 @@ class FramePreprocessor:
     def reset(self) -> None:
         self._previous = None
 
-    def __call__(self, screen: np.ndarray) -> np.ndarray:
-        frame = grayscale_downsample(screen, self.downsample)
+    def __call__(self, screens: np.ndarray) -> np.ndarray:
+        """One screen (H, W, 3) -> (h, w), or consecutive screens (N, H, W, 3) -> (N, h, w)."""
+        frames = grayscale_downsample(screens, self.downsample)
         if not self.delta_frames:
-            return frame
-        previous = frame if self._previous is None else self._previous
-        self._previous = frame
-        return delta_frame(frame, previous)
+            return frames
+        batch = frames.reshape(-1, *frames.shape[-2:])
+        first = batch[:1] if self._previous is None else self._previous[None]
+        previous = np.concatenate([first, batch[:-1]])
+        self._previous = batch[-1].copy()
+        return delta_frame(batch, previous).reshape(frames.shape)

@@ -86,3 +86,16 @@ def test_frame_skip_advances_that_many_tics_per_frame():
 def test_unknown_scenario_names_the_bundled_ones():
     with pytest.raises(EnvError, match="deathmatch"):
         DoomEnv(EnvConfig(scenario="no_such_map"))
+
+
+def test_a_cfg_path_runs_with_its_own_buttons():
+    import os
+
+    import vizdoom
+
+    env = DoomEnv(EnvConfig(scenario=os.path.join(vizdoom.scenarios_path, "defend_the_center.cfg")), seed=0)
+    try:
+        assert env.action_names == ["TURN_LEFT", "TURN_RIGHT", "ATTACK"]
+        assert env.reset().shape == (6, 60, 80)
+    finally:
+        env.close()
