@@ -96,6 +96,11 @@ class DoomEnv:
         self._stack.extend(frames)
         return frames
 
+    @property
+    def frames_played(self) -> int:
+        """Frames this episode's actions advanced (frame_skip tics each)."""
+        return self._tics // self.cfg.frame_skip
+
     def _act(self, action: int) -> float:
         self._tics += self.cfg.frame_skip
         return self.game.make_action(self._buttons[action], self.cfg.frame_skip)

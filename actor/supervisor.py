@@ -8,7 +8,7 @@ import os
 import signal
 import time
 
-from actor.worker import worker_main
+from actor.worker import NEW_RUN_EXIT, worker_main
 
 log = logging.getLogger("actors")
 
@@ -51,6 +51,10 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
                 continue
             if p.exitcode == 0:
                 done.add(i)
+                continue
+            if p.exitcode == NEW_RUN_EXIT:  # the learner serves a new run: start afresh at once
+                log.info("actor %d restarts for the learner's new run", i)
+                procs[i] = start(i)
                 continue
             if p.exitcode == 2:  # configuration error: restarting will not help
                 log.error("actor %d cannot run with this learner's configuration; not restarting", i)

@@ -28,7 +28,10 @@ log = logging.getLogger("actor")
 
 HEARTBEAT_S = 1.0
 STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
-CREDIT_TIMEOUT_S = 3.0  # no credit for this long: assume the learner lost ours (restart) and send
+# No credit for this long: assume it was lost and send one chunk anyway. A restarted learner
+# re-welcomes us (which resets the window), so this is only a last resort.
+CREDIT_TIMEOUT_S = 30.0
+NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
 
 
 class Actor:
@@ -80,7 +83,7 @@ class Actor:
         if msg.kind == "credit":
             self.credits = min(self.credits + msg.meta["n"], self.window)
         elif msg.kind == "welcome":
-            self.credits = self.window  # (re-)registered: the learner starts our window afresh
+            self._rejoin(msg.meta)
         elif msg.kind == "status":
             m = msg.meta
             self.policy.epsilon = float(m["epsilon"])
@@ -95,6 +98,20 @@ class Actor:
                 self.latest_version = m["version"]
         elif msg.kind == "weights":
             self._load_weights(msg)
+
+    def _rejoin(self, welcome: dict) -> None:
+        """A welcome after the first: the learner restarted (and we re-registered)."""
+        if welcome["run_id"] != self.run_id:
+            log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
+            self.exit_code, self.stopping = NEW_RUN_EXIT, True
+            return
+        self.credits = self.window  # the learner starts our window afresh
+        if welcome["version"] < self.policy.version:
+            # Resumed from a checkpoint older than the weights we hold: take its weights.
+            log.info("learner resumed at weights v%d (we hold v%d)", welcome["version"], self.policy.version)
+            self.policy.version = -1
+        self.latest_version = welcome["version"]
+        self._request_weights()
 
     def _load_weights(self, msg) -> None:
         m = msg.meta
@@ -155,6 +172,7 @@ class Actor:
         while self.credits <= 0 and not self.stopping:
             self._service(timeout_ms=20)
             if time.monotonic() - waited > CREDIT_TIMEOUT_S:
+                log.warning("no credit from the learner for %.0f s; sending anyway", CREDIT_TIMEOUT_S)
                 self.credits = 1
         self.credits -= 1
         while not self.stopping:
@@ -172,7 +190,7 @@ class Actor:
         seq, first = 0, True
         frames, actions, rewards, raw = [env.reset()], [], [], []
         self.frames += env.cfg.history
-        score, steps = 0.0, 0
+        score, steps, played = 0.0, 0, 0
         while not self.stopping:
             self._service()
             version = max(policy.version, 0)
@@ -189,10 +207,11 @@ class Actor:
             if done or len(actions) >= chunk_steps:
                 meta = {"actor_id": self.actor_id, "episode_id": episode_id, "seq": seq, "first": first,
                         "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(actions),
-                        "policy_version": version}
+                        "policy_version": version, "frames_played": env.frames_played - played}
+                played = env.frames_played
                 if done:
                     meta["episode"] = {"score": score, "raw_score": float(env.episode_raw_score),
-                                       "steps": steps, "frames": env._tics // env.cfg.frame_skip,
+                                       "steps": steps, "frames": env.frames_played,
                                        "kills": env.kills()}
                 self._send_chunk(meta, frames, actions, rewards, raw)
                 seq, first = seq + 1, False
@@ -230,6 +249,8 @@ class Actor:
             log.error("learner sent a welcome this actor cannot use: %s", e)
             return 2
         self.algo = welcome["algo"]
+        self.run_id = welcome["run_id"]
+        self.exit_code = 0
         self.window = self.credits = max(1, cfg.run.send_window)
         seed = self.seed_override if self.seed_override is not None else cfg.run.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)
@@ -259,7 +280,7 @@ class Actor:
         finally:
             self.env.close()
             ctx.destroy(linger=0)
-        return 0
+        return self.exit_code
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO") -> int:

@@ -61,7 +61,7 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
     manifest = {"file": name, "sha256": _sha256(path), "format": CHECKPOINT_FORMAT}
     _atomic_write(os.path.join(folder, MANIFEST), lambda fh: fh.write(json.dumps(manifest).encode()))
     if keep:
-        pattern = re.compile(r"^ckpt_\d+\.pt$")
+        pattern = re.compile(r"^ckpt_[\d_]+\.pt$")
         periodic = sorted(f for f in os.listdir(folder) if pattern.match(f))  # zero-padded: oldest first
         for f in periodic[:-keep]:
             if f != name:

@@ -22,9 +22,9 @@ class ConfigError(ValueError):
     """A config file or flag that cannot be used; the message says what to change."""
 
 
-def opt(default, help: str, choices=None):
+def opt(default, help: str, choices=None, min=None, max=None):
     kw = {"default_factory": lambda: list(default)} if isinstance(default, list) else {"default": default}
-    return field(metadata={"help": help, "choices": choices}, **kw)
+    return field(metadata={"help": help, "choices": choices, "min": min, "max": max}, **kw)
 
 
 @dataclass
@@ -33,12 +33,12 @@ class EnvConfig:
 
     scenario: str = opt("deathmatch", "bundled ViZDoom scenario name (deathmatch, basic, defend_the_center, ...) or a path to a .cfg")
     screen: str = opt("RES_160X120", "ViZDoom screen resolution; the thesis uses the smallest, 160x120 (5.2)")
-    downsample: int = opt(2, "average-pool factor applied to the grayscale screen: 160x120 -> 80x60 (5.2)")
+    downsample: int = opt(2, "average-pool factor applied to the grayscale screen: 160x120 -> 80x60 (5.2)", min=1, max=8)
     delta_frames: bool = opt(False, "feed the difference to the previous frame instead of the frame (5.2)")
-    history: int = opt(6, "frames stacked into one observation (5.4: history 6)")
-    action_repeat: int = opt(6, "frames the chosen action is repeated while the next stack is collected (5.2)")
-    frame_skip: int = opt(1, "game tics per rendered frame (thesis 1; 4 is the other common setting)")
-    max_episode_frames: int = opt(10_000, "time limit in frames (thesis: 10^4 time steps); a time-out truncates, it is not terminal; 0 = scenario's own timeout only")
+    history: int = opt(6, "frames stacked into one observation (5.4: history 6)", min=1, max=64)
+    action_repeat: int = opt(6, "frames the chosen action is repeated while the next stack is collected (5.2)", min=1, max=1000)
+    frame_skip: int = opt(1, "game tics per rendered frame (thesis 1; 4 is the other common setting)", min=1, max=1000)
+    max_episode_frames: int = opt(10_000, "time limit in frames (thesis: 10^4 time steps); a time-out truncates, it is not terminal; 0 = scenario's own timeout only", min=0)
     reward_clip: str = opt("sign", "reward normalization of each agent step's summed reward: sign(r) (5.2) or none", ["sign", "none"])
     buttons: list = opt([], "ViZDoom buttons, one action each; empty = thesis's 7 for deathmatch, the .cfg's own otherwise")
 
@@ -54,21 +54,21 @@ class NetConfig:
 class DQNConfig:
     """DQN learning (thesis 4.1, 5.3, 5.4)."""
 
-    replay_capacity: int = opt(10_000, "replay memory size in transitions (observations) (5.4)")
-    batch_size: int = opt(64, "transitions sampled per update (5.4)")
-    gamma: float = opt(0.99, "discount factor")
-    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)")
-    lr_final: float = opt(0.0, "learning rate at the end of training")
-    rmsprop_alpha: float = opt(0.99, "RMSProp decay (5.4)")
-    rmsprop_eps: float = opt(1e-6, "RMSProp epsilon")
-    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables")
-    learning_starts: int = opt(10_000, "observations collected before training and epsilon annealing start (5.4)")
-    epsilon_start: float = opt(1.0, "exploration epsilon before and at the start of annealing (5.4)")
-    epsilon_final: float = opt(0.1, "epsilon after annealing (5.4)")
-    epsilon_anneal_frames: int = opt(2_000_000, "frames (time steps) over which epsilon anneals (5.4: 2*10^6)")
-    eval_epsilon: float = opt(0.05, "epsilon during evaluation (5.4)")
-    target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)")
-    replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors")
+    replay_capacity: int = opt(10_000, "replay memory size in transitions (observations) (5.4)", min=1)
+    batch_size: int = opt(64, "transitions sampled per update (5.4)", min=1, max=100000)
+    gamma: float = opt(0.99, "discount factor", min=0.0, max=1.0)
+    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)", min=0.0)
+    lr_final: float = opt(0.0, "learning rate at the end of training", min=0.0)
+    rmsprop_alpha: float = opt(0.99, "RMSProp decay (5.4)", min=0.0, max=1.0)
+    rmsprop_eps: float = opt(1e-6, "RMSProp epsilon", min=0.0)
+    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
+    learning_starts: int = opt(10_000, "observations collected before training and epsilon annealing start (5.4)", min=0)
+    epsilon_start: float = opt(1.0, "exploration epsilon before and at the start of annealing (5.4)", min=0.0, max=1.0)
+    epsilon_final: float = opt(0.1, "epsilon after annealing (5.4)", min=0.0, max=1.0)
+    epsilon_anneal_frames: int = opt(2_000_000, "frames (time steps) over which epsilon anneals (5.4: 2*10^6)", min=0)
+    eval_epsilon: float = opt(0.05, "epsilon during evaluation (5.4)", min=0.0, max=1.0)
+    target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
+    replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
 
 
@@ -78,17 +78,17 @@ class RunConfig:
 
     algo: str = opt("dqn", "learning algorithm", ["dqn"])
     seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
-    epochs: int = opt(20, "training epochs (5.4)")
-    epoch_observations: int = opt(50_000, "observations per epoch (5.4: 5*10^4 for DQN)")
-    total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations")
+    epochs: int = opt(20, "training epochs (5.4)", min=1)
+    epoch_observations: int = opt(50_000, "observations per epoch (5.4: 5*10^4 for DQN)", min=1)
+    total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations", min=0)
     run_root: str = opt("runs", "folder that holds run directories")
-    checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)")
-    keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk")
-    publish_interval_s: float = opt(0.5, "seconds between weight broadcasts")
-    progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows")
-    chunk_steps: int = opt(8, "agent steps per experience message an actor sends")
-    send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)")
-    torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default")
+    checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)", min=1.0)
+    keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk", min=0)
+    publish_interval_s: float = opt(0.5, "seconds between weight broadcasts", min=0.01)
+    progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows", min=0.1)
+    chunk_steps: int = opt(8, "agent steps per experience message an actor sends", min=1, max=1024)
+    send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
+    torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
 
     def budget(self) -> int:
         return self.total_observations or self.epochs * self.epoch_observations
@@ -99,10 +99,10 @@ class ServiceConfig:
     """Where the learner listens. Actors need only the control address."""
 
     host: str = opt("127.0.0.1", "interface the learner binds; 0.0.0.0 for actors on other machines")
-    port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB)")
-    max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB")
-    rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)")
-    actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone")
+    port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB)", min=1, max=65533)
+    max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB", min=1, max=1024)
+    rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)", min=1, max=100000)
+    actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)
 
 
 @dataclass
@@ -134,6 +134,10 @@ def _coerce(name: str, f: dataclasses.Field, value):
         raise ConfigError(f"{name} must be {want.__name__}, got {value!r}")
     if want is list and not all(type(v) is str for v in value):
         raise ConfigError(f"{name} must be a list of strings, got {value!r}")
+    lo, hi = f.metadata.get("min"), f.metadata.get("max")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        span = f"at least {lo}" if hi is None else f"between {lo} and {hi}"
+        raise ConfigError(f"{name} must be {span}, got {value!r}")
     choices = f.metadata.get("choices")
     if choices and value not in choices:
         raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {value!r}")

@@ -98,17 +98,15 @@ def run_learner(args, actor_cmd: list | None = None) -> int:
 
     cfg, resume = resolve_config(args)
     spec, actions = probe_env(cfg)
-    if resume:
-        run_dir = args.resume.rstrip("/")
-        rundir.save_config(run_dir, cfg)
-    else:
-        run_dir = rundir.create(cfg)
+    run_dir = args.resume.rstrip("/") if resume else rundir.create(cfg)
     log.info("run directory %s", run_dir)
     try:
         learner = Learner(cfg, run_dir, spec, actions, resume=resume)
     except CheckpointError as e:
         log.error("cannot resume: %s", e)
         return 2
+    if resume:  # only once the checkpoint is known to fit the (possibly overridden) config
+        rundir.save_config(run_dir, cfg)
     children = []
 
     def _stop(signum, frame):

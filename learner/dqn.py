@@ -38,7 +38,7 @@ class DQN:
         self.online = build_network("dqn", net)
         self.target = build_network("dqn", net)
         self.target.load_state_dict(self.online.state_dict())
-        self.target.requires_grad_(False)
+        self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
         self.optimizer = torch.optim.RMSprop(self.online.parameters(), lr=self.d.lr, alpha=self.d.rmsprop_alpha,
                                              eps=self.d.rmsprop_eps)
         self.updates = 0
@@ -73,8 +73,14 @@ class DQN:
         self.optimizer.step()
         self.updates += 1
         if self.updates % self.d.target_update_period == 0:
-            self.target.load_state_dict(self.online.state_dict())
+            self.sync_target()
         return {"losses/td_loss": float(loss.detach()), "losses/q_values": float(q.detach().mean()), "charts/learning_rate": lr}
+
+    @torch.no_grad()
+    def sync_target(self) -> None:
+        """Copy the online weights into the target network, in place (cheap enough for the
+        thesis's sync after every update)."""
+        torch._foreach_copy_(list(self.target.parameters()), list(self.online.parameters()))
 
     def state_dict(self) -> dict:
         return {"online": self.online.state_dict(), "target": self.target.state_dict(),

@@ -12,6 +12,7 @@ reading experience, the actors' send queues fill up and they wait (never an unbo
 from __future__ import annotations
 
 import collections
+import json
 import logging
 import os
 import time
@@ -62,6 +63,7 @@ class Learner:
         self.raw_scores: collections.deque = collections.deque(maxlen=100)
         self.lags: collections.deque = collections.deque(maxlen=1000)
         self.stopping = False
+        self.finished = False  # the budget is spent: actors are told to leave
         self.last_losses: dict = {}
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         if resume:
@@ -74,10 +76,18 @@ class Learner:
         return {"algo": self.algo.state_dict(), "counters": dict(self.c), "run_id": self.run_id,
                 "net": dict(self.net), "algo_name": self.cfg.run.algo,
                 "torch_rng": torch.get_rng_state(),
-                "replay_rng": repr(self.replay.rng.bit_generator.state)}
+                "replay_rng": json.dumps(self.replay.rng.bit_generator.state)}
 
     def _restore(self, state: dict) -> None:
-        self.algo.load_state_dict(state["algo"])
+        if state.get("net") != self.net or state.get("algo_name") != self.cfg.run.algo:
+            raise checkpoint.CheckpointError(
+                f"the checkpoint holds a {state.get('algo_name')} network {state.get('net')}, but this config "
+                f"builds a {self.cfg.run.algo} network {self.net}; resume without changing env/net settings")
+        try:
+            self.algo.load_state_dict(state["algo"])
+            self.replay.rng.bit_generator.state = json.loads(state["replay_rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise checkpoint.CheckpointError(f"checkpoint does not fit this learner: {str(e)[:300]}") from None
         for k in COUNTERS:
             self.c[k] = type(self.c[k])(state["counters"][k])
         torch.set_rng_state(state["torch_rng"])
@@ -85,7 +95,8 @@ class Learner:
                  self.c["observations"], self.algo.updates, self.c["version"])
 
     def save_checkpoint(self, final: bool = False) -> str:
-        name = f"ckpt_{self.c['observations']:012d}.pt"
+        # Unique, and sorted oldest first: a new checkpoint never overwrites the one in use.
+        name = f"ckpt_{self.c['observations']:012d}_{self.algo.updates:010d}_{time.time_ns() // 10**6}.pt"
         path = checkpoint.save(self.ckpt_dir, name, self.state_dict(), keep=self.cfg.run.keep_checkpoints)
         log.info("%scheckpoint %s", "final " if final else "", path)
         return path
@@ -95,8 +106,8 @@ class Learner:
     def learning(self) -> bool:
         """Training starts after learning_starts observations, and once the replay (empty again
         after a restart without a replay snapshot) holds as many transitions again."""
-        return self.c["observations"] >= self.cfg.dqn.learning_starts and len(self.replay) >= min(
-            self.cfg.dqn.learning_starts, self.cfg.dqn.replay_capacity)
+        return self.c["observations"] >= self.cfg.dqn.learning_starts and len(self.replay) >= max(1, min(
+            self.cfg.dqn.learning_starts, self.cfg.dqn.replay_capacity))
 
     def _update_epsilon(self) -> None:
         if self.c["anneal_start_frames"] < 0 and self.c["observations"] >= self.cfg.dqn.learning_starts:
@@ -118,7 +129,7 @@ class Learner:
             return True
         # Ahead on data by more than a chunk per actor: stop reading; without credits the
         # actors wait for the learner.
-        slack = self.cfg.run.chunk_steps * max(1, len(self.actors))
+        slack = self.cfg.run.chunk_steps * max(1, self._n_live)
         return self.c["observations"] - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
 
     # -- messages ---------------------------------------------------------------------------
@@ -130,7 +141,7 @@ class Learner:
 
     def _status(self, registered: bool) -> dict:
         return {"registered": registered, "version": self.c["version"], "epsilon": self.epsilon,
-                "global_frames": self.c["frames"], "stop": self.stopping}
+                "global_frames": self.c["frames"], "stop": self.finished}
 
     def _on_control(self, frames: list) -> None:
         if len(frames) < 2:
@@ -146,6 +157,10 @@ class Learner:
             return
         m, now = msg.meta, time.monotonic()
         if msg.kind == "hello":
+            if m["actor_id"].encode() != ident:
+                self.rejected("bad_identity", "actor_id differs from the socket identity", peer)
+                self._reply(ident, "error", {"reason": "actor_id must equal the DEALER identity"})
+                return
             if m["actor_id"] not in self.actors:
                 log.info("actor %s joined from %s (pid %d)", m["actor_id"], m["host"], m["pid"])
             self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "frames": 0, "version": 0}
@@ -186,13 +201,24 @@ class Learner:
         if m["actor_id"] in self.actors:
             self.actors[m["actor_id"]]["seen"] = time.monotonic()
         self.c["observations"] += n
-        self.c["frames"] += len(msg.arrays["frames"]) + int(m["terminal"])
+        self.c["frames"] += self._frames_played(m, len(msg.arrays["frames"]))
         self.lags.append(max(0, self.c["version"] - m["policy_version"]))
         for ep in self.assembler.episodes:
             self.c["episodes"] += 1
             self.scores.append(ep.get("score", 0.0))
             self.raw_scores.append(ep.get("raw_score", 0.0))
         self.assembler.episodes.clear()
+
+    def _frames_played(self, m: dict, sent: int) -> int:
+        """Frames the chunk's actions advanced (the time steps epsilon anneals over)."""
+        env = self.cfg.env
+        most = m["n_steps"] * env.action_repeat + env.history * int(m["first"])
+        played = m.get("frames_played")
+        return played if played is not None and sent <= played <= most else sent + int(m["terminal"])
+
+    def live_actors(self) -> list:
+        now = time.monotonic()
+        return [a for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s]
 
     def publish(self) -> None:
         self.c["version"] = max(self.c["version"] + 1, self.algo.updates)
@@ -217,8 +243,11 @@ class Learner:
 
     def metrics_row(self, rates: Rates, started: float) -> dict:
         now = time.monotonic()
-        live = [a for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s]
-        alive = len(live)
+        live = self.live_actors()
+        alive = self._n_live = len(live)
+        # forget actors silent for long (restarted actors come back under new ids)
+        for k in [k for k, a in self.actors.items() if now - a["seen"] > 10 * self.cfg.service.actor_timeout_s]:
+            del self.actors[k]
         r = rates(frames=self.c["frames"], updates=self.algo.updates)
         row = {
             "time/elapsed_s": self.c["elapsed_s"] + (now - started),
@@ -246,6 +275,7 @@ class Learner:
         self._bind(ctx)
         self._obs0, self._updates0 = self.c["observations"], self.algo.updates
         self._published_updates = -1
+        self._n_live = 0
         self._update_epsilon()
         self.publish()
         metrics = MetricsWriter(self.run_dir)
@@ -296,21 +326,25 @@ class Learner:
                 if not trained and not ingested:
                     poller.poll(5)
         finally:
+            self.finished = self.c["observations"] >= budget
             self.c["elapsed_s"] += time.monotonic() - started
             started = time.monotonic()
-            self.save_checkpoint(final=True)
-            row = self.metrics_row(rates, started)
-            metrics.write(row)
-            show(progress_line(row))
-            metrics.close()
-            self._farewell()
-            ctx.destroy(linger=0)
+            try:
+                self.save_checkpoint(final=True)
+                row = self.metrics_row(rates, started)
+                metrics.write(row)
+                show(progress_line(row))
+                metrics.close()
+            finally:
+                if self.finished:
+                    self._farewell()
+                ctx.destroy(linger=0)
         return row
 
     def _farewell(self, seconds: float = 1.5) -> None:
-        """Tell actors the run is over: answer their heartbeats with stop for a moment."""
-        self.stopping = True
+        """The run is over: answer heartbeats with stop for a moment so actors leave. (An
+        interrupted learner says nothing: its actors wait for it to be resumed.)"""
         end = time.monotonic() + seconds
-        while time.monotonic() < end and self.actors:
+        while time.monotonic() < end and self.live_actors():
             if self.control.poll(100, zmq.POLLIN):
                 self._on_control(self.control.recv_multipart())

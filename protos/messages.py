@@ -84,6 +84,7 @@ KINDS: dict[str, KindSpec] = {
             "actor_id": ("str", R), "episode_id": ("uint", R), "seq": ("uint", R),
             "first": ("bool", R), "terminal": ("bool", R), "truncated": ("bool", R),
             "n_steps": ("uint", R), "policy_version": ("uint", R),
+            "frames_played": ("uint", O),  # game frames this chunk's actions advanced
             "episode": ("map", O),  # summary, on the chunk that ends an episode
         },
         arrays={
