@@ -106,6 +106,7 @@ class Actor:
             self.exit_code, self.stopping = NEW_RUN_EXIT, True
             return
         self.credits = self.window  # the learner starts our window afresh
+        self.abandon_episode = True  # it never saw this episode's start: begin a new one
         if welcome["version"] < self.policy.version:
             # Resumed from a checkpoint older than the weights we hold: take its weights.
             log.info("learner resumed at weights v%d (we hold v%d)", welcome["version"], self.policy.version)
@@ -191,7 +192,8 @@ class Actor:
         frames, actions, rewards, raw = [env.reset()], [], [], []
         self.frames += env.cfg.history
         score, steps, played = 0.0, 0, 0
-        while not self.stopping:
+        self.abandon_episode = False
+        while not self.stopping and not self.abandon_episode:
             self._service()
             version = max(policy.version, 0)
             action = policy.act(env.stack)

@@ -103,3 +103,47 @@ def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port
     assert "final checkpoint" in err
     leftover = subprocess.run(["pgrep", "-f", f"tcp://127.0.0.1:{base_port}"], capture_output=True, text=True)
     assert leftover.stdout.strip() == "", "actor processes outlived doomfleet train"
+
+
+def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
+    root = str(tmp_path)
+    addr = ["--service.port", str(base_port)]
+    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, *addr, "--run.run_root", root,
+                                "--run.total_observations", "1000000", "--run.checkpoint_interval_s", "1"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                               "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+            if runs and os.path.exists(os.path.join(runs[0], "checkpoints", "latest.json")) and any(
+                    r["charts/updates"] > 20 for r in rows(runs[0])):
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("training did not get going")
+        learner.kill()  # SIGKILL: no final checkpoint, no goodbye
+        learner.wait()
+        run_dir = runs[0]
+        n_before = len(rows(run_dir))
+        time.sleep(2)
+        assert actors.poll() is None, "actors must outlive the learner"
+        resumed = subprocess.run([sys.executable, "-m", "learner", "--resume", run_dir, *addr,
+                                  "--run.total_observations", str(rows(run_dir)[-1]["charts/observations"] + 600)],
+                                 capture_output=True, text=True, timeout=180)
+        assert resumed.returncode == 0, resumed.stderr[-3000:]
+        actor_out, _ = actors.communicate(timeout=30)
+    finally:
+        for p in (learner, actors):
+            if p.poll() is None:
+                p.kill()
+    assert actors.returncode == 0, actor_out[-3000:]
+    assert "restarting" not in actor_out  # the same actor processes carried on
+    before, after = rows(run_dir)[:n_before], rows(run_dir)[n_before:]
+    assert max(r["charts/actors"] for r in after) == 2  # both rejoined the new learner
+    assert after[0]["charts/observations"] > 0 and after[0]["charts/updates"] > 0  # counters resumed
+    assert after[0]["charts/updates"] <= before[-1]["charts/updates"]  # from the last checkpoint
+    assert after[-1]["charts/updates"] > after[0]["charts/updates"]  # and training went on
+    # at most the chunks that were in flight when the learner died (send window and queues)
+    assert after[-1]["charts/rejected"] <= 2 * 8

@@ -264,3 +264,12 @@ def test_from_dict_validates():
     d["extra"] = {}
     with pytest.raises(ConfigError):
         Config.from_dict(d)
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("dqn", "target_update_period", 0), ("env", "history", 0), ("run", "chunk_steps", 5000),
+    ("dqn", "gamma", 1.5), ("service", "port", 70000), ("dqn", "replay_capacity", 0),
+])
+def test_out_of_range_values_are_refused_with_the_range(section, key, value):
+    with pytest.raises(ConfigError, match=f"{section}.{key} must be"):
+        Config.from_dict({section: {key: value}})

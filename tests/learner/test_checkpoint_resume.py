@@ -69,3 +69,12 @@ def test_resume_without_checkpoint_says_so(tmp_path):
     os.makedirs(run_dir)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
+
+
+def test_resume_with_a_network_that_does_not_fit_is_refused_clearly(tmp_path):
+    run_dir = str(tmp_path / "run")
+    os.makedirs(run_dir)
+    Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"]).save_checkpoint()
+    other = ObsSpec(60, 80, 6, 6, 4)  # a scenario with four actions
+    with pytest.raises(CheckpointError, match="resume without changing"):
+        Learner(make_cfg(tmp_path), run_dir, other, ["a", "b", "c", "d"], resume=True)

@@ -143,3 +143,11 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
     # and a snapshot request returns the newest version at once
     snap = ask(s, "weights_request", {"actor_id": "peer-1", "have_version": 0}, "weights")
     assert snap.meta["version"] >= got.meta["version"]
+
+
+def test_hello_whose_actor_id_is_not_the_socket_identity_is_refused(learner, ctx, base_port):
+    s = dealer(ctx, base_port, b"someone-else")
+    err = ask(s, "hello", {"actor_id": "peer-1", "host": "test", "pid": 1, "role": "actor"}, "error")
+    assert "identity" in err.meta["reason"]
+    assert learner.rejected.counts["bad_identity"] == 1
+    assert "peer-1" not in learner.actors
