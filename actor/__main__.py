@@ -1,5 +1,5 @@
 import sys
 
-from doomfleet.cli import main
+from actor.cli import main
 
-sys.exit(main(["actor", *sys.argv[1:]]))
+sys.exit(main())

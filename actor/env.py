@@ -3,7 +3,6 @@ skip, sign-normalized rewards, a time limit that truncates, a random action for 
 from __future__ import annotations
 
 import collections
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,26 +10,12 @@ import vizdoom as vzd
 
 from common.config import EnvConfig
 from common.preprocess import FramePreprocessor
+from common.scenario import THESIS_BUTTONS, ScenarioError, button_names, obs_spec, scenario_path
 from protos.experience import ObsSpec
 
-# Thesis 5.2: "attack, move left, move right, move forward, move backward, turn left, turn right".
-THESIS_BUTTONS = ["ATTACK", "MOVE_LEFT", "MOVE_RIGHT", "MOVE_FORWARD", "MOVE_BACKWARD", "TURN_LEFT", "TURN_RIGHT"]
+EnvError = ScenarioError  # the game cannot be set up as configured
 
-
-class EnvError(RuntimeError):
-    """The game could not be set up as configured; the message says what to fix."""
-
-
-def scenario_path(scenario: str) -> str:
-    if scenario.endswith(".cfg"):
-        path = scenario
-    else:
-        path = os.path.join(vzd.scenarios_path, f"{scenario}.cfg")
-    if not os.path.isfile(path):
-        bundled = sorted(f[:-4] for f in os.listdir(vzd.scenarios_path) if f.endswith(".cfg"))
-        raise EnvError(f"no scenario {scenario!r}: give a path to a .cfg or one of {', '.join(bundled)}")
-    return path
-
+__all__ = ["DoomEnv", "EnvError", "StepResult", "THESIS_BUTTONS"]
 
 @dataclass
 class StepResult:
@@ -44,21 +29,14 @@ class StepResult:
 class DoomEnv:
     def __init__(self, cfg: EnvConfig, seed: int = 0):
         self.cfg = cfg
+        self.spec = obs_spec(cfg)  # checks the screen, buttons and downsampling first
         game = vzd.DoomGame()
         game.load_config(scenario_path(cfg.scenario))
         game.set_window_visible(False)
         game.set_sound_enabled(False)
-        try:
-            game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen))
-        except AttributeError:
-            raise EnvError(f"unknown screen resolution {cfg.screen!r} (e.g. RES_160X120)") from None
+        game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen))
         game.set_screen_format(vzd.ScreenFormat.RGB24)
-        names = list(cfg.buttons) or (THESIS_BUTTONS if os.path.basename(scenario_path(cfg.scenario)) == "deathmatch.cfg" else [])
-        if names:
-            try:
-                game.set_available_buttons([getattr(vzd.Button, n) for n in names])
-            except AttributeError as e:
-                raise EnvError(f"unknown ViZDoom button: {e}") from None
+        game.set_available_buttons([getattr(vzd.Button, n) for n in button_names(cfg)])
         # The time limit is enforced here, not by ViZDoom: at ViZDoom's own timeout the game
         # ends without a final screen, and a truncated step needs its next state.
         own_timeout = game.get_episode_timeout()
@@ -77,10 +55,13 @@ class DoomEnv:
         self._tics = 0
         self.height, self.width = self._pre(self._screen()).shape
         self._pre.reset()
+        if (self.height, self.width, self.n_actions) != (self.spec.height, self.spec.width, self.spec.n_actions):
+            raise EnvError(f"the game gives {self.height}x{self.width} frames and {self.n_actions} actions, "
+                           f"expected {self.spec}")
         self.episode_raw_score = 0.0
 
     def obs_spec(self) -> ObsSpec:
-        return ObsSpec(self.height, self.width, self.cfg.history, self.frames_per_step, self.n_actions)
+        return self.spec
 
     @property
     def stack(self) -> np.ndarray:

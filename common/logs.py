@@ -29,3 +29,8 @@ class Rejections:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+def add_log_level(parser) -> None:
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                        help="logging verbosity (default: INFO)")

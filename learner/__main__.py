@@ -1,5 +1,5 @@
 import sys
 
-from doomfleet.cli import main
+from learner.cli import main
 
-sys.exit(main(["learner", *sys.argv[1:]]))
+sys.exit(main())

@@ -1,0 +1,43 @@
+"""`doomfleet actor` / `python -m actor`: N actor worker processes that join a learner."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common.logs import add_log_level, setup_logging
+from common.sockets import parse_address
+
+DESCRIPTION = ("Start actor processes that play ViZDoom and stream experience to a learner. They take "
+               "their whole configuration from the learner; a worker that dies is started again.")
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--learner", required=True, metavar="tcp://HOST:PORT", help="the learner's control address")
+    p.add_argument("--workers", type=int, default=1, help="actor processes to start (default: 1)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="base seed (default: the run's seed); worker i uses seed + 1000*(i+1)")
+    p.add_argument("--pin-cpus", choices=["auto", "none"], default="auto",
+                   help="pin each worker and its game engine to one core, round-robin (default: auto)")
+    add_log_level(p)
+
+
+def run(args) -> int:
+    from actor.supervisor import supervise
+
+    try:
+        parse_address(args.learner)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print("error: --workers must be at least 1", file=sys.stderr)
+        return 2
+    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m actor", description=DESCRIPTION)
+    add_args(p)
+    args = p.parse_args(argv)
+    setup_logging(args.log_level)
+    return run(args)

@@ -1,0 +1,89 @@
+"""`doomfleet learner` / `python -m learner`: the learner service."""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import subprocess
+
+from common.checkpoint import CheckpointError
+from common.config import Config, ConfigError, add_flags, flags_to_dict, load_toml, merge
+from common.logs import add_log_level, setup_logging
+from common.scenario import ScenarioError, obs_spec, button_names
+from learner import rundir
+from learner.service import Learner
+
+log = logging.getLogger("learner")
+
+DESCRIPTION = ("Run the learner service. Actors join with `doomfleet actor --learner tcp://THIS_HOST:PORT`. "
+               "Bind --service.host 0.0.0.0 to accept other machines.")
+EPILOG = """Config precedence: defaults (the thesis's values) < --config FILE.toml < flags.
+Units: an observation is one agent step (a stack of --env.history frames); a frame is one
+rendered screen (the thesis's "time step", --env.frame_skip game tics)."""
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [run], [service] tables")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
+                   "(its saved config is used; flags given here override it)")
+    add_log_level(p)
+    add_flags(p)
+
+
+def resolve_config(args) -> Config:
+    """Defaults < TOML < flags; with --resume, the run's saved config < TOML < flags."""
+    cfg = rundir.load_config(args.resume) if args.resume else Config()
+    if args.config:
+        merge(cfg, load_toml(args.config), f"{args.config}: ")
+    merge(cfg, flags_to_dict(args), "flag ")
+    return cfg
+
+
+def run(args, children=None) -> int:
+    """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
+    `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done."""
+    try:
+        cfg = resolve_config(args)
+        spec, actions = obs_spec(cfg.env), button_names(cfg.env)
+        run_dir = args.resume.rstrip("/") if args.resume else rundir.create(cfg)
+        learner = Learner(cfg, run_dir, spec, actions, resume=bool(args.resume))
+    except (ConfigError, ScenarioError) as e:
+        log.error("%s", e)
+        return 2
+    except CheckpointError as e:
+        log.error("cannot resume: %s", e)
+        return 2
+    if args.resume:  # only once the checkpoint is known to fit the (possibly overridden) config
+        rundir.save_config(run_dir, cfg)
+    log.info("run directory %s", run_dir)
+
+    def _stop(signum, frame):
+        learner.stopping = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
+    try:
+        learner.run()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    log.info("done: %s", run_dir)
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m learner", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_args(p)
+    args = p.parse_args(argv)
+    setup_logging(args.log_level)
+    return run(args)
