@@ -23,6 +23,6 @@ class EpsilonGreedy:
     def act(self, stack: np.ndarray) -> int:
         if self.version < 0 or self._rng.random() < self.epsilon:
             return int(self._rng.integers(self.n_actions))
-        with torch.no_grad():
+        with torch.inference_mode():
             q = self.model(torch.from_numpy(stack).unsqueeze(0))
         return int(q.argmax(1).item())
