@@ -35,7 +35,7 @@ class DoomEnv:
         game.set_window_visible(False)
         game.set_sound_enabled(False)
         game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen))
-        game.set_screen_format(vzd.ScreenFormat.RGB24)
+        game.set_screen_format(vzd.ScreenFormat.CRCGCB)  # planar: the cheapest to preprocess
         game.set_available_buttons([getattr(vzd.Button, n) for n in button_names(cfg)])
         # The time limit is enforced here, not by ViZDoom: at ViZDoom's own timeout the game
         # ends without a final screen, and a truncated step needs its next state.
@@ -49,7 +49,7 @@ class DoomEnv:
         self.n_actions = len(self.action_names)
         self._buttons = np.eye(self.n_actions, dtype=np.float64).tolist()
         self.frames_per_step = min(cfg.action_repeat, cfg.history)
-        self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames)
+        self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames, planar=True)
         self._stack: collections.deque = collections.deque(maxlen=cfg.history)
         self._rng = np.random.default_rng(seed)
         self._tics = 0

@@ -37,6 +37,30 @@ def grayscale_downsample(screen: np.ndarray, factor: int) -> np.ndarray:
     return _rounding_table(factor * factor * c)[total].reshape(*lead, h // factor, w // factor)
 
 
+def grayscale_downsample_planar(screen: np.ndarray, factor: int) -> np.ndarray:
+    """The same as grayscale_downsample for channel-first screens, (..., 3, H, W) uint8, as
+    ViZDoom renders them in its CRCGCB format; the actor's fast path (contiguous planes make
+    the sums cheaper)."""
+    *lead, c, h, w = screen.shape
+    if h % factor or w % factor:
+        raise ValueError(f"screen {w}x{h} is not divisible by downsample factor {factor}")
+    if 255 * factor * factor * c > 65535:
+        raise ValueError(f"downsample factor {factor} is too large")
+    x = screen.reshape(-1, c, h, w)
+    total = x[:, 0].astype(np.uint16) if c == 1 else np.add(x[:, 0], x[:, 1], dtype=np.uint16)
+    for i in range(2, c):  # channels
+        total += x[:, i]
+    rows = total.reshape(-1, h // factor, factor, w)
+    total = rows[:, :, 0]
+    for i in range(1, factor):  # rows of a block
+        total = total + rows[:, :, i]
+    cols = total.reshape(-1, h // factor, w // factor, factor)
+    total = cols[..., 0]
+    for i in range(1, factor):  # columns of a block
+        total = total + cols[..., i]
+    return _rounding_table(factor * factor * c)[total].reshape(*lead, h // factor, w // factor)
+
+
 def delta_frame(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """Difference to the previous frame, stored as uint8: (current - previous) / 2 + 128,
     rounded toward minus infinity, so 128 means "unchanged"."""
@@ -45,19 +69,21 @@ def delta_frame(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 
 class FramePreprocessor:
-    """Turns raw ViZDoom screens into observation frames, keeping delta-frame state per episode."""
+    """Turns raw ViZDoom screens into observation frames, keeping delta-frame state per episode.
+    `planar`: screens are channel-first (ViZDoom's CRCGCB), else (H, W, 3) RGB."""
 
-    def __init__(self, downsample: int, delta_frames: bool):
+    def __init__(self, downsample: int, delta_frames: bool, planar: bool = False):
         self.downsample = downsample
         self.delta_frames = delta_frames
+        self._gray = grayscale_downsample_planar if planar else grayscale_downsample
         self._previous = None
 
     def reset(self) -> None:
         self._previous = None
 
     def __call__(self, screens: np.ndarray) -> np.ndarray:
-        """One screen (H, W, 3) -> (h, w), or consecutive screens (N, H, W, 3) -> (N, h, w)."""
-        frames = grayscale_downsample(screens, self.downsample)
+        """One screen -> (h, w), or N consecutive screens -> (N, h, w)."""
+        frames = self._gray(screens, self.downsample)
         if not self.delta_frames:
             return frames
         batch = frames.reshape(-1, *frames.shape[-2:])

@@ -29,9 +29,10 @@ def test_deathmatch_has_the_thesis_actions_and_observation_shape():
 def test_observation_frames_are_the_preprocessed_screen(basic):
     basic.reset()
     r = basic.step(0)
-    screen = basic.game.get_state().screen_buffer
-    assert screen.shape == (120, 160, 3)
-    assert np.array_equal(r.frames[-1], grayscale_downsample(screen, 2))
+    screen = basic.game.get_state().screen_buffer  # planar (CRCGCB): channels first
+    assert screen.shape == (3, 120, 160)
+    # the reference: the channel average of each 2x2 block of the RGB image
+    assert np.array_equal(r.frames[-1], grayscale_downsample(screen.transpose(1, 2, 0), 2))
     # action repeat 6 = history 6: the new stack is exactly the six frames of this step
     assert np.array_equal(basic.stack, r.frames)
 

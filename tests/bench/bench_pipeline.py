@@ -35,7 +35,7 @@ def _bare_worker(cpu, seconds, out):
     g.set_window_visible(False)
     g.set_sound_enabled(False)
     g.set_screen_resolution(vzd.ScreenResolution.RES_160X120)
-    g.set_screen_format(vzd.ScreenFormat.RGB24)
+    g.set_screen_format(vzd.ScreenFormat.CRCGCB)  # as the actors render
     g.set_available_buttons([getattr(vzd.Button, b) for b in THESIS_BUTTONS])
     g.init()
     rng = np.random.default_rng(cpu or 0)
@@ -90,7 +90,7 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
             "wire_bytes_per_frame": (b["charts/wire_bytes"] - a["charts/wire_bytes"]) / max(frames, 1)}
 
 
-def bare_torch_updates(seconds: float) -> float:
+def _bare_torch_step():
     import torch
 
     from common.networks import QNetwork
@@ -99,20 +99,20 @@ def bare_torch_updates(seconds: float) -> float:
     opt = torch.optim.RMSprop(online.parameters(), lr=2e-5, alpha=0.99)
     s = torch.randint(0, 255, (64, 6, 60, 80), dtype=torch.uint8)
     a = torch.randint(0, 7, (64,))
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+
+    def step():
         with torch.no_grad():
             y = target(s).max(1).values
         loss = ((online(s).gather(1, a[:, None]).squeeze(1) - y) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-        n += 1
-    return n / (time.perf_counter() - t0)
+
+    return step
 
 
-def learner_updates(seconds: float) -> float:
-    """The learner's own update path: replay sampling, the DQN update, clipping."""
+def _learner_step():
+    """The learner's own update path: replay sampling, the DQN update, clipping, target sync."""
     from common.config import Config
     from learner.dqn import DQN
     from learner.ingest import Assembler
@@ -120,8 +120,7 @@ def learner_updates(seconds: float) -> float:
     from protos import decode, encode
     from protos.experience import ObsSpec
 
-    cfg = Config()
-    dqn = DQN(cfg, {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7})
+    dqn = DQN(Config(), {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7})
     replay = ReplayMemory(10_000, 6, (60, 80), 6)
     asm = Assembler(replay, ObsSpec(60, 80, 6, 6, 7))
     rng = np.random.default_rng(0)
@@ -133,11 +132,24 @@ def learner_updates(seconds: float) -> float:
             "frames": rng.integers(0, 255, (6 + 6 * n, 60, 80), dtype=np.uint8),
             "actions": rng.integers(0, 7, n).astype(np.int32),
             "rewards": np.zeros(n, np.float32), "raw_rewards": np.zeros(n, np.float32)})))
-    k, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        dqn.update(replay.sample(64), 0)
-        k += 1
-    return k / (time.perf_counter() - t0)
+    return lambda: dqn.update(replay.sample(64), 0)
+
+
+def updates_side_by_side(seconds: float, rounds: int = 6) -> tuple[float, float]:
+    """Updates/s of both, measured in alternating rounds so machine noise hits both alike."""
+    import torch
+
+    torch.set_num_threads(1)
+    steps = {"bare": _bare_torch_step(), "learner": _learner_step()}
+    counts, times = {k: 0 for k in steps}, {k: 0.0 for k in steps}
+    for _ in range(rounds):
+        for k, step in steps.items():
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < seconds / rounds:
+                step()
+                counts[k] += 1
+            times[k] += time.perf_counter() - t0
+    return counts["bare"] / times["bare"], counts["learner"] / times["learner"]
 
 
 def main():
@@ -157,9 +169,8 @@ def main():
                      "ratio_off": off["frames_per_s"] / bare_pinned, "ratio_on": on["frames_per_s"] / bare_pinned,
                      "wire_bytes_per_frame": off["wire_bytes_per_frame"], "updates_per_s_train_on": on["updates_per_s"]})
     report("pipeline frames/s (deathmatch, thesis preprocessing)", rows)
-    bare_u = bare_torch_updates(args.seconds / 2)
-    ours_u = learner_updates(args.seconds / 2)
-    report("learner updates/s (batch 64, mnih2013, 6x60x80)",
+    bare_u, ours_u = updates_side_by_side(args.seconds)
+    report("learner updates/s (batch 64, mnih2013, 6x60x80, 1 torch thread, alternating rounds)",
            [{"bare_torch_updates_per_s": bare_u, "learner_updates_per_s": ours_u}],
            {"learner/bare": ours_u / bare_u})
 

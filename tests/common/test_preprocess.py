@@ -182,3 +182,23 @@ def test_preprocessors_keep_separate_state():
     s0, s1 = _screens(2, seed=5)
     a(s0)
     assert (b(s1) == 128).all()
+
+
+@pytest.mark.parametrize("factor", [1, 2, 4])
+def test_planar_variant_equals_the_reference_on_batches(factor):
+    from common.preprocess import grayscale_downsample_planar
+
+    rng = np.random.default_rng(factor)
+    rgb = rng.integers(0, 256, (5, 120, 160, 3), dtype=np.uint8)
+    planar = np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))
+    want = np.stack([grayscale_downsample(x, factor) for x in rgb])
+    assert np.array_equal(grayscale_downsample_planar(planar, factor), want)
+    assert np.array_equal(grayscale_downsample_planar(planar[0], factor), want[0])
+
+
+def test_planar_delta_frames_match_the_rgb_ones():
+    rng = np.random.default_rng(7)
+    rgb = rng.integers(0, 256, (4, 8, 8, 3), dtype=np.uint8)
+    a, b = FramePreprocessor(2, True), FramePreprocessor(2, True, planar=True)
+    assert np.array_equal(a(rgb[:2]), b(np.ascontiguousarray(rgb[:2].transpose(0, 3, 1, 2))))
+    assert np.array_equal(a(rgb[2:]), b(np.ascontiguousarray(rgb[2:].transpose(0, 3, 1, 2))))
