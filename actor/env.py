@@ -35,7 +35,9 @@ class DoomEnv:
         game.set_window_visible(False)
         game.set_sound_enabled(False)
         game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen))
-        game.set_screen_format(vzd.ScreenFormat.CRCGCB)  # planar: the cheapest to preprocess
+        engine_gray = cfg.grayscale == "engine"
+        # planar RGB is the cheapest layout to average; GRAY8 leaves only the down-sampling
+        game.set_screen_format(vzd.ScreenFormat.GRAY8 if engine_gray else vzd.ScreenFormat.CRCGCB)
         game.set_available_buttons([getattr(vzd.Button, n) for n in button_names(cfg)])
         # The time limit is enforced here, not by ViZDoom: at ViZDoom's own timeout the game
         # ends without a final screen, and a truncated step needs its next state.
@@ -49,7 +51,7 @@ class DoomEnv:
         self.n_actions = len(self.action_names)
         self._buttons = np.eye(self.n_actions, dtype=np.float64).tolist()
         self.frames_per_step = min(cfg.action_repeat, cfg.history)
-        self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames, planar=True)
+        self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames, planar=True, gray=engine_gray)
         self._stack: collections.deque = collections.deque(maxlen=cfg.history)
         self._rng = np.random.default_rng(seed)
         self._tics = 0

@@ -34,6 +34,7 @@ class EnvConfig:
     scenario: str = opt("deathmatch", "bundled ViZDoom scenario name (deathmatch, basic, defend_the_center, ...) or a path to a .cfg")
     screen: str = opt("RES_160X120", "ViZDoom screen resolution; the thesis uses the smallest, 160x120 (5.2)")
     downsample: int = opt(2, "average-pool factor applied to the grayscale screen: 160x120 -> 80x60 (5.2)", min=1, max=8)
+    grayscale: str = opt("average", "how frames become gray: average of the RGB channels (thesis 5.2), or engine: ViZDoom's GRAY8 luminance (cheaper on the actors, not the thesis's)", ["average", "engine"])
     delta_frames: bool = opt(False, "feed the difference to the previous frame instead of the frame (5.2)")
     history: int = opt(6, "frames stacked into one observation (5.4: history 6)", min=1, max=64)
     action_repeat: int = opt(6, "frames the chosen action is repeated while the next stack is collected (5.2)", min=1, max=1000)

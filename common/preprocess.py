@@ -70,12 +70,16 @@ def delta_frame(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 class FramePreprocessor:
     """Turns raw ViZDoom screens into observation frames, keeping delta-frame state per episode.
-    `planar`: screens are channel-first (ViZDoom's CRCGCB), else (H, W, 3) RGB."""
+    Screens are (H, W, 3) RGB, or channel-first with `planar` (ViZDoom's CRCGCB), or one gray
+    channel (H, W) with `gray` (ViZDoom's GRAY8)."""
 
-    def __init__(self, downsample: int, delta_frames: bool, planar: bool = False):
+    def __init__(self, downsample: int, delta_frames: bool, planar: bool = False, gray: bool = False):
         self.downsample = downsample
         self.delta_frames = delta_frames
-        self._gray = grayscale_downsample_planar if planar else grayscale_downsample
+        if gray:  # already one channel, (..., H, W): only the block average is left
+            self._gray = lambda x, f: grayscale_downsample_planar(x[..., None, :, :], f)
+        else:
+            self._gray = grayscale_downsample_planar if planar else grayscale_downsample
         self._previous = None
 
     def reset(self) -> None:

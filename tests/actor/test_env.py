@@ -100,3 +100,16 @@ def test_a_cfg_path_runs_with_its_own_buttons():
         assert env.reset().shape == (6, 60, 80)
     finally:
         env.close()
+
+
+def test_engine_grayscale_option_gives_the_same_shapes_and_the_block_average():
+    env = DoomEnv(EnvConfig(grayscale="engine"), seed=0)  # deathmatch: nothing ends it this early
+    try:
+        env.reset()
+        r = env.step(env.action_names.index("TURN_LEFT"))
+        screen = env.game.get_state().screen_buffer
+        assert screen.shape == (120, 160)
+        want = ((screen.reshape(60, 2, 80, 2).astype(int).sum(axis=(1, 3)) + 2) // 4).astype(np.uint8)
+        assert np.array_equal(r.frames[-1], want)
+    finally:
+        env.close()

@@ -69,12 +69,12 @@ def bare_loop(workers: int, seconds: float, pin: bool) -> float:
     return total
 
 
-def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float = 8.0) -> dict:
+def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float = 8.0, extra=()) -> dict:
     root = tempfile.mkdtemp(prefix="bench-pipeline-")
     flags = ["--run.total_observations", "100000000", "--run.progress_interval_s", "1",
              "--run.checkpoint_interval_s", "100000", "--service.port", str(port), "--run.run_root", root,
              "--dqn.replay_ratio", "0", "--dqn.learning_starts", "500" if train else "1000000000",
-             "--workers", str(workers)]
+             "--workers", str(workers), *extra]
     p = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *flags],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(warmup + seconds)
@@ -164,9 +164,12 @@ def main():
         bare_free = bare_loop(n, args.seconds, pin=False)
         off = pipeline(n, args.seconds, train=False, port=args.port)
         on = pipeline(n, args.seconds, train=True, port=args.port)
+        gray = pipeline(n, args.seconds, train=False, port=args.port, extra=("--env.grayscale", "engine"))
         rows.append({"workers": n, "bare_unpinned_fps": bare_free, "bare_pinned_fps": bare_pinned,
                      "pipeline_fps_train_off": off["frames_per_s"], "pipeline_fps_train_on": on["frames_per_s"],
+                     "pipeline_fps_engine_gray_off": gray["frames_per_s"],
                      "ratio_off": off["frames_per_s"] / bare_pinned, "ratio_on": on["frames_per_s"] / bare_pinned,
+                     "ratio_engine_gray_off": gray["frames_per_s"] / bare_pinned,
                      "wire_bytes_per_frame": off["wire_bytes_per_frame"], "updates_per_s_train_on": on["updates_per_s"]})
     report("pipeline frames/s (deathmatch, thesis preprocessing)", rows)
     bare_u, ours_u = updates_side_by_side(args.seconds)
