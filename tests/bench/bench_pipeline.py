@@ -1,6 +1,7 @@
 """Env frames/s of the whole pipeline (ViZDoom, preprocessing, encoding, ZeroMQ, decoding,
 replay insert) with N actor processes, beside a bare ViZDoom loop in N processes, with the
-learner's training off and on; wire bytes per frame; learner updates/s beside a bare torch loop.
+learner's training off and on, and with --env.grayscale engine; wire bytes per frame; learner
+updates/s beside a bare torch loop.
 
     python tests/bench/bench_pipeline.py --workers 2 --seconds 30
 """
