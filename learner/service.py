@@ -37,6 +37,7 @@ from protos.messages import Limits
 
 log = logging.getLogger("learner")
 
+PUBLISHED_VERSION = "weights_version"  # file in the run directory: the last version broadcast
 MAX_ACTORS = 4096  # actor table entries; the longest-silent one goes first
 
 COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s", "wire_bytes")
@@ -91,6 +92,8 @@ class Learner:
         for k in COUNTERS:
             self.c[k] = type(self.c[k])(state["counters"][k])
         torch.set_rng_state(state["torch_rng"])
+        # Versions published after the checkpoint was written: keep counting up from them.
+        self.c["version"] = max(self.c["version"], self._read_published_version())
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
                  self.c["observations"], self.algo.updates, self.c["version"])
 
@@ -220,8 +223,27 @@ class Learner:
         now = time.monotonic()
         return [a for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s]
 
+    def _read_published_version(self) -> int:
+        try:
+            with open(os.path.join(self.run_dir, PUBLISHED_VERSION)) as fh:
+                return max(0, int(fh.read().strip() or 0))
+        except (OSError, ValueError):
+            return 0
+
+    def _note_published_version(self) -> None:
+        """A hint for a restarted learner (no fsync: losing it only means actors see a lower
+        version once, which they handle)."""
+        path = os.path.join(self.run_dir, PUBLISHED_VERSION)
+        try:
+            with open(path + ".tmp", "w") as fh:
+                fh.write(str(self.c["version"]))
+            os.replace(path + ".tmp", path)
+        except OSError as e:
+            log.debug("cannot note the published version: %s", e)
+
     def publish(self) -> None:
         self.c["version"] = max(self.c["version"] + 1, self.algo.updates)
+        self._note_published_version()
         meta = {"version": self.c["version"], "epsilon": self.epsilon, "global_frames": self.c["frames"],
                 "algo": self.cfg.run.algo, "net": self.net}
         self._weights_frames = encode("weights", meta, to_arrays(self.algo.online))

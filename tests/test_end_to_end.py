@@ -145,5 +145,7 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     assert after[0]["charts/observations"] > 0 and after[0]["charts/updates"] > 0  # counters resumed
     assert after[0]["charts/updates"] <= before[-1]["charts/updates"]  # from the last checkpoint
     assert after[-1]["charts/updates"] > after[0]["charts/updates"]  # and training went on
+    # weight versions only grow across the restart, though the checkpoint was older
+    assert min(r["charts/weights_version"] for r in after) > max(r["charts/weights_version"] for r in before)
     # at most the chunks that were in flight when the learner died (send window and queues)
     assert after[-1]["charts/rejected"] <= 2 * 8
