@@ -47,10 +47,48 @@ class QNetwork(nn.Module):
         return self.head(self.trunk(frames))
 
 
+class RecurrentActorCritic(nn.Module):
+    """LSTM-A3C (thesis 4.2): the DQN's convolutional trunk, one LSTM layer, then a softmax
+    policy head and a value head of size one that share everything below them."""
+
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, lstm_size: int = 256):
+        super().__init__()
+        self.trunk = ConvTrunk(arch, history, height, width)
+        self.lstm = nn.LSTMCell(self.trunk.out_dim, lstm_size)
+        self.policy = nn.Linear(lstm_size, n_actions)
+        self.value = nn.Linear(lstm_size, 1)
+        self.lstm_size = lstm_size
+
+    def initial_state(self, batch: int = 1) -> tuple:
+        z = torch.zeros(batch, self.lstm_size)
+        return z, z.clone()
+
+    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None):
+        """frames (T, B, history, H, W) uint8; state (h, c) each (B, lstm_size) before the first
+        step; starts (T, B) bool: an episode begins at that step, so the state is zeroed first.
+        Returns logits (T, B, A), values (T, B) and the state after the last step. Trunk and LSTM
+        run one time step at a time, as on the actor, so a rollout recomputed here (B = 1) gives
+        bit for bit the numbers the actor computed (a convolution over a larger batch differs
+        in the last bits)."""
+        h, c = state
+        logits, values = [], []
+        for t in range(frames.shape[0]):
+            if starts is not None:
+                keep = (~starts[t]).float().unsqueeze(1)
+                h, c = h * keep, c * keep
+            h, c = self.lstm(self.trunk(frames[t]), (h, c))
+            logits.append(self.policy(h))
+            values.append(self.value(h).squeeze(-1))
+        return torch.stack(logits), torch.stack(values), (h, c)
+
+
 def build_network(algo: str, net: dict) -> nn.Module:
     """`net` is the description sent in welcome/weights messages."""
     if algo == "dqn":
         return QNetwork(net["arch"], net["history"], net["height"], net["width"], net["n_actions"])
+    if algo == "a3c":
+        return RecurrentActorCritic(net["arch"], net["history"], net["height"], net["width"], net["n_actions"],
+                                    net.get("lstm_size", 256))
     raise ValueError(f"unknown algorithm {algo!r}")
 
 
