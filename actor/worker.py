@@ -55,11 +55,14 @@ class Actor:
         except zmq.Again:
             self.dropped += 1  # the learner is away; heartbeats are not worth queueing
 
+    def _hello(self) -> None:
+        self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
+                                     "pid": os.getpid(), "role": "actor"})
+
     def _handshake(self) -> dict:
-        hello = {"actor_id": self.actor_id, "host": socket.gethostname(), "pid": os.getpid(), "role": "actor"}
         waited, t0 = 0, time.monotonic()
         while not self.stopping:
-            self._send_control("hello", hello)
+            self._hello()
             if self.control.poll(2000, zmq.POLLIN):
                 try:
                     msg = decode(self.control.recv_multipart(), expect=("welcome", "error"))
@@ -91,9 +94,7 @@ class Actor:
                 log.info("learner says the run is over")
                 self.stopping = True
             if not m["registered"]:
-                # The learner restarted and does not know us: introduce ourselves again.
-                self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
-                                             "pid": os.getpid(), "role": "actor"})
+                self._hello()  # the learner restarted and does not know us: introduce ourselves again
             if m["version"] > self.latest_version:
                 self.latest_version = m["version"]
         elif msg.kind == "weights":
@@ -190,7 +191,6 @@ class Actor:
         episode_id = int.from_bytes(os.urandom(8), "little") >> 1
         seq, first = 0, True
         frames, actions, rewards, raw = [env.reset()], [], [], []
-        self.frames += env.cfg.history
         score, steps, played = 0.0, 0, 0
         self.abandon_episode = False
         while not self.stopping and not self.abandon_episode:
@@ -199,7 +199,6 @@ class Actor:
             action = policy.act(env.stack)
             r = env.step(action)
             steps += 1
-            self.frames += max(len(r.frames), 1)
             score += r.reward
             frames.append(r.frames)
             actions.append(action)
@@ -210,6 +209,7 @@ class Actor:
                 meta = {"actor_id": self.actor_id, "episode_id": episode_id, "seq": seq, "first": first,
                         "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(actions),
                         "policy_version": version, "frames_played": env.frames_played - played}
+                self.frames += env.frames_played - played
                 played = env.frames_played
                 if done:
                     meta["episode"] = {"score": score, "raw_score": float(env.episode_raw_score),

@@ -87,11 +87,11 @@ class Learner:
         try:
             self.algo.load_state_dict(state["algo"])
             self.replay.rng.bit_generator.state = json.loads(state["replay_rng"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            for k in COUNTERS:  # a counter added since the checkpoint was written starts at its default
+                self.c[k] = type(self.c[k])(state["counters"].get(k, self.c[k]))
+            torch.set_rng_state(state["torch_rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
             raise checkpoint.CheckpointError(f"checkpoint does not fit this learner: {str(e)[:300]}") from None
-        for k in COUNTERS:
-            self.c[k] = type(self.c[k])(state["counters"][k])
-        torch.set_rng_state(state["torch_rng"])
         # Versions published after the checkpoint was written: keep counting up from them.
         self.c["version"] = max(self.c["version"], self._read_published_version())
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
