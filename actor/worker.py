@@ -21,7 +21,7 @@ from actor.env import DoomEnv, EnvError
 from actor.policy import EpsilonGreedy
 from common.config import Config, ConfigError
 from common.logs import Rejections
-from common.sockets import connected, parse_address
+from common.sockets import connected, parse_address, recv_frames
 from protos import ProtocolError, decode, encode
 
 log = logging.getLogger("actor")
@@ -63,9 +63,10 @@ class Actor:
         waited, t0 = 0, time.monotonic()
         while not self.stopping:
             self._hello()
-            if self.control.poll(2000, zmq.POLLIN):
+            frames = recv_frames(self.control, timeout_ms=2000)
+            if frames is not None:
                 try:
-                    msg = decode(self.control.recv_multipart(), expect=("welcome", "error"))
+                    msg = decode(frames, expect=("welcome", "error"))
                 except ProtocolError as e:
                     self.rejected(e.reason, str(e), "learner")
                     continue

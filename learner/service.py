@@ -280,6 +280,7 @@ class Learner:
             "charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
             "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
             "charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
+            "charts/replay_valid": self.replay.valid_count(),  # transitions whose frames are all still stored
             "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
             "charts/actors": alive,
             "charts/actor_version_min": min((a["version"] for a in live), default=None),

@@ -1,0 +1,44 @@
+"""Socket helpers over real loopback ZeroMQ sockets."""
+import time
+
+import pytest
+import zmq
+
+from common.sockets import bound, connected, parse_address, recv_frames
+
+
+@pytest.mark.parametrize("address,want", [("tcp://127.0.0.1:5555", ("127.0.0.1", 5555)),
+                                          ("tcp://learner.internal:6000", ("learner.internal", 6000)),
+                                          ("tcp://[::1]:7000", ("[::1]", 7000))])
+def test_parse_address(address, want):
+    assert parse_address(address) == want
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:5555", "tcp://host", "tcp://host:0", "tcp://host:70000", "udp://h:1"])
+def test_parse_address_says_what_form_is_expected(address):
+    with pytest.raises(ValueError, match="tcp://HOST:PORT"):
+        parse_address(address)
+
+
+@pytest.fixture
+def ctx():
+    c = zmq.Context()
+    yield c
+    c.destroy(linger=0)
+
+
+def test_receive_times_out_instead_of_hanging(ctx, base_port):
+    pull = bound(ctx, zmq.PULL, "127.0.0.1", base_port, max_bytes=1 << 20)
+    t0 = time.monotonic()
+    assert recv_frames(pull, timeout_ms=200) is None
+    assert 0.15 < time.monotonic() - t0 < 2.0
+
+
+def test_bound_socket_drops_a_peer_that_sends_an_oversized_message(ctx, base_port):
+    pull = bound(ctx, zmq.PULL, "127.0.0.1", base_port, max_bytes=1000)
+    big = connected(ctx, zmq.PUSH, f"tcp://127.0.0.1:{base_port}")
+    big.send_multipart([b"x" * 5000])
+    assert recv_frames(pull, timeout_ms=500) is None  # never delivered: ZeroMQ cut that peer off
+    small = connected(ctx, zmq.PUSH, f"tcp://127.0.0.1:{base_port}")
+    small.send_multipart([b"hello"])
+    assert recv_frames(pull, timeout_ms=2000) == [b"hello"]  # and the socket still serves others
