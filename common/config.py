@@ -74,6 +74,27 @@ class DQNConfig:
 
 
 @dataclass
+class A3CConfig:
+    """LSTM-A3C learning (thesis 4.2, 5.4; Mnih et al. 2016). Not yet selectable with
+    --run.algo: the actor and learner pieces exist, the service wiring is issue 3's next step."""
+
+    rollout_steps: int = opt(5, "agent steps per rollout: gradients are applied every 5 observations (5.4)", min=1, max=1024)
+    gamma: float = opt(0.99, "discount factor", min=0.0, max=1.0)
+    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)", min=0.0)
+    lr_final: float = opt(0.0, "learning rate at the end of training", min=0.0)
+    rmsprop_alpha: float = opt(0.99, "RMSProp decay of the one optimizer all actors' updates share (5.4)", min=0.0, max=1.0)
+    rmsprop_eps: float = opt(0.1, "RMSProp epsilon (Mnih et al. 2016 use 0.1)", min=0.0)
+    entropy_beta: float = opt(0.01, "entropy regularization factor beta (5.4)", min=0.0)
+    value_coef: float = opt(0.5, "scale of the critic's loss (5.4)", min=0.0)
+    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
+    lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
+    max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)
+    correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])
+    vtrace_rho_bar: float = opt(1.0, "V-trace truncation of the importance weights rho", min=0.0)
+    vtrace_c_bar: float = opt(1.0, "V-trace truncation of the trace coefficients c", min=0.0)
+
+
+@dataclass
 class RunConfig:
     """The run: budget, seeds, where things go."""
 

@@ -20,13 +20,15 @@ def n_step_returns(rewards: torch.Tensor, bootstrap: torch.Tensor, terminal: boo
 
 
 def a3c_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor,
-             entropy_beta: float = 0.01, value_coef: float = 0.5) -> dict:
-    """Policy gradient with the advantage R - V (no gradient through the baseline), the
-    critic's squared error scaled by value_coef, minus entropy_beta times the policy entropy."""
+             entropy_beta: float = 0.01, value_coef: float = 0.5, pg_advantages: torch.Tensor | None = None) -> dict:
+    """Policy gradient with the advantage R - V (no gradient through the baseline; or the
+    given pg_advantages, e.g. V-trace's), the critic's squared error to the returns scaled by
+    value_coef, minus entropy_beta times the policy entropy."""
     log_probs = torch.log_softmax(logits, dim=-1)
     chosen = log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
     advantages = returns - values
-    policy_loss = -(chosen * advantages.detach()).sum()
+    pg = advantages if pg_advantages is None else pg_advantages
+    policy_loss = -(chosen * pg.detach()).sum()
     value_loss = 0.5 * (advantages ** 2).sum()
     entropy = -(log_probs.exp() * log_probs).sum(-1).sum()
     total = policy_loss + value_coef * value_loss - entropy_beta * entropy

@@ -1,0 +1,134 @@
+"""A3C rollouts: stacks rebuilt from frames sent once, exact recomputation of the actor's
+probabilities, terminal vs truncated bootstrap, lag filtering, and the update itself."""
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from actor.env import DoomEnv
+from actor.policy import SampledLSTMPolicy
+from common.config import A3CConfig, EnvConfig
+from common.networks import to_arrays
+from learner.a3c import A3C
+from learner.rollouts import RolloutAssembler
+from protos import ProtocolError, decode, encode
+
+NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+
+
+def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=False, truncated=False, version=0):
+    n = len(actions)
+    meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
+            "truncated": truncated, "n_steps": n, "policy_version": version}
+    arrays = {"frames": frames, "actions": np.asarray(actions, np.int32), "rewards": -np.ones(n, np.float32),
+              "raw_rewards": -np.ones(n, np.float32), "behaviour_logp": np.asarray(logp, np.float32),
+              "lstm_h": h, "lstm_c": c}
+    return decode(encode("experience", meta, arrays))
+
+
+@pytest.fixture
+def learner():
+    cfg = A3CConfig(lstm_size=32, lr=1e-3)
+    return A3C(cfg, NET, budget=10_000)
+
+
+def play(env, policy, steps):
+    """What an A3C actor records for one rollout (starting an episode)."""
+    policy.begin_episode()
+    frames = [env.reset()]
+    h, c = policy.state_arrays()
+    actions, logps, stacks = [], [], []
+    for _ in range(steps):
+        stacks.append(env.stack)
+        a, lp = policy.act(env.stack)
+        r = env.step(a)
+        actions.append(a)
+        logps.append(lp)
+        frames.append(r.frames)
+        if r.terminal:
+            break
+    return np.concatenate(frames), actions, logps, h, c, r, stacks
+
+
+def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learner):
+    env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4), seed=3)
+    policy = SampledLSTMPolicy(dict(NET, lstm_size=32), seed=0)
+    policy.load(1, to_arrays(learner.model))  # the same weights on both sides
+    try:
+        frames, actions, logps, h, c, last, stacks = play(env, policy, 5)
+    finally:
+        env.close()
+    assembler = RolloutAssembler(dataclasses.replace(env.obs_spec(), lstm_layers=1, lstm_size=32))
+    rollout = assembler.add(chunk("a", 1, 0, True, frames, actions, logps, h, c, terminal=last.terminal))
+    assert np.array_equal(rollout.states[:len(actions)], np.stack(stacks))  # the stacks the actor saw
+    with torch.no_grad():
+        logits, _ = learner.recompute(rollout)
+        recomputed = torch.log_softmax(logits, -1).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
+    assert recomputed.numpy().tolist() == np.asarray(logps, np.float32).tolist()  # bit for bit
+
+
+def test_second_rollout_continues_from_the_previous_frames_and_the_sent_state(learner):
+    asm = RolloutAssembler(learner_spec())
+    rng = np.random.default_rng(0)
+    f0 = rng.integers(0, 255, (6 + 6 * 2, 60, 80), dtype=np.uint8)
+    f1 = rng.integers(0, 255, (6 * 2, 60, 80), dtype=np.uint8)
+    z = np.zeros((1, 32), np.float32)
+    r0 = asm.add(chunk("a", 1, 0, True, f0, [0, 1], [-1.0, -1.0], z, z))
+    h1 = np.full((1, 32), 0.5, np.float32)
+    r1 = asm.add(chunk("a", 1, 1, False, f1, [2, 0], [-1.0, -1.0], h1, h1, truncated=True))
+    assert r0.states.shape == (3, 6, 60, 80) and r1.states.shape == (3, 6, 60, 80)
+    assert np.array_equal(r1.states[0], f0[-6:])  # the state before the rollout came with the last chunk
+    assert np.array_equal(r1.states[2], f1[-6:])  # truncated: the state after it, for the bootstrap
+    assert np.array_equal(r1.lstm_h, h1)
+    with pytest.raises(ProtocolError, match="bad_sequence"):  # the episode is over
+        asm.add(chunk("a", 1, 2, False, f1, [2, 0], [-1.0, -1.0], h1, h1))
+    with pytest.raises(ProtocolError, match="lstm_h"):
+        bad = chunk("b", 2, 0, True, f0, [0, 1], [-1.0, -1.0], z, z)
+        del bad.arrays["lstm_h"]
+        asm.add(bad)
+
+
+def test_terminal_rollout_has_no_state_after_it_and_no_bootstrap(learner):
+    asm = RolloutAssembler(learner_spec())
+    rng = np.random.default_rng(1)
+    z = np.zeros((1, 32), np.float32)
+    frames = rng.integers(0, 255, (6 + 6 * 1, 60, 80), dtype=np.uint8)  # 2 steps, the last terminal
+    r = asm.add(chunk("a", 1, 0, True, frames, [0, 1], [-1.0, -1.0], z, z, terminal=True))
+    assert r.states.shape[0] == 2 and r.terminal
+    out = learner.update(r, observations=0)
+    assert all(np.isfinite(v) for v in out.values())
+    assert learner.updates == 1
+
+
+def learner_spec():
+    from protos.experience import ObsSpec
+
+    return ObsSpec(60, 80, 6, 6, 3, 1, 32)
+
+
+@pytest.mark.parametrize("correction", ["none", "vtrace"])
+def test_an_update_moves_the_policy_towards_a_rewarded_action(correction):
+    torch.manual_seed(0)
+    a3c = A3C(A3CConfig(lstm_size=32, lr=1e-3, correction=correction, entropy_beta=0.0), NET, budget=10**9)
+    asm = RolloutAssembler(learner_spec())
+    rng = np.random.default_rng(2)
+    frames = rng.integers(0, 255, (6 + 6 * 4, 60, 80), dtype=np.uint8)  # terminal: none after the last step
+    z = np.zeros((1, 32), np.float32)
+    msg = chunk("a", 1, 0, True, frames, [2] * 5, [np.log(1 / 3)] * 5, z, z, terminal=True)
+    msg.arrays["rewards"] = np.ones(5, np.float32)
+    rollout = asm.add(msg)
+    with torch.no_grad():
+        before = torch.softmax(a3c.recompute(rollout)[0], -1)[:, 2].mean()
+    for _ in range(20):
+        a3c.update(rollout, 0)
+    with torch.no_grad():
+        after = torch.softmax(a3c.recompute(rollout)[0], -1)[:, 2].mean()
+    assert after > before
+
+
+def test_rollouts_older_than_the_maximum_lag_are_refused():
+    a3c = A3C(A3CConfig(lstm_size=32, max_policy_lag=3), NET, budget=100)
+    r = type("R", (), {"policy_version": 10})()
+    assert a3c.fresh_enough(r, version=13) and not a3c.fresh_enough(r, version=14)
+    assert A3C(A3CConfig(lstm_size=32), NET, budget=100).fresh_enough(r, version=10**6)
