@@ -21,7 +21,7 @@ def play(env: DoomEnv, policy: EpsilonGreedy, episodes: int) -> list:
         stack = env.reset()
         score, steps = 0.0, 0
         while True:
-            r = env.step(policy.act(stack))
+            r = env.step(policy.act(stack)[0])
             score += r.reward
             steps += 1
             if r.terminal or r.truncated:

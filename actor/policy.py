@@ -7,6 +7,10 @@ import torch
 from common.networks import build_network, load_arrays
 
 
+def make_policy(algo: str, net: dict, seed: int):
+    return SampledLSTMPolicy(net, seed) if algo == "a3c" else EpsilonGreedy(algo, net, seed)
+
+
 class EpsilonGreedy:
     def __init__(self, algo: str, net: dict, seed: int):
         self.net_desc = net
@@ -20,12 +24,19 @@ class EpsilonGreedy:
         load_arrays(self.model, arrays)
         self.version = version
 
-    def act(self, stack: np.ndarray) -> int:
+    def begin_episode(self) -> None:
+        pass  # no recurrent state
+
+    def state_arrays(self):
+        return None
+
+    def act(self, stack: np.ndarray) -> tuple[int, None]:
+        """(action, None): epsilon-greedy has no behaviour probability worth sending."""
         if self.version < 0 or self._rng.random() < self.epsilon:
-            return int(self._rng.integers(self.n_actions))
+            return int(self._rng.integers(self.n_actions)), None
         with torch.inference_mode():
             q = self.model(torch.from_numpy(stack).unsqueeze(0))
-        return int(q.argmax(1).item())
+        return int(q.argmax(1).item()), None
 
 
 class SampledLSTMPolicy:
@@ -37,6 +48,7 @@ class SampledLSTMPolicy:
         self.net_desc = net
         self.model = build_network("a3c", net).eval()
         self.version = -1
+        self.epsilon = 0.0  # unused: A3C explores by sampling
         self._gen = torch.Generator().manual_seed(seed)
         self.state = self.model.initial_state(1)
 
@@ -52,6 +64,7 @@ class SampledLSTMPolicy:
         return self.state[0].numpy().astype(np.float32).copy(), self.state[1].numpy().astype(np.float32).copy()
 
     def act(self, stack: np.ndarray) -> tuple[int, float]:
+        """(action, its log-probability), sampled; before any weights arrive, from the initial ones."""
         with torch.inference_mode():
             logits, _, self.state = self.model(torch.from_numpy(stack)[None, None], self.state)
             log_probs = torch.log_softmax(logits[0, 0], -1)

@@ -18,7 +18,7 @@ import torch
 import zmq
 
 from actor.env import DoomEnv, EnvError
-from actor.policy import EpsilonGreedy
+from actor.policy import make_policy
 from common.config import Config, ConfigError
 from common.logs import Rejections
 from common.sockets import connected, parse_address, recv_frames
@@ -160,13 +160,17 @@ class Actor:
         self._send_control("weights_request", {"actor_id": self.actor_id, "have_version": max(self.policy.version, 0)})
 
     # -- experience -------------------------------------------------------------------------
-    def _send_chunk(self, meta: dict, frames: list, actions: list, rewards: list, raw: list) -> None:
-        msg = encode("experience", meta, {
+    def _send_chunk(self, meta: dict, frames: list, actions: list, rewards: list, raw: list,
+                    logps: list, lstm) -> None:
+        arrays = {
             "frames": np.concatenate(frames) if frames else np.zeros((0, self.env.height, self.env.width), np.uint8),
             "actions": np.asarray(actions, np.int32),
             "rewards": np.asarray(rewards, np.float32),
             "raw_rewards": np.asarray(raw, np.float32),
-        })
+        }
+        if lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
+            arrays.update(behaviour_logp=np.asarray(logps, np.float32), lstm_h=lstm[0], lstm_c=lstm[1])
+        msg = encode("experience", meta, arrays)
         # Wait for credit (the learner acknowledges each chunk it reads), then for room in the
         # socket's queue; meanwhile keep serving the control and weights sockets so heartbeats
         # and new weights still flow. At most `window` chunks are ever queued towards the
@@ -191,13 +195,16 @@ class Actor:
         env, policy = self.env, self.policy
         episode_id = int.from_bytes(os.urandom(8), "little") >> 1
         seq, first = 0, True
-        frames, actions, rewards, raw = [env.reset()], [], [], []
+        frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []
+        policy.begin_episode()  # the LSTM state lives for this episode only
+        lstm = policy.state_arrays()  # the state before the chunk's first step
         score, steps, played = 0.0, 0, 0
         self.abandon_episode = False
         while not self.stopping and not self.abandon_episode:
             self._service()
             version = max(policy.version, 0)
-            action = policy.act(env.stack)
+            action, logp = policy.act(env.stack)
+            logps.append(logp)
             r = env.step(action)
             steps += 1
             score += r.reward
@@ -216,9 +223,10 @@ class Actor:
                     meta["episode"] = {"score": score, "raw_score": float(env.episode_raw_score),
                                        "steps": steps, "frames": env.frames_played,
                                        "kills": env.kills()}
-                self._send_chunk(meta, frames, actions, rewards, raw)
+                self._send_chunk(meta, frames, actions, rewards, raw, logps, lstm)
                 seq, first = seq + 1, False
-                frames, actions, rewards, raw = [], [], [], []
+                frames, actions, rewards, raw, logps = [], [], [], [], []
+                lstm = policy.state_arrays()
             if done:
                 self.episodes += 1
                 return
@@ -230,13 +238,13 @@ class Actor:
 
         cfg = Config.from_dict(welcome["config"])
         net = dict(welcome["net"])
-        if net.get("arch") not in ARCHS or not all(
-                type(net.get(k)) is int and 0 < net[k] < 4096 for k in ("history", "height", "width", "n_actions")):
+        sizes = ("history", "height", "width", "n_actions") + (("lstm_size",) if welcome["algo"] == "a3c" else ())
+        if net.get("arch") not in ARCHS or not all(type(net.get(k)) is int and 0 < net[k] < 8192 for k in sizes):
             raise ValueError(f"bad network description {net}")
         ports = {k: welcome["ports"][k] for k in ("experience", "weights")}
         if not all(type(p) is int and 0 < p < 65536 for p in ports.values()):
             raise ValueError(f"bad ports {ports}")
-        if welcome["algo"] != "dqn":
+        if welcome["algo"] not in ("dqn", "a3c"):
             raise ValueError(f"this actor does not know algorithm {welcome['algo']!r}")
         return cfg, net, ports
 
@@ -266,7 +274,7 @@ class Actor:
         if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
             log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
             return 2
-        self.policy = EpsilonGreedy(self.algo, net, seed)
+        self.policy = make_policy(self.algo, net, seed)
         self.weights = connected(ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
                                  max_bytes=256 << 20)
         self.weights.setsockopt(zmq.SUBSCRIBE, b"")
@@ -279,7 +287,7 @@ class Actor:
         log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], self.algo, cfg.env.scenario)
         try:
             while not self.stopping:
-                self._episode(cfg.run.chunk_steps)
+                self._episode(cfg.steps_per_chunk())
         finally:
             self.env.close()
             ctx.destroy(linger=0)

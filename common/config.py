@@ -75,8 +75,7 @@ class DQNConfig:
 
 @dataclass
 class A3CConfig:
-    """LSTM-A3C learning (thesis 4.2, 5.4; Mnih et al. 2016). Not yet selectable with
-    --run.algo: the actor and learner pieces exist, the service wiring is issue 3's next step."""
+    """LSTM-A3C learning (thesis 4.2, 5.4; Mnih et al. 2016), with --run.algo a3c."""
 
     rollout_steps: int = opt(5, "agent steps per rollout: gradients are applied every 5 observations (5.4)", min=1, max=1024)
     gamma: float = opt(0.99, "discount factor", min=0.0, max=1.0)
@@ -98,7 +97,7 @@ class A3CConfig:
 class RunConfig:
     """The run: budget, seeds, where things go."""
 
-    algo: str = opt("dqn", "learning algorithm", ["dqn"])
+    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1) or a3c (LSTM-A3C, thesis 4.2)", ["dqn", "a3c"])
     seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
     epoch_observations: int = opt(50_000, "observations per epoch (5.4: 5*10^4 for DQN)", min=1)
@@ -108,7 +107,7 @@ class RunConfig:
     keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk", min=0)
     publish_interval_s: float = opt(0.5, "seconds between weight broadcasts", min=0.01)
     progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows", min=0.1)
-    chunk_steps: int = opt(8, "agent steps per experience message an actor sends", min=1, max=1024)
+    chunk_steps: int = opt(8, "DQN: agent steps per experience message an actor sends (A3C sends rollouts of --a3c.rollout_steps)", min=1, max=1024)
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
 
@@ -132,11 +131,16 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     net: NetConfig = field(default_factory=NetConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
+    a3c: A3CConfig = field(default_factory=A3CConfig)
     run: RunConfig = field(default_factory=RunConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def steps_per_chunk(self) -> int:
+        """Agent steps per experience message: A3C's rollout length, or DQN's chunk size."""
+        return self.a3c.rollout_steps if self.run.algo == "a3c" else self.run.chunk_steps
 
     @classmethod
     def from_dict(cls, data: dict) -> "Config":

@@ -10,6 +10,9 @@ from common.logs import setup_logging
 from learner import cli as learner_cli
 
 
+A3C_ACTORS = 16  # thesis 5.4: "16 learning threads"
+
+
 def _cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
@@ -23,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Start a learner and --workers actor processes on this machine and train "
                        "until the observation budget is spent. Ctrl-C stops everything after a final checkpoint.",
                        epilog=learner_cli.EPILOG, formatter_class=raw)
-    t.add_argument("--workers", type=int, default=_cores(), help="actor processes to start (default: one per core)")
+    t.add_argument("--workers", type=int, default=None,
+                   help="actor processes to start (default: one per core for dqn, 16 for a3c as in thesis 5.4)")
     t.add_argument("--pin-cpus", choices=["auto", "none"], default="auto",
                    help="pin each actor (and its game engine) to one core, round-robin (default: auto)")
     learner_cli.add_args(t)
@@ -44,8 +48,9 @@ def main(argv=None) -> int:
         return learner_cli.run(args)
     # train: the learner here, and `python -m actor` pointed at it
     def actors(cfg):
+        workers = args.workers or (A3C_ACTORS if cfg.run.algo == "a3c" else _cores())
         return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
-                 str(args.workers), "--pin-cpus", args.pin_cpus, "--log-level", args.log_level]]
+                 str(workers), "--pin-cpus", args.pin_cpus, "--log-level", args.log_level]]
 
     return learner_cli.run(args, children=actors)
 

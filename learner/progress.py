@@ -27,14 +27,18 @@ def fmt_duration(s: float) -> str:
 def progress_line(row: dict) -> str:
     score = row.get("charts/score_mean")
     score_s = "   n/a" if score is None else f"{score:6.2f}"
-    return (f"[{fmt_duration(row['time/elapsed_s'])}] "
-            f"frames {row['charts/frames']:,} ({row['charts/frames_per_s']:,.0f}/s) | "
-            f"obs {row['charts/observations']:,}/{row['charts/budget']:,} | "
-            f"updates {row['charts/updates']:,} ({row['charts/updates_per_s']:,.1f}/s) | "
-            f"episodes {row['charts/episodes']:,} score(100) {score_s} | "
-            f"replay {row['charts/replay_size']:,}/{row['charts/replay_capacity']:,} | "
-            f"eps {row['charts/epsilon']:.3f} | weights v{row['charts/weights_version']} | "
-            f"actors {row['charts/actors']}")
+    parts = [f"[{fmt_duration(row['time/elapsed_s'])}] "
+             f"frames {row['charts/frames']:,} ({row['charts/frames_per_s']:,.0f}/s)",
+             f"obs {row['charts/observations']:,}/{row['charts/budget']:,}",
+             f"updates {row['charts/updates']:,} ({row['charts/updates_per_s']:,.1f}/s)",
+             f"episodes {row['charts/episodes']:,} score(100) {score_s}"]
+    if "charts/replay_size" in row:  # DQN
+        parts += [f"replay {row['charts/replay_size']:,}/{row['charts/replay_capacity']:,}",
+                  f"eps {row['charts/epsilon']:.3f}"]
+    if "losses/entropy" in row:  # A3C
+        parts += [f"entropy {row['losses/entropy']:.3f}", f"value loss {row['losses/value_loss']:.4f}"]
+    parts += [f"weights v{row['charts/weights_version']}", f"actors {row['charts/actors']}"]
+    return " | ".join(parts)
 
 
 def show(line: str) -> None:

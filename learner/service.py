@@ -1,18 +1,19 @@
 """The learner service: one process, one loop, three sockets.
 
 - control (ROUTER, `port`): hello -> welcome, heartbeat -> status, weights_request -> weights.
-- experience (PULL, `port+1`): actors' chunks, validated, then inserted into the replay.
+- experience (PULL, `port+1`): actors' chunks, validated, then handed to the algorithm's
+  trainer (learner/trainers.py): DQN inserts them into its replay, A3C applies each as an update.
 - weights (PUB, `port+2`): versioned snapshots, every `publish_interval_s`. PUB/SUB drops
   messages for slow joiners, so the status replies announce the current version and an actor
   that is behind asks for a snapshot on the control socket.
 
-The replay ratio is enforced by back-pressure: while the learner is ahead on data it stops
-reading experience, the actors' send queues fill up and they wait (never an unbounded queue).
+DQN's replay ratio is enforced by back-pressure: while the learner is ahead on data it stops
+reading experience and returns no credits, so the actors wait (never an unbounded queue).
 """
 from __future__ import annotations
 
 import collections
-import json
+import dataclasses
 import logging
 import os
 import time
@@ -26,11 +27,9 @@ from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
 from common.sockets import bound
-from learner.dqn import DQN
-from learner.ingest import Assembler
 from learner.progress import Rates, progress_line, show
-from learner.replay import ReplayMemory
 from learner.rundir import MetricsWriter
+from learner.trainers import lag_percentiles, make_trainer
 from protos import ProtocolError, decode, encode
 from protos.experience import ObsSpec
 from protos.messages import Limits
@@ -50,12 +49,12 @@ class Learner:
         self.run_id = os.path.basename(run_dir.rstrip("/"))
         self.net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height,
                     "width": spec.width, "n_actions": spec.n_actions}
+        if cfg.run.algo == "a3c":  # recurrent: rollouts carry the LSTM state, the network its size
+            self.net["lstm_size"] = cfg.a3c.lstm_size
+            self.spec = spec = dataclasses.replace(spec, lstm_layers=1, lstm_size=cfg.a3c.lstm_size)
         if cfg.run.torch_threads:
             torch.set_num_threads(cfg.run.torch_threads)
-        self.algo = DQN(cfg, self.net)
-        self.replay = ReplayMemory(cfg.dqn.replay_capacity, spec.history, (spec.height, spec.width),
-                                   spec.frames_per_step, seed=cfg.run.seed)
-        self.assembler = Assembler(self.replay, spec)
+        self.trainer = make_trainer(cfg, self.net, spec)
         self.c = {k: 0 for k in COUNTERS}
         self.c["anneal_start_frames"] = -1
         self.rejected = Rejections(log, "message")
@@ -65,19 +64,22 @@ class Learner:
         self.lags: collections.deque = collections.deque(maxlen=1000)
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
-        self.last_losses: dict = {}
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         if resume:
             self._restore(checkpoint.load_latest(self.ckpt_dir))
         self._weights_frames = None
-        self.epsilon = self.algo.epsilon(None)
+
+    algo = property(lambda self: self.trainer.algo)  # the algorithm's networks and optimizer
+    epsilon = property(lambda self: self.trainer.epsilon)
+
+    @property
+    def replay(self):
+        return self.trainer.replay  # DQN only
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"algo": self.algo.state_dict(), "counters": dict(self.c), "run_id": self.run_id,
-                "net": dict(self.net), "algo_name": self.cfg.run.algo,
-                "torch_rng": torch.get_rng_state(),
-                "replay_rng": json.dumps(self.replay.rng.bit_generator.state)}
+        return {"algo": self.trainer.state_dict(), "counters": dict(self.c), "run_id": self.run_id,
+                "net": dict(self.net), "algo_name": self.cfg.run.algo, "torch_rng": torch.get_rng_state()}
 
     def _restore(self, state: dict) -> None:
         if state.get("net") != self.net or state.get("algo_name") != self.cfg.run.algo:
@@ -85,8 +87,7 @@ class Learner:
                 f"the checkpoint holds a {state.get('algo_name')} network {state.get('net')}, but this config "
                 f"builds a {self.cfg.run.algo} network {self.net}; resume without changing env/net settings")
         try:
-            self.algo.load_state_dict(state["algo"])
-            self.replay.rng.bit_generator.state = json.loads(state["replay_rng"])
+            self.trainer.load_state_dict(state["algo"])
             for k in COUNTERS:  # a counter added since the checkpoint was written starts at its default
                 self.c[k] = type(self.c[k])(state["counters"].get(k, self.c[k]))
             torch.set_rng_state(state["torch_rng"])
@@ -95,11 +96,11 @@ class Learner:
         # Versions published after the checkpoint was written: keep counting up from them.
         self.c["version"] = max(self.c["version"], self._read_published_version())
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
-                 self.c["observations"], self.algo.updates, self.c["version"])
+                 self.c["observations"], self.trainer.updates, self.c["version"])
 
     def save_checkpoint(self, final: bool = False) -> str:
         # Unique, and sorted oldest first: a new checkpoint never overwrites the one in use.
-        name = f"ckpt_{self.c['observations']:012d}_{self.algo.updates:010d}_{time.time_ns() // 10**6}.pt"
+        name = f"ckpt_{self.c['observations']:012d}_{self.trainer.updates:010d}_{time.time_ns() // 10**6}.pt"
         path = checkpoint.save(self.ckpt_dir, name, self.state_dict(), keep=self.cfg.run.keep_checkpoints)
         log.info("%scheckpoint %s", "final " if final else "", path)
         return path
@@ -107,33 +108,10 @@ class Learner:
     # -- schedules --------------------------------------------------------------------------
     @property
     def learning(self) -> bool:
-        """Training starts after learning_starts observations, and once the replay (empty again
-        after a restart without a replay snapshot) holds as many transitions again."""
-        return self.c["observations"] >= self.cfg.dqn.learning_starts and len(self.replay) >= max(1, min(
-            self.cfg.dqn.learning_starts, self.cfg.dqn.replay_capacity))
+        return self.trainer.learning(self.c)
 
     def _update_epsilon(self) -> None:
-        if self.c["anneal_start_frames"] < 0 and self.c["observations"] >= self.cfg.dqn.learning_starts:
-            self.c["anneal_start_frames"] = self.c["frames"]
-        start = self.c["anneal_start_frames"]
-        self.epsilon = self.algo.epsilon(None if start < 0 else self.c["frames"] - start)
-
-    def _updates_due(self) -> bool:
-        ratio = self.cfg.dqn.replay_ratio
-        if not self.learning:
-            return False
-        if ratio <= 0:
-            return True
-        return self.algo.updates - self._updates0 < ratio * (self.c["observations"] - self._obs0)
-
-    def _may_ingest(self) -> bool:
-        ratio = self.cfg.dqn.replay_ratio
-        if ratio <= 0 or not self.learning:
-            return True
-        # Ahead on data by more than a chunk per actor: stop reading; without credits the
-        # actors wait for the learner.
-        slack = self.cfg.run.chunk_steps * max(1, self._n_live)
-        return self.c["observations"] - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
+        self.trainer.update_schedules(self.c)
 
     # -- messages ---------------------------------------------------------------------------
     def _reply(self, ident: bytes, kind: str, meta: dict, arrays=None) -> None:
@@ -193,7 +171,7 @@ class Learner:
         msg = None
         try:
             msg = decode(frames, self.limits, expect="experience")
-            n = self.assembler.add(msg)
+            n = self.trainer.ingest(msg, self.c)
         except ProtocolError as e:
             self.rejected(e.reason, str(e))
             if msg is not None:  # decoded, so we know whose window to reopen
@@ -206,11 +184,11 @@ class Learner:
         self.c["observations"] += n
         self.c["frames"] += self._frames_played(m, len(msg.arrays["frames"]))
         self.lags.append(max(0, self.c["version"] - m["policy_version"]))
-        for ep in self.assembler.episodes:
+        for ep in self.trainer.episodes:
             self.c["episodes"] += 1
             self.scores.append(ep.get("score", 0.0))
             self.raw_scores.append(ep.get("raw_score", 0.0))
-        self.assembler.episodes.clear()
+        self.trainer.episodes.clear()
 
     def _frames_played(self, m: dict, sent: int) -> int:
         """Frames the chunk's actions advanced (the time steps epsilon anneals over)."""
@@ -242,12 +220,12 @@ class Learner:
             log.debug("cannot note the published version: %s", e)
 
     def publish(self) -> None:
-        self.c["version"] = max(self.c["version"] + 1, self.algo.updates)
+        self.c["version"] = max(self.c["version"] + 1, self.trainer.updates)
         self._note_published_version()
         meta = {"version": self.c["version"], "epsilon": self.epsilon, "global_frames": self.c["frames"],
                 "algo": self.cfg.run.algo, "net": self.net}
-        self._weights_frames = encode("weights", meta, to_arrays(self.algo.online))
-        self._published_updates = self.algo.updates
+        self._weights_frames = encode("weights", meta, to_arrays(self.trainer.model))
+        self._published_updates = self.trainer.updates
         self.pub.send_multipart(self._weights_frames, copy=False)
 
     # -- loop ---------------------------------------------------------------------------------
@@ -270,17 +248,15 @@ class Learner:
         # forget actors silent for long (restarted actors come back under new ids)
         for k in [k for k, a in self.actors.items() if now - a["seen"] > 10 * self.cfg.service.actor_timeout_s]:
             del self.actors[k]
-        r = rates(frames=self.c["frames"], updates=self.algo.updates)
+        r = rates(frames=self.c["frames"], updates=self.trainer.updates)
         row = {
             "time/elapsed_s": self.c["elapsed_s"] + (now - started),
             "charts/frames": self.c["frames"], "charts/observations": self.c["observations"],
-            "charts/budget": self.cfg.run.budget(), "charts/updates": self.algo.updates,
+            "charts/budget": self.cfg.run.budget(), "charts/updates": self.trainer.updates,
             "charts/frames_per_s": r["frames"], "charts/updates_per_s": r["updates"],
             "charts/episodes": self.c["episodes"],
             "charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
             "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
-            "charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
-            "charts/replay_valid": self.replay.valid_count(),  # transitions whose frames are all still stored
             "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
             "charts/actors": alive,
             "charts/actor_version_min": min((a["version"] for a in live), default=None),
@@ -289,14 +265,15 @@ class Learner:
             "charts/rejected": self.rejected.total,
             "charts/wire_bytes": self.c["wire_bytes"],
         }
+        row.update(lag_percentiles(self.lags))
+        row.update(self.trainer.metrics())
         row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
-        row.update(self.last_losses)
         return row
 
     def run(self, max_seconds: float | None = None) -> dict:
         ctx = zmq.Context()
         self._bind(ctx)
-        self._obs0, self._updates0 = self.c["observations"], self.algo.updates
+        self.trainer.begin(self.c)
         self._published_updates = -1
         self._n_live = 0
         self._update_epsilon()
@@ -320,20 +297,16 @@ class Learner:
                 while self.control.poll(0, zmq.POLLIN):
                     self._on_control(self.control.recv_multipart())
                 ingested = 0
-                while ingested < 8 and self._may_ingest() and self.pull.poll(0, zmq.POLLIN):
+                while ingested < 8 and self.trainer.may_ingest(self.c, self._n_live) and self.pull.poll(0, zmq.POLLIN):
                     self._on_experience(self.pull.recv_multipart())
                     ingested += 1
                 if self.learning and not was_learning:
                     was_learning = True
-                    self._obs0, self._updates0 = self.c["observations"], self.algo.updates
-                    log.info("replay holds %d transitions: training starts", len(self.replay))
+                    self.trainer.begin(self.c)
+                    log.info("training starts at %d observations", self.c["observations"])
                 self._update_epsilon()
-                trained = False
-                if self._updates_due():
-                    batch = self.replay.sample(self.cfg.dqn.batch_size)
-                    self.last_losses = self.algo.update(batch, self.c["observations"])
-                    trained = True
-                if now - last_pub >= self.cfg.run.publish_interval_s and self.algo.updates != self._published_updates:
+                trained = self.trainer.train(self.c)
+                if now - last_pub >= self.cfg.run.publish_interval_s and self.trainer.updates != self._published_updates:
                     self.publish()
                     last_pub = now
                 if now - last_progress >= self.cfg.run.progress_interval_s:

@@ -234,7 +234,7 @@ def test_to_dict_from_dict_round_trip():
     c.run.seed = 99
     c.service.host = "0.0.0.0"
     d = c.to_dict()
-    assert set(d) == {"env", "net", "dqn", "run", "service"}
+    assert set(d) == {"env", "net", "dqn", "a3c", "run", "service"}
     assert d["env"]["history"] == 4
     back = Config.from_dict(d)
     assert back == c
@@ -273,3 +273,11 @@ def test_from_dict_validates():
 def test_out_of_range_values_are_refused_with_the_range(section, key, value):
     with pytest.raises(ConfigError, match=f"{section}.{key} must be"):
         Config.from_dict({section: {key: value}})
+
+
+def test_a3c_defaults_are_the_thesis_values():
+    a = Config().a3c
+    assert (a.rollout_steps, a.entropy_beta, a.value_coef, a.lr, a.rmsprop_alpha, a.grad_clip) == (5, 0.01, 0.5, 2e-5, 0.99, 10.0)
+    assert a.correction == "none"  # plain thesis A3C unless V-trace is asked for
+    c = Config.from_dict({"run": {"algo": "a3c"}})
+    assert c.steps_per_chunk() == 5 and Config().steps_per_chunk() == 8
