@@ -9,16 +9,17 @@ import numpy as np
 import torch
 
 from actor.env import DoomEnv
-from actor.policy import EpsilonGreedy
+from actor.policy import make_policy
 from common.config import EnvConfig
-from common.networks import to_arrays
+from common.networks import build_network, to_arrays
 
 
-def play(env: DoomEnv, policy: EpsilonGreedy, episodes: int) -> list:
+def play(env: DoomEnv, policy, episodes: int) -> list:
     """Returns one dict per episode: score (normalized rewards), raw_score, steps, kills."""
     out = []
     for _ in range(episodes):
         stack = env.reset()
+        policy.begin_episode()
         score, steps = 0.0, 0
         while True:
             r = env.step(policy.act(stack)[0])
@@ -32,13 +33,16 @@ def play(env: DoomEnv, policy: EpsilonGreedy, episodes: int) -> list:
 
 
 def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int, epsilon: float,
-             seed: int = 12345) -> dict:
-    """Mean and spread of the score over `episodes`; weights None plays uniformly at random."""
+             seed: int = 12345, algo: str = "dqn") -> dict:
+    """Mean and spread of the score over `episodes`; weights None plays uniformly at random
+    (epsilon applies to DQN; an A3C policy is sampled)."""
     torch.set_num_threads(1)
     env = DoomEnv(env_cfg, seed)
-    policy = EpsilonGreedy("dqn", net, seed)
+    if weights is None:
+        algo = "dqn"  # epsilon-greedy without weights: uniform random actions
+    policy = make_policy(algo, net, seed)
     if weights is not None:
-        model = policy.model
+        model = build_network(algo, net)
         model.load_state_dict(weights)
         policy.load(0, to_arrays(model))
         policy.epsilon = epsilon

@@ -1,0 +1,74 @@
+"""LSTM-A3C on ViZDoom's `basic` through the whole system (learner and actor processes over
+loopback sockets), then the final checkpoint evaluated (sampling its policy) beside a uniformly
+random policy on the same seeds.
+
+    python tests/bench/learn_a3c.py --observations 20000 --workers 4
+
+Settings that differ from the thesis, for a scenario that learns in minutes on 2 cores: frame
+skip 4, learning rate 1e-4 (RMSProp epsilon 0.1 as Mnih et al. 2016), LSTM of 128, fewer actors
+than the thesis's 16 (the machine has 2 cores), basic's own 300-tic timeout.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from harness import report  # noqa: E402
+
+
+def settings(observations: int, port: int, root: str, workers: int, lr: float) -> list:
+    return ["--run.algo", "a3c", "--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
+            "--a3c.lr", str(lr), "--a3c.lr_final", str(lr / 10), "--a3c.lstm_size", "128",
+            "--run.total_observations", str(observations), "--run.run_root", root, "--service.port", str(port),
+            "--workers", str(workers), "--run.progress_interval_s", "5"]
+
+
+def train_and_evaluate(observations: int, port: int, workers: int = 4, episodes: int = 30,
+                       root: str | None = None, lr: float = 1e-4) -> dict:
+    from actor.evaluate import evaluate
+    from common.checkpoint import load_latest
+    from common.config import Config
+
+    root = root or tempfile.mkdtemp(prefix="learn-a3c-")
+    t0 = time.time()
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "train", *settings(observations, port, root, workers, lr)],
+                       capture_output=True, text=True, timeout=3600)
+    if r.returncode != 0:
+        raise RuntimeError(f"training failed:\n{r.stderr[-3000:]}")
+    train_s = time.time() - t0
+    (run_dir,) = glob.glob(os.path.join(root, "basic__a3c__*"))
+    cfg = Config.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
+    state = load_latest(os.path.join(run_dir, "checkpoints"))
+    learned = evaluate(cfg.env, state["net"], state["algo"]["model"], episodes, 0.0, algo="a3c")
+    random_ = evaluate(cfg.env, state["net"], None, episodes, 1.0)
+    last = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))][-1]
+    return {"observations": last["charts/observations"], "frames": last["charts/frames"],
+            "updates": last["charts/updates"], "train_s": train_s,
+            "random_score": random_["score_mean"], "learned_score": learned["score_mean"],
+            "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
+            "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"],
+            "lag_p90": last.get("charts/policy_lag_p90"), "run_dir": run_dir}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--observations", type=int, default=20000)
+    ap.add_argument("--workers", type=int, default=4)
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--port", type=int, default=47300)
+    args = ap.parse_args()
+    row = train_and_evaluate(args.observations, args.port, args.workers, args.episodes, lr=args.lr)
+    report("LSTM-A3C learns basic (sampling its policy vs random, same seeds)", [row],
+           {"score gain over random": row["learned_score"] - row["random_score"]})
+
+
+if __name__ == "__main__":
+    main()
