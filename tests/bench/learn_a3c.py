@@ -27,7 +27,7 @@ def settings(observations: int, port: int, root: str, workers: int, lr: float) -
     return ["--run.algo", "a3c", "--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
             "--a3c.lr", str(lr), "--a3c.lr_final", str(lr / 10), "--a3c.lstm_size", "128",
             "--run.total_observations", str(observations), "--run.run_root", root, "--service.port", str(port),
-            "--workers", str(workers), "--run.progress_interval_s", "5"]
+            "--workers", str(workers), "--run.progress_interval_s", "5", "--run.publish_interval_s", "0.1"]
 
 
 def train_and_evaluate(observations: int, port: int, workers: int = 4, episodes: int = 30,
