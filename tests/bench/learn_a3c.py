@@ -23,22 +23,22 @@ sys.path.insert(0, os.path.dirname(__file__))
 from harness import report  # noqa: E402
 
 
-def settings(observations: int, port: int, root: str, workers: int, lr: float) -> list:
-    return ["--run.algo", "a3c", "--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
+def settings(observations: int, port: int, root: str, workers: int, lr: float, extra=()) -> list:
+    return [*extra, "--run.algo", "a3c", "--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
             "--a3c.lr", str(lr), "--a3c.lr_final", str(lr / 10), "--a3c.lstm_size", "128",
             "--run.total_observations", str(observations), "--run.run_root", root, "--service.port", str(port),
             "--workers", str(workers), "--run.progress_interval_s", "5", "--run.publish_interval_s", "0.1"]
 
 
 def train_and_evaluate(observations: int, port: int, workers: int = 4, episodes: int = 30,
-                       root: str | None = None, lr: float = 1e-4) -> dict:
+                       root: str | None = None, lr: float = 1e-4, extra=()) -> dict:
     from actor.evaluate import evaluate
     from common.checkpoint import load_latest
     from common.config import Config
 
     root = root or tempfile.mkdtemp(prefix="learn-a3c-")
     t0 = time.time()
-    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "train", *settings(observations, port, root, workers, lr)],
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "train", *settings(observations, port, root, workers, lr, extra)],
                        capture_output=True, text=True, timeout=3600)
     if r.returncode != 0:
         raise RuntimeError(f"training failed:\n{r.stderr[-3000:]}")
@@ -64,8 +64,10 @@ def main():
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--port", type=int, default=47300)
+    ap.add_argument("--vtrace", action="store_true", help="--a3c.correction vtrace")
     args = ap.parse_args()
-    row = train_and_evaluate(args.observations, args.port, args.workers, args.episodes, lr=args.lr)
+    extra = ("--a3c.correction", "vtrace") if args.vtrace else ()
+    row = train_and_evaluate(args.observations, args.port, args.workers, args.episodes, lr=args.lr, extra=extra)
     report("LSTM-A3C learns basic (sampling its policy vs random, same seeds)", [row],
            {"score gain over random": row["learned_score"] - row["random_score"]})
 
