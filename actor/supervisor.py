@@ -13,6 +13,15 @@ from actor.worker import NEW_RUN_EXIT, worker_main
 log = logging.getLogger("actors")
 
 
+def kill_group(pid: int) -> None:
+    """Kill what is left of a worker's process group (its game engine, if the worker died
+    without closing it)."""
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 def cpu_plan(workers: int, pin: str) -> list:
     """Core for each worker: round-robin over the cores this process may use, or None."""
     if pin == "none" or not hasattr(os, "sched_getaffinity"):
@@ -49,6 +58,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
         for i, p in list(procs.items()):
             if i in done or p.is_alive():
                 continue
+            kill_group(p.pid)
             if p.exitcode == 0:
                 done.add(i)
                 continue
@@ -77,4 +87,5 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
         if p.is_alive():
             p.kill()
             p.join()
+        kill_group(p.pid)
     return 0

@@ -299,6 +299,9 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
     from common.logs import setup_logging
 
     setup_logging(log_level, f"actor{index}")
+    # A process group of our own, which the game engine (our child) joins: if this process is
+    # killed outright, the supervisor kills the group, so no orphaned engine keeps running.
+    os.setpgrp()
     if pin_cpu is not None and hasattr(os, "sched_setaffinity"):
         # One core per actor: ViZDoom and its engine otherwise bounce between cores (about
         # half the frames/s measured here). Children (the engine) inherit the mask.

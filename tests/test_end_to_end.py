@@ -172,3 +172,49 @@ def test_a3c_actors_stream_rollouts_and_the_learner_applies_them_then_resumes(tm
     second = rows(run_dir)[len(first):]
     assert second[0]["charts/updates"] >= last["charts/updates"]  # resumed from the final checkpoint, not restarted
     assert second[-1]["charts/observations"] >= 600
+
+
+def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(tmp_path, base_port):
+    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--service.port", str(base_port),
+                                "--run.run_root", str(tmp_path), "--run.total_observations", "1000000"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                               "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def children(pid):
+        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+        return [int(x) for x in out]
+
+    def engines_of(pid):
+        return [c for c in children(pid) if "vizdoom" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
+
+    try:
+        deadline = time.time() + 60
+        worker = engine = None
+        while time.time() < deadline and not engine:
+            workers = [c for c in children(actors.pid) if "spawn_main" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
+            if workers:
+                worker = workers[0]
+                engine = engines_of(worker)
+            time.sleep(0.3)
+        assert engine, "the worker's game engine did not start"
+        os.kill(worker, signal.SIGKILL)
+        deadline = time.time() + 30
+        while time.time() < deadline and os.path.exists(f"/proc/{engine[0]}"):
+            time.sleep(0.2)
+        assert not os.path.exists(f"/proc/{engine[0]}"), "the dead worker's game engine is still running"
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            fresh = [c for c in children(actors.pid) if c != worker and "spawn_main" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
+            if fresh:
+                break
+            time.sleep(0.3)
+        assert fresh, "the supervisor did not restart the worker"
+    finally:
+        for p in (actors, learner):
+            p.send_signal(signal.SIGTERM)
+        for p in (actors, learner):
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
