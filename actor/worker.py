@@ -37,12 +37,12 @@ NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor sta
 class Actor:
     def __init__(self, address: str, index: int = 0, seed: int | None = None):
         self.address = address
-        self.host, self.port = parse_address(address)
+        self.host, _ = parse_address(address)
         self.index = index
         self.seed_override = seed
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.stopping = False
-        self.frames = self.episodes = self.dropped = self.sent = 0
+        self.frames = self.episodes = self.dropped = 0
         self.rejected = Rejections(log, "message")
         self.latest_version = 0
         self._announced_at = None
@@ -185,7 +185,6 @@ class Actor:
         while not self.stopping:
             try:
                 self.push.send_multipart(msg, zmq.NOBLOCK, copy=False)
-                self.sent += 1
                 return
             except zmq.Again:
                 self._service(timeout_ms=50)

@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
+
 
 class Rates:
     """Per-second rates of growing counters between two calls."""
@@ -17,6 +19,15 @@ class Rates:
         out = {k: (v - self._last.get(k, v)) / dt for k, v in counters.items()}
         self._last, self._t = dict(counters), now
         return out
+
+
+def lag_percentiles(lags) -> dict:
+    """The distribution of recent policy lags (weight versions between acting and learning)."""
+    if not lags:
+        return {}
+    p = np.percentile(np.asarray(lags), [50, 90, 99])
+    return {"charts/policy_lag_p50": float(p[0]), "charts/policy_lag_p90": float(p[1]),
+            "charts/policy_lag_p99": float(p[2]), "charts/policy_lag_max": float(max(lags))}
 
 
 def fmt_duration(s: float) -> str:

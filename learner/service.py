@@ -27,9 +27,9 @@ from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
 from common.sockets import bound
-from learner.progress import Rates, progress_line, show
+from learner.progress import Rates, lag_percentiles, progress_line, show
 from learner.rundir import MetricsWriter
-from learner.trainers import lag_percentiles, make_trainer
+from learner.trainers import make_trainer
 from protos import ProtocolError, decode, encode
 from protos.experience import ObsSpec
 from protos.messages import Limits

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
 from common.config import Config
 from learner.a3c import A3C
 from learner.dqn import DQN
@@ -139,10 +137,3 @@ class A3CTrainer:
 def make_trainer(cfg: Config, net: dict, spec: ObsSpec):
     return {"dqn": DQNTrainer, "a3c": A3CTrainer}[cfg.run.algo](cfg, net, spec)
 
-
-def lag_percentiles(lags) -> dict:
-    if not lags:
-        return {}
-    p = np.percentile(np.asarray(lags), [50, 90, 99])
-    return {"charts/policy_lag_p50": float(p[0]), "charts/policy_lag_p90": float(p[1]),
-            "charts/policy_lag_p99": float(p[2]), "charts/policy_lag_max": float(max(lags))}

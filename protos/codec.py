@@ -15,7 +15,7 @@ import msgpack
 import numpy as np
 
 from protos.messages import (
-    DTYPES, KINDS, PROTOCOL_NAME, PROTOCOL_VERSION, ArraySpec, KindSpec, Limits,
+    DTYPES, KINDS, PROTOCOL_NAME, PROTOCOL_VERSION, KindSpec, Limits,
 )
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")

@@ -11,16 +11,13 @@ than the thesis's 16 (the machine has 2 cores), basic's own 300-tic timeout.
 from __future__ import annotations
 
 import argparse
-import glob
-import json
 import os
-import subprocess
 import sys
 import tempfile
-import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from harness import report  # noqa: E402
+from learning import train_then_evaluate  # noqa: E402
 
 
 def settings(observations: int, port: int, root: str, workers: int, lr: float, extra=()) -> list:
@@ -32,29 +29,8 @@ def settings(observations: int, port: int, root: str, workers: int, lr: float, e
 
 def train_and_evaluate(observations: int, port: int, workers: int = 4, episodes: int = 30,
                        root: str | None = None, lr: float = 1e-4, extra=()) -> dict:
-    from actor.evaluate import evaluate
-    from common.checkpoint import load_latest
-    from common.config import Config
-
     root = root or tempfile.mkdtemp(prefix="learn-a3c-")
-    t0 = time.time()
-    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "train", *settings(observations, port, root, workers, lr, extra)],
-                       capture_output=True, text=True, timeout=3600)
-    if r.returncode != 0:
-        raise RuntimeError(f"training failed:\n{r.stderr[-3000:]}")
-    train_s = time.time() - t0
-    (run_dir,) = glob.glob(os.path.join(root, "basic__a3c__*"))
-    cfg = Config.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
-    state = load_latest(os.path.join(run_dir, "checkpoints"))
-    learned = evaluate(cfg.env, state["net"], state["algo"]["model"], episodes, 0.0, algo="a3c")
-    random_ = evaluate(cfg.env, state["net"], None, episodes, 1.0)
-    last = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))][-1]
-    return {"observations": last["charts/observations"], "frames": last["charts/frames"],
-            "updates": last["charts/updates"], "train_s": train_s,
-            "random_score": random_["score_mean"], "learned_score": learned["score_mean"],
-            "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
-            "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"],
-            "lag_p90": last.get("charts/policy_lag_p90"), "run_dir": run_dir}
+    return train_then_evaluate(settings(observations, port, root, workers, lr, extra), root, episodes)
 
 
 def main():

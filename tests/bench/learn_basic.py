@@ -11,16 +11,13 @@ first half of the budget, basic's own 300-tic timeout.
 from __future__ import annotations
 
 import argparse
-import glob
-import json
 import os
-import subprocess
 import sys
 import tempfile
-import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from harness import report  # noqa: E402
+from learning import train_then_evaluate  # noqa: E402
 
 
 def settings(observations: int, port: int, root: str, workers: int = 2) -> list:
@@ -34,28 +31,8 @@ def settings(observations: int, port: int, root: str, workers: int = 2) -> list:
 
 
 def train_and_evaluate(observations: int, port: int, episodes: int = 30, root: str | None = None) -> dict:
-    from actor.evaluate import evaluate
-    from common.checkpoint import load_latest
-    from common.config import Config
-
     root = root or tempfile.mkdtemp(prefix="learn-basic-")
-    t0 = time.time()
-    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "train", *settings(observations, port, root)],
-                       capture_output=True, text=True, timeout=3600)
-    if r.returncode != 0:
-        raise RuntimeError(f"training failed:\n{r.stderr[-3000:]}")
-    train_s = time.time() - t0
-    (run_dir,) = glob.glob(os.path.join(root, "basic__dqn__*"))
-    cfg = Config.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
-    state = load_latest(os.path.join(run_dir, "checkpoints"))
-    learned = evaluate(cfg.env, state["net"], state["algo"]["online"], episodes, cfg.dqn.eval_epsilon)
-    random_ = evaluate(cfg.env, state["net"], None, episodes, 1.0)
-    last = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))][-1]
-    return {"observations": last["charts/observations"], "frames": last["charts/frames"],
-            "updates": last["charts/updates"], "train_s": train_s,
-            "random_score": random_["score_mean"], "learned_score": learned["score_mean"],
-            "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
-            "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"], "run_dir": run_dir}
+    return train_then_evaluate(settings(observations, port, root), root, episodes)
 
 
 def main():
