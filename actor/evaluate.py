@@ -53,4 +53,5 @@ def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int,
     scores = np.array([e["score"] for e in eps])
     raw = np.array([e["raw_score"] for e in eps])
     return {"episodes": episodes, "score_mean": float(scores.mean()), "score_std": float(scores.std()),
-            "raw_score_mean": float(raw.mean()), "steps_mean": float(np.mean([e["steps"] for e in eps]))}
+            "raw_score_mean": float(raw.mean()), "steps_mean": float(np.mean([e["steps"] for e in eps])),
+            "kills_mean": float(np.mean([e["kills"] for e in eps]))}

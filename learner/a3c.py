@@ -3,9 +3,13 @@
 For each rollout the learner recomputes the policy and values from the rollout's stored
 initial LSTM state, bootstraps from the value of the state after it (not after a terminal; a
 truncation bootstraps), and applies one RMSProp step that all actors' rollouts share.
+`--a3c.batch_rollouts B` applies B rollouts as one step instead (their losses summed, so one
+step of B rollouts moves the weights about as far as B steps of one): the same forward pass
+over a batch of B, for speed.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from common.config import A3CConfig
@@ -35,27 +39,56 @@ class A3C:
         return self.cfg.max_policy_lag == 0 or lag <= self.cfg.max_policy_lag
 
     def recompute(self, rollout: Rollout):
-        """Logits (T, A) and values (T + 1 or T,) of the rollout under the current weights."""
-        state = (torch.from_numpy(rollout.lstm_h), torch.from_numpy(rollout.lstm_c))
-        logits, values, _ = self.model(torch.from_numpy(rollout.states)[:, None], state)
-        return logits[:len(rollout.actions), 0], values[:, 0]
+        """Logits (T, A) and values (T + 1 or T,) of one rollout under the current weights."""
+        logits, values = self._forward([rollout])
+        return logits[:len(rollout.actions), 0], values[:len(rollout.states), 0]
 
-    def update(self, rollout: Rollout, observations: int) -> dict:
-        t_len = len(rollout.actions)
-        logits, values = self.recompute(rollout)
-        actions = torch.from_numpy(rollout.actions)
-        rewards = torch.from_numpy(rollout.rewards)
-        bootstrap = torch.zeros(()) if rollout.terminal else values[t_len].detach()
-        values = values[:t_len]
-        pg_adv = None
+    def _forward(self, rollouts: list):
+        """Logits (T + 1, B, A) and values (T + 1, B) of rollouts padded to the longest; each
+        starts from its own stored LSTM state. Padding past a rollout's end is never read."""
+        longest = max(len(r.states) for r in rollouts)
+        states = np.zeros((longest, len(rollouts), *rollouts[0].states.shape[1:]), np.uint8)
+        for b, r in enumerate(rollouts):
+            states[:len(r.states), b] = r.states
+        h = torch.from_numpy(np.concatenate([r.lstm_h for r in rollouts]))
+        c = torch.from_numpy(np.concatenate([r.lstm_c for r in rollouts]))
+        logits, values, _ = self.model(torch.from_numpy(states), (h, c))
+        return logits, values
+
+    def _targets(self, r: Rollout, logits: torch.Tensor, values: torch.Tensor):
+        """Returns (value targets) and policy-gradient advantages (None: R - V) of one rollout;
+        logits (T, A) and values (T + 1 or T,)."""
+        t_len = len(r.actions)
+        bootstrap = torch.zeros(()) if r.terminal else values[t_len].detach()
+        rewards = torch.from_numpy(r.rewards)
         if self.cfg.correction == "vtrace":
+            actions = torch.from_numpy(r.actions)
             target_logp = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1).detach()
-            vt = vtrace(torch.from_numpy(rollout.behaviour_logp), target_logp, rewards, values.detach(), bootstrap,
-                        rollout.terminal, self.cfg.gamma, self.cfg.vtrace_rho_bar, self.cfg.vtrace_c_bar)
-            returns, pg_adv = vt["vs"], vt["advantages"]
-        else:
-            returns = n_step_returns(rewards, bootstrap, rollout.terminal, self.cfg.gamma)
-        out = a3c_loss(logits, values, actions, returns, self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+            vt = vtrace(torch.from_numpy(r.behaviour_logp), target_logp, rewards, values[:t_len].detach(), bootstrap,
+                        r.terminal, self.cfg.gamma, self.cfg.vtrace_rho_bar, self.cfg.vtrace_c_bar)
+            return vt["vs"], vt["advantages"]
+        return n_step_returns(rewards, bootstrap, r.terminal, self.cfg.gamma), None
+
+    def losses(self, rollouts: list) -> dict:
+        """The A3C loss terms of rollouts, summed over all their steps (a3c_loss)."""
+        logits, values = self._forward(rollouts)
+        parts = {"logits": [], "values": [], "actions": [], "returns": [], "pg": []}
+        for b, r in enumerate(rollouts):
+            t_len = len(r.actions)
+            returns, pg = self._targets(r, logits[:t_len, b], values[:len(r.states), b])
+            parts["logits"].append(logits[:t_len, b])
+            parts["values"].append(values[:t_len, b])
+            parts["actions"].append(torch.from_numpy(r.actions))
+            parts["returns"].append(returns)
+            parts["pg"].append(pg)
+        pg_adv = None if self.cfg.correction != "vtrace" else torch.cat(parts["pg"])
+        return a3c_loss(torch.cat(parts["logits"]), torch.cat(parts["values"]), torch.cat(parts["actions"]),
+                        torch.cat(parts["returns"]), self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+
+    def update(self, rollouts, observations: int) -> dict:
+        """One RMSProp step from one rollout or a list of them."""
+        rollouts = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
+        out = self.losses(rollouts)
         lr = self.learning_rate(observations)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -64,7 +97,7 @@ class A3C:
         clip_gradients(self.model.parameters(), self.cfg.grad_clip)
         self.optimizer.step()
         self.updates += 1
-        n = float(t_len)
+        n = float(sum(len(r.actions) for r in rollouts))
         return {"losses/policy_loss": float(out["policy_loss"].detach()) / n,
                 "losses/value_loss": float(out["value_loss"].detach()) / n,
                 "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr}

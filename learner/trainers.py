@@ -95,6 +95,7 @@ class A3CTrainer:
         self.assembler = RolloutAssembler(spec)
         self.last_losses: dict = {}
         self.stale = 0  # rollouts dropped for policy lag
+        self.pending: list = []  # fresh rollouts waiting for a batch of --a3c.batch_rollouts
 
     model = property(lambda self: self.algo.model)
     updates = property(lambda self: self.algo.updates)
@@ -110,12 +111,16 @@ class A3CTrainer:
         pass
 
     def ingest(self, msg: Message, c: dict) -> int:
-        """Assemble the rollout and apply it at once (it still counts as collected when too old)."""
+        """Assemble the rollout and apply it (with --a3c.batch_rollouts, once that many are
+        waiting); a rollout too old is dropped but still counts as collected."""
         rollout = self.assembler.add(msg)
-        if self.algo.fresh_enough(rollout, c["version"]):
-            self.last_losses = self.algo.update(rollout, c["observations"])
-        else:
+        if not self.algo.fresh_enough(rollout, c["version"]):
             self.stale += 1
+        else:
+            self.pending.append(rollout)
+            if len(self.pending) >= self.cfg.a3c.batch_rollouts:
+                self.last_losses = self.algo.update(self.pending, c["observations"])
+                self.pending = []
         return len(rollout.actions)
 
     def may_ingest(self, c: dict, live_actors: int) -> bool:

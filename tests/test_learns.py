@@ -1,11 +1,13 @@
-"""The DQN slice learns: a small run on `basic` through the whole system must beat a random
-policy by a wide margin on the same evaluation seeds (the full figures: tests/bench/learn_basic.py)."""
+"""Both algorithms learn: small runs through the whole system must beat a random policy by a
+wide margin on the same evaluation seeds: DQN on `basic`, LSTM-A3C on `defend_the_center`
+(the full figures: tests/bench/learn_basic.py and tests/bench/learn_a3c.py)."""
 import os
 import sys
 
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "bench"))
+import learn_a3c  # noqa: E402
 from learn_basic import train_and_evaluate  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -18,3 +20,12 @@ def test_dqn_on_basic_beats_random_policy(tmp_path, base_port):
     assert r["learned_raw"] > r["random_raw"] + 100, r
     assert r["learned_score"] > r["random_score"], r
     assert r["learned_steps"] < 0.6 * r["random_steps"], r
+
+
+def test_a3c_on_defend_the_center_beats_random_policy(tmp_path, base_port):
+    r = learn_a3c.train_and_evaluate(observations=40000, port=base_port, workers=4, episodes=30,
+                                     root=str(tmp_path), lr=1e-3, extra=("--a3c.batch_rollouts", "4"))
+    # Random play kills about 1.8 monsters before it dies (score about 0.4); the benchmark's
+    # runs of this size reach about 3.7 kills (score about 2.3).
+    assert r["learned_kills"] > r["random_kills"] + 1.0, r
+    assert r["learned_score"] > r["random_score"] + 1.0, r

@@ -4,6 +4,12 @@ learner's training off and on, and with --env.grayscale engine; wire bytes per f
 updates/s beside a bare torch loop.
 
     python tests/bench/bench_pipeline.py --workers 2 --seconds 30
+
+With --algo a3c: frames/s of LSTM-A3C collection (actors sampling their LSTM policy, the
+learner applying every rollout) with N actors beside the bare loop, and the rollouts/s the
+learner applies, one rollout per update (the thesis) and in batches of --batch-rollouts.
+
+    python tests/bench/bench_pipeline.py --algo a3c --workers 2 4 8 16 --seconds 20
 """
 from __future__ import annotations
 
@@ -70,7 +76,18 @@ def bare_loop(workers: int, seconds: float, pin: bool) -> float:
     return total
 
 
+def _rows(run_dir: str) -> list:
+    try:
+        with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+            return [json.loads(line) for line in f if line.endswith("\n")]
+    except FileNotFoundError:
+        return []
+
+
 def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float = 8.0, extra=()) -> dict:
+    """Start `doomfleet train`, wait until every actor has registered and `warmup` seconds more
+    have passed (16 actors starting torch and a game each take a while on 2 cores), then
+    measure `seconds` from the learner's own metrics rows."""
     root = tempfile.mkdtemp(prefix="bench-pipeline-")
     flags = ["--run.total_observations", "100000000", "--run.progress_interval_s", "1",
              "--run.checkpoint_interval_s", "100000", "--service.port", str(port), "--run.run_root", root,
@@ -78,12 +95,22 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
              "--workers", str(workers), *extra]
     p = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *flags],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(warmup + seconds)
-    p.send_signal(signal.SIGINT)
-    p.wait(60)
+    try:
+        deadline = time.time() + 300
+        ready = None
+        while ready is None and time.time() < deadline:
+            time.sleep(1)
+            dirs = glob.glob(os.path.join(root, "*"))
+            rows = _rows(dirs[0]) if dirs else []
+            ready = next((r["time/elapsed_s"] for r in rows if r.get("charts/actors", 0) >= workers), None)
+        if ready is None:
+            raise RuntimeError(f"{workers} actors did not all register within 300 s")
+        time.sleep(warmup + seconds)
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.wait(120)
     (run_dir,) = glob.glob(os.path.join(root, "*"))
-    rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
-    rows = [r for r in rows if r["time/elapsed_s"] >= warmup][:-1]  # drop the final (partial) row
+    rows = [r for r in _rows(run_dir) if r["time/elapsed_s"] >= ready + warmup][:-1]  # drop the final (partial) row
     a, b = rows[0], rows[-1]
     dt = b["time/elapsed_s"] - a["time/elapsed_s"]
     frames = b["charts/frames"] - a["charts/frames"]
@@ -153,12 +180,32 @@ def updates_side_by_side(seconds: float, rounds: int = 6) -> tuple[float, float]
     return counts["bare"] / times["bare"], counts["learner"] / times["learner"]
 
 
+def a3c_collection(workers: list, seconds: float, port: int, batch: int) -> None:
+    rows = []
+    for n in workers:
+        bare = bare_loop(n, seconds, pin=True)
+        row = {"actors": n, "bare_pinned_fps": bare}
+        for b in (1, batch):
+            r = pipeline(n, seconds, True, port, extra=("--run.algo", "a3c", "--a3c.batch_rollouts", str(b)))
+            row[f"fps_batch{b}"] = r["frames_per_s"]
+            row[f"ratio_batch{b}"] = r["frames_per_s"] / bare
+            row[f"updates_per_s_batch{b}"] = r["updates_per_s"]
+            row[f"rollouts_per_s_batch{b}"] = r["updates_per_s"] * b
+        rows.append(row)
+    report(f"LSTM-A3C collection frames/s (deathmatch, thesis preprocessing, 5-step rollouts; "
+           f"batch 1 vs {batch} rollouts per update)", rows)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, nargs="+", default=[2])
     ap.add_argument("--seconds", type=float, default=30)
     ap.add_argument("--port", type=int, default=47100)
+    ap.add_argument("--algo", choices=["dqn", "a3c"], default="dqn")
+    ap.add_argument("--batch-rollouts", type=int, default=16, help="A3C: the batched setting beside batch 1")
     args = ap.parse_args()
+    if args.algo == "a3c":
+        return a3c_collection(args.workers, args.seconds, args.port, args.batch_rollouts)
     rows = []
     for n in args.workers:
         bare_pinned = bare_loop(n, args.seconds, pin=True)

@@ -36,4 +36,5 @@ def train_then_evaluate(flags: list, root: str, episodes: int) -> dict:
             "random_score": random_["score_mean"], "learned_score": learned["score_mean"],
             "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
             "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"],
+            "learned_kills": learned["kills_mean"], "random_kills": random_["kills_mean"],
             "lag_p90": last.get("charts/policy_lag_p90"), "run_dir": run_dir}

@@ -132,3 +132,51 @@ def test_rollouts_older_than_the_maximum_lag_are_refused():
     r = type("R", (), {"policy_version": 10})()
     assert a3c.fresh_enough(r, version=13) and not a3c.fresh_enough(r, version=14)
     assert A3C(A3CConfig(lstm_size=32), NET, budget=100).fresh_enough(r, version=10**6)
+
+
+def random_rollouts(asm, rng, lengths_terminal):
+    """Rollouts of the given (steps, terminal) from distinct actors, with random frames and states."""
+    out = []
+    for i, (n, terminal) in enumerate(lengths_terminal):
+        frames = rng.integers(0, 255, (6 + 6 * (n - int(terminal)), 60, 80), dtype=np.uint8)
+        h, c = (rng.standard_normal((1, 32)).astype(np.float32) * 0.3 for _ in range(2))
+        msg = chunk(f"a{i}", 1, 0, True, frames, rng.integers(0, 3, n).tolist(), [-1.0] * n, h, c,
+                    terminal=terminal, truncated=not terminal)
+        msg.arrays["rewards"] = rng.standard_normal(n).astype(np.float32)
+        out.append(asm.add(msg))
+    return out
+
+
+@pytest.mark.parametrize("correction", ["none", "vtrace"])
+def test_a_batch_of_rollouts_is_the_sum_of_its_rollouts(correction):
+    """--a3c.batch_rollouts: rollouts of different lengths (one ends in a terminal) padded into
+    one forward pass give each rollout's own numbers, and the loss is the sum of theirs."""
+    a3c = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
+    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(4),
+                               [(5, False), (2, True), (3, False)])
+    with torch.no_grad():
+        logits, values = a3c._forward(rollouts)
+        for b, r in enumerate(rollouts):
+            alone_logits, alone_values = a3c.recompute(r)
+            torch.testing.assert_close(logits[:len(r.actions), b], alone_logits)
+            torch.testing.assert_close(values[:len(r.states), b], alone_values)
+        batched = a3c.losses(rollouts)
+        alone = [a3c.losses([r]) for r in rollouts]
+    for term in ("loss", "policy_loss", "value_loss", "entropy"):
+        torch.testing.assert_close(batched[term], sum(x[term] for x in alone))
+
+
+def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
+    from common.config import Config
+    from learner.trainers import A3CTrainer
+
+    cfg = Config()
+    cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=3)
+    trainer = A3CTrainer(cfg, NET, learner_spec())
+    rng = np.random.default_rng(5)
+    z = np.zeros((1, 32), np.float32)
+    counters = {"version": 0, "observations": 0}
+    for i in range(7):
+        frames = rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8)
+        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), counters) == 5
+    assert trainer.updates == 2 and len(trainer.pending) == 1
