@@ -61,6 +61,8 @@ class DoomEnv:
             raise EnvError(f"the game gives {self.height}x{self.width} frames and {self.n_actions} actions, "
                            f"expected {self.spec}")
         self.episode_raw_score = 0.0
+        self.keep_screens = False  # keep each step's raw screens in .screens (recording)
+        self.screens: list = []
 
     def obs_spec(self) -> ObsSpec:
         return self.spec
@@ -75,6 +77,8 @@ class DoomEnv:
 
     def _frames(self, screens: list) -> np.ndarray:
         """Preprocess a step's screens in one call and push them onto the stack."""
+        if self.keep_screens:
+            self.screens = screens
         frames = self._pre(np.stack(screens))
         self._stack.extend(frames)
         return frames
@@ -119,6 +123,8 @@ class DoomEnv:
         reward = float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw
         if terminal:  # the game is over: no next state, and the screens of this step don't matter
             out = np.zeros((0, self.height, self.width), np.uint8)
+            if self.keep_screens:
+                self.screens = screens
         else:
             out = self._frames(screens)[-self.frames_per_step:]
         return StepResult(out, reward, raw, terminal, truncated)

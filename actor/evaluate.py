@@ -1,57 +1,235 @@
-"""Play episodes with frozen weights and report their scores (evaluation, thesis 5.4).
+"""Play episodes with frozen weights and report their scores and behaviour (thesis 5.4, 5.5).
 
-Evaluation episodes never reach a replay memory or a gradient: they run here, in a process of
-their own, from a checkpoint's weights.
+Evaluation never reaches a replay memory or a gradient: it runs here, in a process of its own,
+from a checkpoint's weights, and talks to no learner. The learner starts one after each epoch:
+
+    python -m actor.evaluate --config RUN/config.json --checkpoint RUN/checkpoints/epoch_0001.pt \
+        --observations 10000 --out RUN/epochs/epoch_0001.eval.json
+
+Behaviour statistics follow the thesis's discussion (5.5): how often each action is chosen, how
+often the agent shoots, how long it is stuck (a movement action that leaves its position
+unchanged), items and weapons picked up, kills and deaths per episode.
 """
 from __future__ import annotations
 
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
 import numpy as np
 import torch
+import vizdoom as vzd
 
 from actor.env import DoomEnv
 from actor.policy import make_policy
-from common.config import EnvConfig
+from common.config import Config, ConfigError, EnvConfig, load_json
 from common.networks import build_network, to_arrays
 
+MOVES = ("MOVE_FORWARD", "MOVE_BACKWARD", "MOVE_LEFT", "MOVE_RIGHT")
+WEAPON_SLOTS = [getattr(vzd.GameVariable, f"WEAPON{i}") for i in range(10)]
+STUCK_DISTANCE = 0.5  # map units: a move that shifts the player less than this is a move into a wall
 
-def play(env: DoomEnv, policy, episodes: int) -> list:
-    """Returns one dict per episode: score (normalized rewards), raw_score, steps, kills."""
-    out = []
-    for _ in range(episodes):
+
+class Tracker:
+    """Game variables sampled around each step, turned into one episode's behaviour counts."""
+
+    def __init__(self, env: DoomEnv):
+        self.env, self.g = env, env.game
+        self.moves = [n in MOVES for n in env.action_names]
+        self.attacks = [n == "ATTACK" for n in env.action_names]
+
+    def _var(self, v) -> float:
+        return float(self.g.get_game_variable(v))
+
+    def _pos(self) -> tuple:
+        return self._var(vzd.GameVariable.POSITION_X), self._var(vzd.GameVariable.POSITION_Y)
+
+    def begin(self) -> None:
+        self.counts = np.zeros(len(self.moves), np.int64)
+        self.stuck = self.moved = 0
+        self.weapons0 = sum(self._var(w) > 0 for w in WEAPON_SLOTS)
+        self.items0 = self._var(vzd.GameVariable.ITEMCOUNT)
+        self.kills = self.items = 0.0
+        self.weapons = 0
+        self.pos = self._pos()
+
+    def step(self, action: int, terminal: bool) -> None:
+        self.counts[action] += 1
+        if terminal:  # the game is over: its variables are no longer updated
+            return
+        pos = self._pos()
+        if self.moves[action]:
+            self.moved += 1
+            self.stuck += math.dist(pos, self.pos) < STUCK_DISTANCE
+        self.pos = pos
+        self.kills = self._var(vzd.GameVariable.KILLCOUNT)
+        self.items = self._var(vzd.GameVariable.ITEMCOUNT) - self.items0
+        self.weapons = max(0, sum(self._var(w) > 0 for w in WEAPON_SLOTS) - self.weapons0)
+
+    def episode(self) -> dict:
+        steps = int(self.counts.sum())
+        return {"kills": self.kills, "deaths": float(self.g.is_player_dead()), "items": self.items,
+                "weapons": float(self.weapons), "action_counts": self.counts.tolist(),
+                "attack_steps": int(self.counts[self.attacks].sum()), "move_steps": self.moved,
+                "stuck_steps": self.stuck, "steps": steps}
+
+
+def play(env: DoomEnv, policy, episodes: int | None = None, observations: int | None = None,
+         on_step=None, on_reset=None) -> tuple[list, int]:
+    """Play until `episodes` episodes or `observations` agent steps. Returns the finished
+    episodes (score = sum of normalized rewards, raw_score, steps, frames, behaviour counts) and
+    the observations played; an episode cut short by the observation budget is left out,
+    unless no episode finished. `on_reset(env)` and `on_step(env, action, result)` see every
+episode start and step (recording)."""
+    out, played = [], 0
+    tracker = Tracker(env)
+    while (episodes is None or len(out) < episodes) and (observations is None or played < observations):
         stack = env.reset()
+        if on_reset is not None:
+            on_reset(env)
         policy.begin_episode()
-        score, steps = 0.0, 0
+        tracker.begin()
+        score, cut = 0.0, False
         while True:
-            r = env.step(policy.act(stack)[0])
+            action = policy.act(stack)[0]
+            r = env.step(action)
+            tracker.step(action, r.terminal)
+            if on_step is not None:
+                on_step(env, action, r)
             score += r.reward
-            steps += 1
+            played += 1
             if r.terminal or r.truncated:
                 break
+            if observations is not None and played >= observations:
+                cut = True
+                break
             stack = env.stack
-        out.append({"score": score, "raw_score": env.episode_raw_score, "steps": steps, "kills": env.kills()})
+        if cut and out:
+            break
+        out.append({"score": score, "raw_score": env.episode_raw_score, "frames": env.frames_played,
+                    "truncated": bool(r.truncated), "cut": cut, **tracker.episode()})
+    return out, played
+
+
+def summarize(episodes: list, action_names: list, observations: int) -> dict:
+    """The `eval/...` figures of an evaluation: means over its episodes."""
+    def mean(key):
+        return float(np.mean([e[key] for e in episodes]))
+
+    steps = sum(e["steps"] for e in episodes)
+    counts = np.sum([e["action_counts"] for e in episodes], axis=0)
+    moves = sum(e["move_steps"] for e in episodes)
+    out = {"eval/observations": observations, "eval/episodes": len(episodes),
+           "eval/frames": int(sum(e["frames"] for e in episodes)),
+           "eval/score_mean": mean("score"), "eval/score_std": float(np.std([e["score"] for e in episodes])),
+           "eval/raw_score_mean": mean("raw_score"), "eval/kills_mean": mean("kills"),
+           "eval/deaths_mean": mean("deaths"), "eval/length_mean": mean("steps"),
+           "eval/items_mean": mean("items"), "eval/weapons_mean": mean("weapons"),
+           "eval/attack_fraction": sum(e["attack_steps"] for e in episodes) / max(steps, 1),
+           "eval/stuck_fraction": sum(e["stuck_steps"] for e in episodes) / max(moves, 1)}
+    out.update({f"eval/action_{n}": float(c) / max(steps, 1) for n, c in zip(action_names, counts)})
     return out
 
 
-def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int, epsilon: float,
-             seed: int = 12345, algo: str = "dqn") -> dict:
-    """Mean and spread of the score over `episodes`; weights None plays uniformly at random
-    (epsilon applies to DQN; an A3C policy is sampled)."""
+def make_eval_policy(algo: str, net: dict, weights: dict | None, epsilon: float, seed: int):
+    """DQN plays epsilon-greedily, A3C samples its policy; no weights (or algo random): uniform."""
+    if weights is None or algo == "random":
+        return make_policy("dqn", net, seed)  # epsilon-greedy without weights acts uniformly
+    policy = make_policy(algo, net, seed)
+    model = build_network(algo, net)
+    model.load_state_dict(weights)
+    policy.load(0, to_arrays(model))
+    policy.epsilon = epsilon
+    return policy
+
+
+def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int | None, epsilon: float,
+             seed: int = 12345, algo: str = "dqn", observations: int | None = None) -> dict:
+    """Mean and spread of the score over `episodes` (or over `observations` agent steps), with
+    the behaviour statistics; weights None plays uniformly at random."""
     torch.set_num_threads(1)
     env = DoomEnv(env_cfg, seed)
-    if weights is None:
-        algo = "dqn"  # epsilon-greedy without weights: uniform random actions
-    policy = make_policy(algo, net, seed)
-    if weights is not None:
-        model = build_network(algo, net)
-        model.load_state_dict(weights)
-        policy.load(0, to_arrays(model))
-        policy.epsilon = epsilon
+    policy = make_eval_policy(algo, net, weights, epsilon, seed)
     try:
-        eps = play(env, policy, episodes)
+        eps, played = play(env, policy, episodes, observations)
+        names = env.action_names
     finally:
         env.close()
-    scores = np.array([e["score"] for e in eps])
-    raw = np.array([e["raw_score"] for e in eps])
-    return {"episodes": episodes, "score_mean": float(scores.mean()), "score_std": float(scores.std()),
-            "raw_score_mean": float(raw.mean()), "steps_mean": float(np.mean([e["steps"] for e in eps])),
-            "kills_mean": float(np.mean([e["kills"] for e in eps]))}
+    s = summarize(eps, names, played)
+    return {"episodes": len(eps), "score_mean": s["eval/score_mean"], "score_std": s["eval/score_std"],
+            "raw_score_mean": s["eval/raw_score_mean"], "steps_mean": s["eval/length_mean"],
+            "kills_mean": s["eval/kills_mean"], "summary": s, "per_episode": eps, "action_names": names}
+
+
+def weights_of(state: dict) -> tuple[str, dict]:
+    """(algorithm, network weights) of a learner checkpoint."""
+    algo = state.get("algo_name")
+    key = {"dqn": "online", "a3c": "model"}.get(algo)
+    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
+        raise ConfigError(f"the checkpoint holds no {algo!r} network weights")
+    return algo, state["algo"][key]
+
+
+def _write_json(path: str, obj: dict) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(obj, fh)
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    from common.checkpoint import CheckpointError, load_file
+    from common.logs import setup_logging
+
+    ap = argparse.ArgumentParser(prog="python -m actor.evaluate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="the run's config.json (its env settings are used)")
+    ap.add_argument("--checkpoint", help="a learner checkpoint; without it, or with --random, play uniformly at random")
+    ap.add_argument("--random", action="store_true", help="the random-policy baseline")
+    ap.add_argument("--observations", type=int, default=None, help="agent steps to evaluate on")
+    ap.add_argument("--episodes", type=int, default=None, help="or a number of episodes")
+    ap.add_argument("--epsilon", type=float, default=None, help="DQN's exploration (default: the config's eval_epsilon)")
+    ap.add_argument("--seed", type=int, default=12345)
+    ap.add_argument("--out", required=True, help="JSON file to write (atomically)")
+    ap.add_argument("--log-level", default="warning")
+    args = ap.parse_args(argv)
+    setup_logging(args.log_level)
+    if args.observations is None and args.episodes is None:
+        ap.error("give --observations or --episodes")
+    try:
+        os.nice(5)  # training comes first on a shared machine
+    except OSError:
+        pass
+    t0 = time.time()
+    try:
+        cfg = Config.from_dict(load_json(args.config))
+        algo, weights, net = "random", None, None
+        if args.checkpoint and not args.random:
+            state = load_file(args.checkpoint)
+            algo, weights = weights_of(state)
+            net = state["net"]
+        if net is None:
+            from common.scenario import obs_spec
+
+            spec = obs_spec(cfg.env)
+            net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+                   "n_actions": spec.n_actions}
+        eps = cfg.dqn.eval_epsilon if args.epsilon is None else args.epsilon
+        r = evaluate(cfg.env, net, weights, args.episodes, eps, args.seed, algo, args.observations)
+    except (ConfigError, CheckpointError, OSError, ValueError) as e:
+        print(f"evaluation failed: {e}", file=sys.stderr)
+        return 2
+    _write_json(args.out, {"algo": algo, "checkpoint": args.checkpoint, "seed": args.seed, "epsilon": eps,
+                           "seconds": time.time() - t0, "action_names": r["action_names"],
+                           "summary": r["summary"], "episodes": r["per_episode"]})
+    s = r["summary"]
+    print(f"{s['eval/episodes']} episodes, {s['eval/observations']} observations: score "
+          f"{s['eval/score_mean']:.2f} ± {s['eval/score_std']:.2f}, kills {s['eval/kills_mean']:.2f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

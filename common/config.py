@@ -98,11 +98,13 @@ class A3CConfig:
 class RunConfig:
     """The run: budget, seeds, where things go."""
 
-    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1) or a3c (LSTM-A3C, thesis 4.2)", ["dqn", "a3c"])
+    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), or random: no training, the uniform random policy evaluated each epoch as a baseline", ["dqn", "a3c", "random"])
     seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
-    epoch_observations: int = opt(50_000, "observations per epoch (5.4: 5*10^4 for DQN)", min=1)
-    total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations", min=0)
+    epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the thesis's: 5*10^4 for DQN, 8*10^5 for A3C (5.4)", min=0)
+    total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations (only whole epochs are evaluated)", min=0)
+    evaluate: bool = opt(True, "after each epoch, evaluate its frozen weights in a separate process (5.4)")
+    eval_observations: int = opt(0, "observations per evaluation; 0 = the thesis's: 10^4 for DQN, 10^5 for A3C (5.4)", min=0)
     run_root: str = opt("runs", "folder that holds run directories")
     checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)", min=1.0)
     keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk", min=0)
@@ -112,8 +114,14 @@ class RunConfig:
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
 
+    def epoch_size(self) -> int:
+        return self.epoch_observations or (800_000 if self.algo == "a3c" else 50_000)
+
+    def eval_size(self) -> int:
+        return self.eval_observations or (100_000 if self.algo == "a3c" else 10_000)
+
     def budget(self) -> int:
-        return self.total_observations or self.epochs * self.epoch_observations
+        return self.total_observations or self.epochs * self.epoch_size()
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The `doomfleet` command: train (learner + actors here), learner, actor."""
+"""The `doomfleet` command: train (learner + actors here), learner, actor, report, watch."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +6,9 @@ import os
 import sys
 
 from actor import cli as actor_cli
+from actor import watch
 from common.logs import setup_logging
+from doomfleet import report
 from learner import cli as learner_cli
 
 
@@ -18,7 +20,7 @@ def _cores() -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(prog="doomfleet", description="Distributed DQN for ViZDoom from raw pixels: "
+    top = argparse.ArgumentParser(prog="doomfleet", description="Distributed DQN and LSTM-A3C for ViZDoom from raw pixels: "
                                   "a learner service and actor workers over ZeroMQ.", epilog=learner_cli.EPILOG)
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
     raw = argparse.RawDescriptionHelpFormatter
@@ -36,6 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
     learner_cli.add_args(l_)
     a = sub.add_parser("actor", help="N actor worker processes that join a learner", description=actor_cli.DESCRIPTION)
     actor_cli.add_args(a)
+    r = sub.add_parser("report", help="plots (PNG) and a markdown table of runs' epochs",
+                       description=report.__doc__, formatter_class=raw)
+    report.add_args(r)
+    w = sub.add_parser("watch", help="play episodes with a checkpoint and record a video",
+                       description=watch.__doc__, formatter_class=raw)
+    watch.add_args(w)
+    for p in (r, w):
+        p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
     return top
 
 
@@ -46,8 +56,14 @@ def main(argv=None) -> int:
         return actor_cli.run(args)
     if args.command == "learner":
         return learner_cli.run(args)
+    if args.command == "report":
+        return report.run(args)
+    if args.command == "watch":
+        return watch.run(args)
     # train: the learner here, and `python -m actor` pointed at it
     def actors(cfg):
+        if cfg.run.algo == "random":
+            return []  # the baseline plays only in its evaluations
         workers = args.workers or (A3C_ACTORS if cfg.run.algo == "a3c" else _cores())
         return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
                  str(workers), "--pin-cpus", args.pin_cpus, "--log-level", args.log_level]]

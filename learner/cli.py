@@ -12,6 +12,7 @@ from common.config import Config, ConfigError, add_flags, flags_to_dict, load_to
 from common.logs import add_log_level, setup_logging
 from common.scenario import ScenarioError, obs_spec, button_names
 from learner import rundir
+from learner.epochs import random_baseline
 from learner.service import Learner
 
 log = logging.getLogger("learner")
@@ -47,6 +48,8 @@ def run(args, children=None) -> int:
         cfg = resolve_config(args)
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         run_dir = args.resume.rstrip("/") if args.resume else rundir.create(cfg)
+        if cfg.run.algo == "random":
+            return _random(cfg, run_dir)
         learner = Learner(cfg, run_dir, spec, actions, resume=bool(args.resume))
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
@@ -78,6 +81,18 @@ def run(args, children=None) -> int:
                 p.wait()
     log.info("done: %s", run_dir)
     return 0
+
+
+def _random(cfg: Config, run_dir: str) -> int:
+    """The random-policy baseline: each epoch is an evaluation, nothing trains."""
+    log.info("run directory %s: random-policy baseline, %d epochs of %d evaluation observations", run_dir,
+             cfg.run.epochs, cfg.run.eval_size())
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    rc = random_baseline(cfg, run_dir, should_stop=lambda: bool(stop))
+    log.info("done: %s", run_dir)
+    return rc
 
 
 def main(argv=None) -> int:

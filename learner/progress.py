@@ -41,6 +41,7 @@ def progress_line(row: dict) -> str:
     parts = [f"[{fmt_duration(row['time/elapsed_s'])}] "
              f"frames {row['charts/frames']:,} ({row['charts/frames_per_s']:,.0f}/s)",
              f"obs {row['charts/observations']:,}/{row['charts/budget']:,}",
+             f"epoch {min(row.get('charts/epoch', 0) + 1, row.get('charts/epochs', 1))}/{row.get('charts/epochs', 1)}",
              f"updates {row['charts/updates']:,} ({row['charts/updates_per_s']:,.1f}/s)",
              f"episodes {row['charts/episodes']:,} score(100) {score_s}"]
     if "charts/replay_size" in row:  # DQN

@@ -39,11 +39,23 @@ def load_config(path: str) -> Config:
     return Config.from_dict(load_json(cfg_path))
 
 
+def line_start(path: str) -> str:
+    """"\n" when the file ends in a torn line (a write cut short), so the next row starts clean."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(-1, os.SEEK_END)
+            return "" if fh.read(1) == b"\n" else "\n"
+    except OSError:  # missing or empty
+        return ""
+
+
 class MetricsWriter:
     """Appends one JSON object per line to metrics.jsonl; flushed after every row."""
 
     def __init__(self, path: str):
-        self._fh = open(os.path.join(path, "metrics.jsonl"), "a")
+        name = os.path.join(path, "metrics.jsonl")
+        self._fh = open(name, "a")
+        self._fh.write(line_start(name))  # a row torn by a killed learner stays on its own line
 
     def write(self, row: dict) -> None:
         self._fh.write(json.dumps(row) + "\n")

@@ -27,6 +27,7 @@ from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
 from common.sockets import bound
+from learner.epochs import EVAL_SEED, EpochLog, Evaluations, write_train
 from learner.progress import Rates, lag_percentiles, progress_line, show
 from learner.rundir import MetricsWriter
 from learner.trainers import make_trainer
@@ -39,7 +40,8 @@ log = logging.getLogger("learner")
 PUBLISHED_VERSION = "weights_version"  # file in the run directory: the last version broadcast
 MAX_ACTORS = 4096  # actor table entries; the longest-silent one goes first
 
-COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s", "wire_bytes")
+COUNTERS = ("frames", "observations", "episodes", "version", "anneal_start_frames", "elapsed_s", "wire_bytes",
+            "epoch")
 
 
 class Learner:
@@ -62,11 +64,16 @@ class Learner:
         self.scores: collections.deque = collections.deque(maxlen=100)
         self.raw_scores: collections.deque = collections.deque(maxlen=100)
         self.lags: collections.deque = collections.deque(maxlen=1000)
+        self.epoch_episodes: list = []  # summaries of the episodes finished in the running epoch
+        self.epoch_log = EpochLog(run_dir)
+        self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), cfg.run.eval_size(),
+                                 cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate)
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         if resume:
             self._restore(checkpoint.load_latest(self.ckpt_dir))
+            self.evals.pending_from_disk(self.c["epoch"])
         self._weights_frames = None
 
     algo = property(lambda self: self.trainer.algo)  # the algorithm's networks and optimizer
@@ -98,12 +105,42 @@ class Learner:
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
                  self.c["observations"], self.trainer.updates, self.c["version"])
 
-    def save_checkpoint(self, final: bool = False) -> str:
+    def save_checkpoint(self, final: bool = False, name: str | None = None) -> str:
         # Unique, and sorted oldest first: a new checkpoint never overwrites the one in use.
-        name = f"ckpt_{self.c['observations']:012d}_{self.trainer.updates:010d}_{time.time_ns() // 10**6}.pt"
+        # Epoch checkpoints (epoch_0001.pt) are kept for good.
+        name = name or f"ckpt_{self.c['observations']:012d}_{self.trainer.updates:010d}_{time.time_ns() // 10**6}.pt"
         path = checkpoint.save(self.ckpt_dir, name, self.state_dict(), keep=self.cfg.run.keep_checkpoints)
         log.info("%scheckpoint %s", "final " if final else "", path)
         return path
+
+    # -- epochs (5.4) -------------------------------------------------------------------------
+    def _epochs_due(self) -> None:
+        while self.c["observations"] >= (self.c["epoch"] + 1) * self.cfg.run.epoch_size():
+            self._end_epoch()
+
+    def _end_epoch(self) -> None:
+        """Keep the epoch's checkpoint and queue its evaluation. The train half of its row is
+        written first: a restart from an earlier checkpoint ends the epoch again, and rewrites it."""
+        k = self.c["epoch"] + 1
+        eps = self.epoch_episodes
+        figures = {"observations": self.c["observations"], "frames": self.c["frames"],
+                   "updates": self.trainer.updates, "elapsed_s": self.c["elapsed_s"] + time.monotonic() - self._started,
+                   "train/episodes": len(eps),
+                   "train/score_mean": float(np.mean([e.get("score", 0.0) for e in eps])) if eps else None,
+                   "train/score_std": float(np.std([e.get("score", 0.0) for e in eps])) if eps else None,
+                   "train/raw_score_mean": float(np.mean([e.get("raw_score", 0.0) for e in eps])) if eps else None,
+                   "train/length_mean": float(np.mean([e.get("steps", 0) for e in eps])) if eps else None,
+                   "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
+                   "checkpoint": os.path.join(self.ckpt_dir, f"epoch_{k:04d}.pt")}
+        figures.update({key: v for key, v in self.trainer.metrics().items() if key.startswith("losses/")})
+        write_train(self.epoch_log, k, figures)
+        self.c["epoch"] = k
+        self.save_checkpoint(name=f"epoch_{k:04d}.pt")
+        self.epoch_episodes = []
+        log.info("epoch %d/%d ended at %d observations (%d frames), train score %s over %d episodes", k,
+                 self.cfg.run.epochs, self.c["observations"], self.c["frames"],
+                 "n/a" if figures["train/score_mean"] is None else f"{figures['train/score_mean']:.2f}", len(eps))
+        self.evals.add(k)  # with --run.evaluate false the row is written at once, without eval figures
 
     # -- schedules --------------------------------------------------------------------------
     @property
@@ -186,6 +223,7 @@ class Learner:
         self.lags.append(max(0, self.c["version"] - m["policy_version"]))
         for ep in self.trainer.episodes:
             self.c["episodes"] += 1
+            self.epoch_episodes.append(ep)
             self.scores.append(ep.get("score", 0.0))
             self.raw_scores.append(ep.get("raw_score", 0.0))
         self.trainer.episodes.clear()
@@ -254,7 +292,8 @@ class Learner:
             "charts/frames": self.c["frames"], "charts/observations": self.c["observations"],
             "charts/budget": self.cfg.run.budget(), "charts/updates": self.trainer.updates,
             "charts/frames_per_s": r["frames"], "charts/updates_per_s": r["updates"],
-            "charts/episodes": self.c["episodes"],
+            "charts/episodes": self.c["episodes"], "charts/epoch": self.c["epoch"],
+            "charts/epochs": self.cfg.run.epochs,
             "charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
             "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
             "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
@@ -283,6 +322,7 @@ class Learner:
         poller.register(self.control, zmq.POLLIN)
         poller.register(self.pull, zmq.POLLIN)
         rates, started = Rates(), time.monotonic()
+        self._started = started
         last_pub = last_progress = last_ckpt = started
         budget = self.cfg.run.budget()
         log.info("learner %s listening on %s:%d (experience %d, weights %d)", self.run_id,
@@ -312,11 +352,15 @@ class Learner:
                 if now - last_progress >= self.cfg.run.progress_interval_s:
                     row = self.metrics_row(rates, started)
                     metrics.write(row)
+                    self.epoch_log.scalars(row, self.c["observations"])
                     show(progress_line(row))
                     last_progress = now
+                    self.evals.poll()
+                if ingested:
+                    self._epochs_due()
                 if now - last_ckpt >= self.cfg.run.checkpoint_interval_s:
                     self.c["elapsed_s"] += now - started
-                    started = now
+                    started = self._started = now
                     self.save_checkpoint()
                     last_ckpt = now
                 if not trained and not ingested:
@@ -324,18 +368,30 @@ class Learner:
         finally:
             self.finished = self.c["observations"] >= budget
             self.c["elapsed_s"] += time.monotonic() - started
-            started = time.monotonic()
+            started = self._started = time.monotonic()
             try:
                 self.save_checkpoint(final=True)
                 row = self.metrics_row(rates, started)
                 metrics.write(row)
+                self.epoch_log.scalars(row, self.c["observations"])
                 show(progress_line(row))
                 metrics.close()
             finally:
                 if self.finished:
                     self._farewell()
                 ctx.destroy(linger=0)
+            self._finish_evaluations()
         return row
+
+    def _finish_evaluations(self) -> None:
+        """The budget spent, wait for the epochs' evaluations; interrupted, abandon the running
+        one (a resume starts it again)."""
+        try:
+            if self.finished:
+                self.evals.wait(should_stop=lambda: self.stopping)
+        finally:
+            self.evals.stop()
+            self.epoch_log.close()
 
     def _farewell(self, seconds: float = 1.5) -> None:
         """The run is over: answer heartbeats with stop for a moment so actors leave. (An

@@ -56,8 +56,18 @@ def test_defaults_are_the_thesis_values():
     assert c.dqn.eval_epsilon == pytest.approx(0.05)
     assert c.dqn.target_update_period == 1
     assert c.run.epochs == 20
-    assert c.run.epoch_observations == 50_000
+    assert c.run.epoch_size() == 50_000 and c.run.eval_size() == 10_000  # 5.4, DQN
+    assert c.run.evaluate
     assert c.run.algo == "dqn"
+
+
+def test_a3c_epochs_and_evaluations_are_the_thesis_s_longer_ones():
+    c = Config()
+    c.run.algo = "a3c"
+    assert c.run.epoch_size() == 800_000 and c.run.eval_size() == 100_000  # 5.4
+    assert c.run.budget() == 20 * 800_000
+    c.run.epoch_observations, c.run.eval_observations = 300, 60
+    assert c.run.epoch_size() == 300 and c.run.eval_size() == 60
 
 
 def test_default_budget_is_epochs_times_epoch_observations():

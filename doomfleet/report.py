@@ -1,0 +1,116 @@
+"""`doomfleet report RUN_DIR [RUN_DIR ...]`: train and evaluation score per epoch, several runs
+on one figure (DQN beside A3C, as the thesis compares them), and a markdown table."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from learner.epochs import read_rows
+
+PANELS = [("train/score_mean", "training score (episodes during the epoch)"),
+          ("eval/score_mean", "evaluation score (frozen weights)"),
+          ("eval/kills_mean", "kills per evaluation episode"),
+          ("eval/length_mean", "evaluation episode length (observations)")]
+
+
+def label(run_dir: str) -> str:
+    """'algo on scenario (seed s)' from the run's config, else the folder's name."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as fh:
+            cfg = json.load(fh)
+        scenario = os.path.splitext(os.path.basename(str(cfg["env"]["scenario"])))[0]
+        extra = " delta" if cfg["env"].get("delta_frames") else ""
+        return f"{cfg['run']['algo']}{extra} on {scenario} (seed {cfg['run']['seed']})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return os.path.basename(run_dir.rstrip("/"))
+
+
+def load_runs(run_dirs: list) -> dict:
+    runs = {}
+    for d in run_dirs:
+        if not os.path.isfile(os.path.join(d, "config.json")):
+            raise SystemExit(f"{d} is not a doomfleet run directory (no config.json)")
+        name, k = label(d), 2
+        while name in runs:
+            name, k = f"{label(d)} #{k}", k + 1
+        runs[name] = sorted(read_rows(os.path.join(d, "epochs.jsonl")), key=lambda r: r["epoch"])
+    return runs
+
+
+def plot(runs: dict, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8), constrained_layout=True)
+    for ax, (key, title) in zip(axes.flat, PANELS):
+        for name, rows in runs.items():
+            pts = [(r["epoch"], r[key]) for r in rows if isinstance(r.get(key), (int, float))]
+            if not pts:
+                continue
+            xs, ys = zip(*pts)
+            (line,) = ax.plot(xs, ys, marker="o", label=name)
+            if key == "eval/score_mean":
+                sd = [r.get("eval/score_std") or 0.0 for r in rows if isinstance(r.get(key), (int, float))]
+                ax.fill_between(xs, [y - s for y, s in zip(ys, sd)], [y + s for y, s in zip(ys, sd)],
+                                color=line.get_color(), alpha=0.15)
+        ax.set_title(title)
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+    handles, labels = axes.flat[1].get_legend_handles_labels()
+    if not handles:
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(3, len(labels)))
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def _f(v, digits: int = 2) -> str:
+    return f"{v:,.{digits}f}" if isinstance(v, (int, float)) else "–"
+
+
+def table(runs: dict) -> str:
+    lines = ["| run | epochs | observations | frames | final eval score | best eval score (epoch) | "
+             "final train score | kills | deaths | episode length | shooting | stuck |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, rows in runs.items():
+        if not rows:
+            lines.append(f"| {name} | 0 | | | | | | | | | | |")
+            continue
+        last = rows[-1]
+        evals = [r for r in rows if isinstance(r.get("eval/score_mean"), (int, float))]
+        best = max(evals, key=lambda r: r["eval/score_mean"]) if evals else None
+        lines.append(" | ".join([
+            f"| {name}", str(len(rows)), f"{last.get('observations') or 0:,}", f"{last.get('frames') or 0:,}",
+            f"{_f(last.get('eval/score_mean'))} ± {_f(last.get('eval/score_std'))}",
+            f"{_f(best['eval/score_mean'])} ({best['epoch']})" if best else "–",
+            _f(last.get("train/score_mean")), _f(last.get("eval/kills_mean")), _f(last.get("eval/deaths_mean")),
+            _f(last.get("eval/length_mean"), 1), _f(last.get("eval/attack_fraction")),
+            _f(last.get("eval/stuck_fraction"))]) + " |")
+    return "\n".join(lines)
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (runs/...), one line each")
+    p.add_argument("--out", default="report.png", help="the figure to write (PNG; default report.png)")
+    p.add_argument("--table", default=None, help="also write the markdown table here (default: beside the figure)")
+
+
+def run(args) -> int:
+    runs = load_runs(args.run_dirs)
+    if not any(runs.values()):
+        print("no finished epochs in these runs yet (epochs.jsonl is written after each epoch's evaluation)",
+              file=sys.stderr)
+        return 1
+    plot(runs, args.out)
+    md = table(runs)
+    table_path = args.table or os.path.splitext(args.out)[0] + ".md"
+    with open(table_path, "w") as fh:
+        fh.write(md + "\n")
+    print(md)
+    print(f"\nwrote {args.out} and {table_path}", file=sys.stderr)
+    return 0

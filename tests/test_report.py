@@ -1,0 +1,41 @@
+"""`doomfleet report` draws a PNG and writes a markdown table from run directories."""
+import json
+import subprocess
+import sys
+
+from learner.epochs import EpochLog
+
+
+def make_run(folder, algo, scores):
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps({"env": {"scenario": "deathmatch"}, "run": {"algo": algo, "seed": 1}}))
+    log = EpochLog(str(folder))
+    for i, s in enumerate(scores, 1):
+        log.append({"epoch": i, "observations": 1000 * i, "frames": 6000 * i, "train/score_mean": s - 1,
+                    "eval/score_mean": s, "eval/score_std": 0.5, "eval/kills_mean": s / 2, "eval/length_mean": 90.0})
+    log.close()
+    return str(folder)
+
+
+def test_report_draws_several_runs_on_one_figure_and_tabulates_them(tmp_path):
+    dqn = make_run(tmp_path / "dqn", "dqn", [1.0, 2.0, 3.0])
+    a3c = make_run(tmp_path / "a3c", "a3c", [0.5, 2.5])
+    out = tmp_path / "cmp.png"
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "report", dqn, a3c, "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.size[0] >= 800 and im.size[1] >= 600
+    table = (tmp_path / "cmp.md").read_text()
+    assert "dqn on deathmatch (seed 1)" in table and "a3c on deathmatch (seed 1)" in table
+    assert "| 3.00 (3) |" in table and "| 2.50 (2) |" in table  # best eval score and its epoch
+    assert table.strip() in r.stdout
+
+
+def test_report_says_what_is_missing(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "report", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "not a doomfleet run directory" in r.stderr
