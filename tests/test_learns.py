@@ -23,9 +23,9 @@ def test_dqn_on_basic_beats_random_policy(tmp_path, base_port):
 
 
 def test_a3c_on_defend_the_center_beats_random_policy(tmp_path, base_port):
-    r = learn_a3c.train_and_evaluate(observations=40000, port=base_port, workers=4, episodes=30,
-                                     root=str(tmp_path), lr=1e-3, extra=("--a3c.batch_rollouts", "4"))
-    # Random play kills about 1.8 monsters before it dies (score about 0.4); the benchmark's
-    # runs of this size reach about 3.7 kills (score about 2.3).
+    r = learn_a3c.train_and_evaluate(observations=30000, port=base_port, workers=4, episodes=30,
+                                     root=str(tmp_path), lr=1e-3, extra=("--a3c.batch_rollouts", "8"))
+    # Random play kills about 1.9 monsters before it dies (score about 0.45); the benchmark's
+    # run of this size reached 3.9 kills (score 2.4).
     assert r["learned_kills"] > r["random_kills"] + 1.0, r
     assert r["learned_score"] > r["random_score"] + 1.0, r
