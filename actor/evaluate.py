@@ -58,13 +58,12 @@ class Tracker:
 
     def step(self, action: int, terminal: bool) -> None:
         self.counts[action] += 1
-        if terminal:  # the game is over: its variables are no longer updated
-            return
-        pos = self._pos()
-        if self.moves[action]:
-            self.moved += 1
-            self.stuck += math.dist(pos, self.pos) < STUCK_DISTANCE
-        self.pos = pos
+        if not terminal:  # after the game's end the position means nothing (counters still hold)
+            pos = self._pos()
+            if self.moves[action]:
+                self.moved += 1
+                self.stuck += math.dist(pos, self.pos) < STUCK_DISTANCE
+            self.pos = pos
         self.kills = self._var(vzd.GameVariable.KILLCOUNT)
         self.items = self._var(vzd.GameVariable.ITEMCOUNT) - self.items0
         self.weapons = max(0, sum(self._var(w) > 0 for w in WEAPON_SLOTS) - self.weapons0)

@@ -129,7 +129,8 @@ class ServiceConfig:
     """Where the learner listens. Actors need only the control address."""
 
     host: str = opt("127.0.0.1", "interface the learner binds; 0.0.0.0 for actors on other machines")
-    port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB)", min=1, max=65533)
+    port: int = opt(5555, "control port (ROUTER); experience is port+1 (PULL), weights port+2 (PUB), policy service port+3 (ROUTER)", min=1, max=65532)
+    policy_service: bool = opt(True, "answer PolicyClient requests on port+3 with the latest weights (doomfleet_client)")
     max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB", min=1, max=1024)
     rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)", min=1, max=100000)
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)

@@ -44,9 +44,60 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("watch", help="play episodes with a checkpoint and record a video",
                        description=watch.__doc__, formatter_class=raw)
     watch.add_args(w)
-    for p in (r, w):
+    s = sub.add_parser("serve", help="the policy service from a checkpoint, without a learner",
+                       description="Answer PolicyClient requests (doomfleet_client) with a checkpoint's policy: "
+                       "dynamic batching, sessions for recurrent policies and raw screens.")
+    s.add_argument("checkpoint", help="a checkpoint file (RUN/checkpoints/*.pt)")
+    s.add_argument("--config", help="the run's config.json (default: the one beside the checkpoints folder)")
+    s.add_argument("--host", default="127.0.0.1", help="interface to bind (default loopback)")
+    s.add_argument("--port", type=int, default=5558, help="port to bind (default 5558)")
+    s.add_argument("--max-batch", type=int, default=64, help="observations per forward pass at most")
+    s.add_argument("--max-wait-ms", type=float, default=2.0, help="how long the first request waits for others")
+    s.add_argument("--session-timeout-s", type=float, default=300.0, help="idle sessions are freed after this")
+    s.add_argument("--no-batching", action="store_true", help="one forward pass per request (for comparison)")
+    pl = sub.add_parser("play", help="play ViZDoom here, driven by a policy service through the client",
+                        description="Play episodes of the served policy's scenario on this machine: each step's "
+                        "raw screens go to the server, which answers with the action. Prints the scores.")
+    pl.add_argument("--server", required=True, help="tcp://HOST:PORT of a learner's policy port (P+3) or `doomfleet serve`")
+    pl.add_argument("--episodes", type=int, default=3)
+    pl.add_argument("--seed", type=int, default=7)
+    pl.add_argument("--epsilon", type=float, default=None, help="DQN exploration (default: the thesis's 0.05)")
+    pl.add_argument("--timeout-s", type=float, default=5.0)
+    for p in (r, w, s, pl):
         p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
     return top
+
+
+def _serve(args) -> int:
+    import signal
+
+    import zmq
+
+    from common.checkpoint import CheckpointError
+    from common.config import ConfigError
+    from common.sockets import bound
+    from learner.policy_service import from_checkpoint
+
+    try:
+        server = from_checkpoint(args.checkpoint, args.config or watch.run_config_of(args.checkpoint),
+                                 max_batch=args.max_batch, max_wait_ms=args.max_wait_ms,
+                                 session_timeout_s=args.session_timeout_s)
+        sock = bound(zmq.Context.instance(), zmq.ROUTER, args.host, args.port, max_bytes=64 << 20)
+    except (CheckpointError, ConfigError, OSError) as e:
+        print(f"cannot serve: {e}", file=sys.stderr)
+        return 2
+    except zmq.ZMQError as e:
+        print(f"cannot listen on {args.host}:{args.port} ({e}); pick another --port", file=sys.stderr)
+        return 2
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    print(f"serving {server.algo} policy v{server.version} of {args.checkpoint} on tcp://{args.host}:{args.port}",
+          file=sys.stderr, flush=True)
+    server.serve(sock, lambda: bool(stop), dynamic_batching=not args.no_batching)
+    sock.close(linger=0)
+    print(f"answered {server.answered} observations in {server.batches} forward passes", file=sys.stderr)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -60,6 +111,12 @@ def main(argv=None) -> int:
         return report.run(args)
     if args.command == "watch":
         return watch.run(args)
+    if args.command == "serve":
+        return _serve(args)
+    if args.command == "play":
+        from doomfleet.play import run as play_run
+
+        return play_run(args)
     # train: the learner here, and `python -m actor` pointed at it
     def actors(cfg):
         if cfg.run.algo == "random":

@@ -44,6 +44,7 @@ def plot(runs: dict, out: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 8), constrained_layout=True)
     for ax, (key, title) in zip(axes.flat, PANELS):
@@ -59,6 +60,7 @@ def plot(runs: dict, out: str) -> None:
                                 color=line.get_color(), alpha=0.15)
         ax.set_title(title)
         ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     handles, labels = axes.flat[1].get_legend_handles_labels()
     if not handles:

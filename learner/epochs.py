@@ -110,7 +110,7 @@ class EpochLog:
             if header is None:
                 w.writeheader()
             w.writerow({k: ("" if v is None else v) for k, v in row.items()})
-        self.scalars(row, int(row.get("observations") or 0))
+        self.scalars(row, int(row.get("observations") or row["epoch"]))  # the baseline trains nothing: by epoch
 
     def close(self) -> None:
         if self._tb is not None:
@@ -266,7 +266,7 @@ def random_baseline(cfg, run_dir: str, should_stop=lambda: False) -> int:
     done = {r["epoch"] for r in epoch_log.rows()} | set(evals.queue)
     for k in range(1, cfg.run.epochs + 1):
         if k not in done:
-            write_train(epoch_log, k, {"observations": k * cfg.run.epoch_size(), "train/episodes": 0})
+            write_train(epoch_log, k, {"observations": 0, "frames": 0, "train/episodes": 0})  # nothing trains
             evals.add(k)
     evals.wait(should_stop)
     if should_stop():

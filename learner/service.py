@@ -28,6 +28,7 @@ from common.logs import Rejections
 from common.networks import to_arrays
 from common.sockets import bound
 from learner.epochs import EVAL_SEED, EpochLog, Evaluations, write_train
+from learner.policy_service import PolicyServer, ServiceThread
 from learner.progress import Rates, lag_percentiles, progress_line, show
 from learner.rundir import MetricsWriter
 from learner.trainers import make_trainer
@@ -71,6 +72,7 @@ class Learner:
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
+        self.policy = None  # the policy service thread, once bound
         if resume:
             self._restore(checkpoint.load_latest(self.ckpt_dir))
             self.evals.pending_from_disk(self.c["epoch"])
@@ -265,6 +267,8 @@ class Learner:
         self._weights_frames = encode("weights", meta, to_arrays(self.trainer.model))
         self._published_updates = self.trainer.updates
         self.pub.send_multipart(self._weights_frames, copy=False)
+        if self.policy is not None:
+            self.policy.server.set_weights(self.c["version"], self.trainer.model.state_dict())
 
     # -- loop ---------------------------------------------------------------------------------
     def _bind(self, ctx: zmq.Context) -> None:
@@ -275,8 +279,12 @@ class Learner:
             self.control = bound(ctx, zmq.ROUTER, s.host, s.port, max_bytes=1 << 20)
             self.pull = bound(ctx, zmq.PULL, s.host, s.port + 1, max_bytes=maxb, rcvhwm=s.rcvhwm)
             self.pub = bound(ctx, zmq.PUB, s.host, s.port + 2, max_bytes=1 << 16, sndhwm=4)
+            self.policy = None
+            if s.policy_service:
+                server = PolicyServer(self.cfg.env, self.cfg.run.algo, self.net, self.action_names, seed=self.cfg.run.seed)
+                self.policy = ServiceThread(server, s.host, s.port + 3)
         except zmq.ZMQError as e:
-            raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 2} ({e}); is another learner "
+            raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 3} ({e}); is another learner "
                              f"running? pick another --service.port") from None
 
     def metrics_row(self, rates: Rates, started: float) -> dict:
@@ -317,6 +325,8 @@ class Learner:
         self._n_live = 0
         self._update_epsilon()
         self.publish()
+        if self.policy is not None:
+            self.policy.start()
         metrics = MetricsWriter(self.run_dir)
         poller = zmq.Poller()
         poller.register(self.control, zmq.POLLIN)
@@ -379,6 +389,8 @@ class Learner:
             finally:
                 if self.finished:
                     self._farewell()
+                if self.policy is not None:
+                    self.policy.stop()
                 ctx.destroy(linger=0)
             self._finish_evaluations()
         return row

@@ -102,5 +102,41 @@ KINDS: dict[str, KindSpec] = {
     # learner -> actor: you may send n more experience chunks (credit-based flow control).
     "credit": KindSpec(meta={"n": ("uint", R)}),
     # any -> peer: the request was rejected.
-    "error": KindSpec(meta={"reason": ("str", R)}),
+    "error": KindSpec(meta={"reason": ("str", R), "request_id": ("uint", O)}),
+    # -- the policy service (client DEALER -> ROUTER, port P+3 or `doomfleet serve`) --------
+    # client -> server: what do you serve?
+    "policy_info_request": KindSpec(meta={"request_id": ("uint", R)}),
+    # server -> client: the policy, its observation spec and its actions.
+    "policy_info": KindSpec(meta={
+        "request_id": ("uint", R), "algo": ("str", R), "version": ("uint", R), "net": ("map", R),
+        "action_names": ("list", R), "spec": ("map", R), "env": ("map", R), "max_batch": ("uint", R),
+    }),
+    # client -> server: actions for preprocessed observations (obs, n of them), or for the raw
+    # screens of one step of a session (screens: k screens, 3 planar channels or 1 gray).
+    "act": KindSpec(
+        meta={
+            "request_id": ("uint", R),
+            "session": ("str", O),  # keeps LSTM state and, for raw screens, the history stack
+            "reset": ("bool", O),  # a new episode starts with this request
+            "epsilon": ("float", O),  # DQN: exploration (default 0, greedy)
+            "greedy": ("bool", O),  # A3C: the most probable action instead of a sample
+        },
+        arrays={
+            "obs": ArraySpec("uint8", ("n", "history", "height", "width"), required=False),
+            "screens": ArraySpec("uint8", ("k", "channels", "screen_height", "screen_width"), required=False),
+        },
+    ),
+    # server -> client: one action per observation, with Q-values (DQN) or probabilities and
+    # values (A3C); batch = observations in the forward pass that answered it.
+    "act_result": KindSpec(
+        meta={"request_id": ("uint", R), "version": ("uint", R), "algo": ("str", R), "batch": ("uint", R)},
+        arrays={
+            "actions": ArraySpec("int32", ("n",)),
+            "q": ArraySpec("float32", ("n", "n_actions"), required=False),
+            "probs": ArraySpec("float32", ("n", "n_actions"), required=False),
+            "value": ArraySpec("float32", ("n",), required=False),
+        },
+    ),
+    # client -> server: forget a session (its next request starts a new episode).
+    "session_reset": KindSpec(meta={"request_id": ("uint", R), "session": ("str", R)}),
 }

@@ -17,14 +17,14 @@ def _free(port: int) -> bool:
 
 @pytest.fixture
 def base_port():
-    """A port p with p, p+1, p+2 free on loopback (control, experience, weights)."""
+    """A port p with p .. p+3 free on loopback (control, experience, weights, policy service)."""
     import random
 
     for _ in range(200):
         p = random.randrange(20000, 60000)
-        if all(_free(p + i) for i in range(3)):
+        if all(_free(p + i) for i in range(4)):
             return p
-    pytest.fail("no three consecutive free ports")
+    pytest.fail("no four consecutive free ports")
 
 
 @pytest.fixture

@@ -77,3 +77,15 @@ def test_the_evaluator_cli_writes_a_result_file_for_the_random_baseline(tmp_path
                           "--random", "--observations", "4", "--out", str(out)], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "evaluation failed" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_kill_that_ends_an_episode_is_counted():
+    env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4), seed=1)
+    try:
+        episodes, _ = play(env, Fixed(env.action_names.index("ATTACK")), episodes=12)
+    finally:
+        env.close()
+    killed = [e for e in episodes if e["raw_score"] > 0]  # basic: +100 for the kill, which ends it
+    assert killed, "shooting straight ahead never hit basic's monster in 12 episodes"
+    assert all(e["kills"] == 1 for e in killed)
+    assert all(e["kills"] == 0 for e in episodes if e["truncated"])

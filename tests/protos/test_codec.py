@@ -74,6 +74,16 @@ SAMPLES = {
                    _experience_arrays(recurrent=True)),
     "error": ({"reason": "unknown actor"}, {}),
     "credit": ({"n": 1}, {}),
+    "policy_info_request": ({"request_id": 1}, {}),
+    "policy_info": ({"request_id": 1, "algo": "dqn", "version": 3, "net": {"arch": "mnih2013"},
+                     "action_names": ["ATTACK", "TURN_LEFT"], "spec": {"history": 6}, "env": {"screen": "RES_160X120"},
+                     "max_batch": 64}, {}),
+    "act": ({"request_id": 2, "session": "s1", "reset": True, "epsilon": 0.05},
+            {"obs": np.zeros((1, 6, 60, 80), np.uint8)}),
+    "act_result": ({"request_id": 2, "version": 3, "algo": "a3c", "batch": 4},
+                   {"actions": np.array([1], np.int32), "probs": np.full((1, 7), 1 / 7, np.float32),
+                    "value": np.zeros(1, np.float32)}),
+    "session_reset": ({"request_id": 3, "session": "s1"}, {}),
 }
 
 

@@ -1,0 +1,309 @@
+"""The policy service: answers `act` requests with a policy's actions, on a ROUTER socket.
+
+It runs inside the learner (port P+3, the latest weights, swapped in at every broadcast) or
+alone from a checkpoint (`doomfleet serve`). Requests that arrive together are answered by one
+forward pass (dynamic batching, as SEED RL and TorchBeast do): the server collects requests
+until `max_batch` observations or `max_wait_ms` after the first, whichever comes first.
+
+Sessions (named by the client) keep what a policy needs between calls: the LSTM state of a
+recurrent policy, and for raw screens the preprocessing state and history stack, exactly as an
+actor keeps them. Idle sessions are freed after `session_timeout_s`; at most `max_sessions`
+are kept (the longest idle goes first). A malformed request gets an `error` reply.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import threading
+import time
+
+import numpy as np
+import torch
+import zmq
+
+from common.config import EnvConfig
+from common.logs import Rejections
+from common.networks import build_network
+from common.preprocess import FramePreprocessor
+from common.scenario import obs_spec
+from common.sockets import bound
+from protos import ProtocolError, decode, encode
+from protos.messages import Limits
+
+log = logging.getLogger("policy")
+
+REQUESTS = ("policy_info_request", "act", "session_reset")
+
+
+@dataclasses.dataclass
+class Session:
+    seen: float
+    state: tuple | None = None  # LSTM (h, c), each (1, size)
+    stack: collections.deque | None = None  # raw input: the newest `history` frames
+    pre: FramePreprocessor | None = None
+
+
+@dataclasses.dataclass
+class Item:
+    """One observation of a request, waiting for the batch's forward pass."""
+
+    ident: bytes
+    request_id: int
+    stack: np.ndarray  # (history, h, w) uint8
+    session: str | None
+    greedy: bool  # A3C: the most probable action rather than a sample
+    epsilon: float  # DQN: exploration
+
+
+class PolicyServer:
+    def __init__(self, env: EnvConfig, algo: str, net: dict, action_names: list, max_batch: int = 64,
+                 max_wait_ms: float = 2.0, session_timeout_s: float = 300.0, max_sessions: int = 10_000,
+                 seed: int = 0):
+        self.env, self.algo, self.net, self.action_names = env, algo, dict(net), list(action_names)
+        self.spec = obs_spec(env)
+        self.max_batch, self.max_wait = max_batch, max_wait_ms / 1000.0
+        self.session_timeout_s, self.max_sessions = session_timeout_s, max_sessions
+        self.model = None
+        self.version = self._model_version = 0
+        self._pending = None
+        self.sessions: collections.OrderedDict = collections.OrderedDict()
+        self.rejected = Rejections(log, "policy request")
+        self.answered = self.batches = 0
+        self._rng = np.random.default_rng(seed)
+        self._gen = torch.Generator().manual_seed(seed)
+        self._lock = threading.Lock()
+        self.limits = Limits(max_message_bytes=64 << 20, max_array_bytes=64 << 20)
+
+    # -- weights --------------------------------------------------------------------------
+    def set_weights(self, version: int, state_dict: dict) -> None:
+        """New weights, from any thread: copied now, loaded into a model when the next request
+        needs them (a learner broadcasting twice a second pays only for the copy)."""
+        copy = {k: v.detach().clone() for k, v in state_dict.items()}
+        with self._lock:
+            self._pending, self.version = copy, version
+
+    def _current(self):
+        with self._lock:
+            pending, version = self._pending, self.version
+            self._pending = None
+        if pending is not None:
+            model = build_network(self.algo, self.net).eval()
+            model.load_state_dict(pending)
+            self.model, self._model_version = model, version
+        return self.model, self._model_version
+
+    # -- requests -------------------------------------------------------------------------
+    def info(self) -> dict:
+        s = self.spec
+        return {"algo": self.algo, "version": self.version, "net": self.net, "action_names": self.action_names,
+                "spec": {"history": s.history, "height": s.height, "width": s.width,
+                         "frames_per_step": s.frames_per_step, "n_actions": s.n_actions},
+                "env": dataclasses.asdict(self.env), "max_batch": self.max_batch}
+
+    def _session(self, name: str, now: float) -> Session:
+        s = self.sessions.get(name)
+        if s is not None and now - s.seen > self.session_timeout_s:
+            s = None  # idle too long: expired, whether or not the sweep has run
+        if s is None:
+            s = self.sessions[name] = Session(seen=now)
+            while len(self.sessions) > self.max_sessions:
+                self.sessions.popitem(last=False)
+        self.sessions.move_to_end(name)
+        s.seen = now
+        return s
+
+    def expire(self, now: float) -> int:
+        old = [k for k, s in self.sessions.items() if now - s.seen > self.session_timeout_s]
+        for k in old:
+            del self.sessions[k]
+        return len(old)
+
+    def _raw_stack(self, session: Session, screens: np.ndarray) -> np.ndarray:
+        """Preprocess raw screens (k, C, H, W) as an actor does and push them onto the
+        session's stack; a new stack is filled with its first frame."""
+        c, h, w = screens.shape[1:]
+        want = (self.spec.height * self.env.downsample, self.spec.width * self.env.downsample)
+        if (h, w) != want or c not in (1, 3):
+            raise ProtocolError("bad_shape", f"raw screens must be (k, 3 or 1, {want[0]}, {want[1]}), got "
+                                f"{tuple(screens.shape)}")
+        if session.pre is None:
+            session.pre = FramePreprocessor(self.env.downsample, self.env.delta_frames, planar=True, gray=False)
+            session.stack = collections.deque(maxlen=self.spec.history)
+        frames = session.pre(screens if c == 3 else np.repeat(screens, 3, axis=1))
+        if not session.stack:
+            session.stack.extend([frames[0]] * (self.spec.history - len(frames)))
+        session.stack.extend(frames)
+        return np.stack(session.stack)
+
+    def parse(self, ident: bytes, frames: list, now: float) -> tuple[list, list]:
+        """(items to batch, immediate replies as (ident, frames)) of one request."""
+        try:
+            msg = decode(frames, self.limits, expect=REQUESTS)
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e), ident[:32].hex())
+            return [], [(ident, encode("error", {"reason": f"{e.reason}: {str(e)[:400]}"}))]
+        m, rid = msg.meta, msg.meta.get("request_id", 0)
+        try:
+            if msg.kind == "policy_info_request":
+                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid)))]
+            if msg.kind == "session_reset":
+                self.sessions.pop(m["session"], None)
+                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid)))]
+            if self.model is None and self._pending is None:
+                raise ProtocolError("no_weights", "the server has no weights yet; try again shortly")
+            session = self._session(m["session"], now) if m.get("session") else None
+            if m.get("reset") and session is not None:
+                session.state = session.stack = session.pre = None
+            greedy, eps = bool(m.get("greedy", False)), float(m.get("epsilon", 0.0))
+            if not 0.0 <= eps <= 1.0:
+                raise ProtocolError("bad_value", f"epsilon must be in [0, 1], got {eps}")
+            if "screens" in msg.arrays:
+                if session is None:
+                    raise ProtocolError("missing_field", "raw screens need a session (their history is kept there)")
+                if "obs" in msg.arrays or not 1 <= len(msg.arrays["screens"]) <= 64:
+                    raise ProtocolError("bad_shape", "send 1 to 64 raw screens, and no obs beside them")
+                stack = self._raw_stack(session, msg.arrays["screens"])
+                return [Item(ident, rid, stack, m["session"], greedy, eps)], []
+            obs = msg.arrays.get("obs")
+            s = self.spec
+            if obs is None or tuple(obs.shape[1:]) != (s.history, s.height, s.width):
+                raise ProtocolError("bad_shape", f"obs must be (n, {s.history}, {s.height}, {s.width}) uint8, "
+                                    f"got {None if obs is None else tuple(obs.shape)}")
+            if len(obs) < 1 or len(obs) > self.max_batch:
+                raise ProtocolError("bad_shape", f"a request holds 1 to {self.max_batch} observations")
+            if session is not None and len(obs) != 1:
+                raise ProtocolError("bad_shape", "a session's request holds one observation")
+            return [Item(ident, rid, o, m.get("session"), greedy, eps) for o in obs], []
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e), ident[:32].hex())
+            return [], [(ident, encode("error", {"reason": f"{e.reason}: {str(e)[:400]}", "request_id": rid}))]
+
+    # -- the batched forward pass -----------------------------------------------------------
+    def forward(self, items: list, now: float) -> list:
+        """One forward pass for all items; returns (ident, reply frames) per request."""
+        model, version = self._current()
+        stacks = torch.from_numpy(np.stack([it.stack for it in items]))
+        out = {"actions": np.zeros(len(items), np.int32)}
+        with torch.inference_mode():
+            if self.algo == "dqn":
+                q = model(stacks).numpy()
+                out["q"] = q.astype(np.float32)
+                out["actions"][:] = q.argmax(1)
+                for i, it in enumerate(items):
+                    if it.epsilon and self._rng.random() < it.epsilon:
+                        out["actions"][i] = self._rng.integers(q.shape[1])
+            else:
+                h0, c0 = model.initial_state(len(items))
+                for i, it in enumerate(items):
+                    s = self.sessions.get(it.session) if it.session else None
+                    if s is not None and s.state is not None:
+                        h0[i], c0[i] = s.state[0][0], s.state[1][0]
+                logits, values, (h, c) = model(stacks[None], (h0, c0))
+                probs = torch.softmax(logits[0], -1)
+                sampled = torch.multinomial(probs, 1, generator=self._gen)[:, 0]
+                greedy = probs.argmax(-1)
+                for i, it in enumerate(items):
+                    out["actions"][i] = int(greedy[i] if it.greedy else sampled[i])
+                    s = self.sessions.get(it.session) if it.session else None
+                    if s is not None:
+                        s.state = (h[i:i + 1].clone(), c[i:i + 1].clone())
+                out["probs"] = probs.numpy().astype(np.float32)
+                out["value"] = values[0].numpy().astype(np.float32)
+        self.batches += 1
+        self.answered += len(items)
+        replies, start = [], 0
+        while start < len(items):  # consecutive items of one request go back together
+            end = start + 1
+            while end < len(items) and items[end].ident == items[start].ident and \
+                    items[end].request_id == items[start].request_id:
+                end += 1
+            arrays = {k: v[start:end] for k, v in out.items()}
+            replies.append((items[start].ident, encode("act_result", {
+                "request_id": items[start].request_id, "version": version, "algo": self.algo,
+                "batch": len(items)}, arrays)))
+            start = end
+        return replies
+
+    # -- the loop -------------------------------------------------------------------------
+    def serve(self, sock: zmq.Socket, should_stop=lambda: False, dynamic_batching: bool = True) -> None:
+        poller = zmq.Poller()
+        poller.register(sock, zmq.POLLIN)
+        last_expiry = time.monotonic()
+        while not should_stop():
+            now = time.monotonic()
+            if now - last_expiry > 1.0:
+                self.expire(now)
+                last_expiry = now
+            if not poller.poll(100):
+                continue
+            items, first = [], time.monotonic()
+            while True:
+                while sock.poll(0, zmq.POLLIN) and len(items) < self.max_batch:
+                    frames = sock.recv_multipart()
+                    if len(frames) < 2:
+                        self.rejected("empty", "no message after the identity")
+                        continue
+                    now = time.monotonic()
+                    new, replies = self.parse(frames[0], frames[1:], now)
+                    items += new
+                    for ident, body in replies:
+                        _send(sock, ident, body)
+                if not dynamic_batching or len(items) >= self.max_batch:
+                    break
+                left = self.max_wait - (time.monotonic() - first)
+                if left <= 0 or not sock.poll(max(1, int(left * 1000)), zmq.POLLIN):
+                    break
+            if items:
+                for ident, body in self.forward(items, time.monotonic()):
+                    _send(sock, ident, body)
+
+
+def _send(sock: zmq.Socket, ident: bytes, body: list) -> None:
+    try:
+        sock.send_multipart([ident] + body, zmq.NOBLOCK)
+    except zmq.ZMQError:
+        pass  # the client is gone or its queue is full: it retries
+
+
+class ServiceThread:
+    """The policy service beside the learner's loop: its own socket, thread and model copy."""
+
+    def __init__(self, server: PolicyServer, host: str, port: int):
+        self.server, self.host, self.port = server, host, port
+        self._stop = False
+        self._ctx = zmq.Context.instance()
+        self.sock = bound(self._ctx, zmq.ROUTER, host, port, max_bytes=64 << 20)
+        self.thread = threading.Thread(target=self._run, name="policy-service", daemon=True)
+
+    def _run(self) -> None:
+        torch.set_num_threads(1)
+        try:
+            self.server.serve(self.sock, lambda: self._stop)
+        finally:
+            self.sock.close(linger=0)
+
+    def start(self) -> "ServiceThread":
+        self.thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop = True
+        self.thread.join(5)
+
+
+def from_checkpoint(checkpoint: str, config_path: str, **kw) -> PolicyServer:
+    """A server for a learner checkpoint and its run's config.json (`doomfleet serve`)."""
+    from common.checkpoint import load_file
+    from common.config import Config, ConfigError, load_json
+    from common.scenario import button_names
+
+    state = load_file(checkpoint)
+    algo = state.get("algo_name")
+    key = {"dqn": "online", "a3c": "model"}.get(algo)
+    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
+        raise ConfigError(f"{checkpoint} holds no dqn or a3c network")
+    cfg = Config.from_dict(load_json(config_path))
+    server = PolicyServer(cfg.env, algo, state["net"], button_names(cfg.env), **kw)
+    server.set_weights(int(state.get("counters", {}).get("version", 0)), state["algo"][key])
+    return server
