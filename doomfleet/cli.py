@@ -55,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-wait-ms", type=float, default=2.0, help="how long the first request waits for others")
     s.add_argument("--session-timeout-s", type=float, default=300.0, help="idle sessions are freed after this")
     s.add_argument("--no-batching", action="store_true", help="one forward pass per request (for comparison)")
+    s.add_argument("--torch-threads", type=int, default=1, help="torch threads for the forward pass (default 1)")
     pl = sub.add_parser("play", help="play ViZDoom here, driven by a policy service through the client",
                         description="Play episodes of the served policy's scenario on this machine: each step's "
                         "raw screens go to the server, which answers with the action. Prints the scores.")
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _serve(args) -> int:
     import signal
 
+    import torch
     import zmq
 
     from common.checkpoint import CheckpointError
@@ -92,6 +94,7 @@ def _serve(args) -> int:
     stop = []
     signal.signal(signal.SIGINT, lambda *a: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    torch.set_num_threads(args.torch_threads)
     print(f"serving {server.algo} policy v{server.version} of {args.checkpoint} on tcp://{args.host}:{args.port}",
           file=sys.stderr, flush=True)
     server.serve(sock, lambda: bool(stop), dynamic_batching=not args.no_batching)

@@ -48,7 +48,8 @@ class PolicyClient:
         """Send one request and wait for its reply: retried `retries` times after a timeout;
         an `error` reply raises PolicyServerError with the server's reason."""
         rid = next(self._ids)
-        frames = encode(kind, dict(meta, request_id=rid), arrays)
+        # uncompressed: on a LAN lz4 saves ~10% of a frame stack and costs more time than that
+        frames = encode(kind, dict(meta, request_id=rid), arrays, compress=False)
         for attempt in range(self.retries + 1):
             if self._sock is None:
                 self._connect()

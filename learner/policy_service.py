@@ -2,8 +2,10 @@
 
 It runs inside the learner (port P+3, the latest weights, swapped in at every broadcast) or
 alone from a checkpoint (`doomfleet serve`). Requests that arrive together are answered by one
-forward pass (dynamic batching, as SEED RL and TorchBeast do): the server collects requests
-until `max_batch` observations or `max_wait_ms` after the first, whichever comes first.
+forward pass (dynamic batching, as SEED RL and TorchBeast do): the server takes every request
+already queued, then waits for the other clients active in the last second, at most
+`max_wait_ms` after the first request and up to `max_batch` observations. A lone client never
+waits.
 
 Sessions (named by the client) keep what a policy needs between calls: the LSTM state of a
 recurrent policy, and for raw screens the preprocessing state and history stack, exactly as an
@@ -221,7 +223,7 @@ class PolicyServer:
             arrays = {k: v[start:end] for k, v in out.items()}
             replies.append((items[start].ident, encode("act_result", {
                 "request_id": items[start].request_id, "version": version, "algo": self.algo,
-                "batch": len(items)}, arrays)))
+                "batch": len(items)}, arrays, compress=False)))  # a few floats: lz4 costs more than it saves
             start = end
         return replies
 
@@ -230,6 +232,7 @@ class PolicyServer:
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
         last_expiry = time.monotonic()
+        active: dict = {}  # client identity -> when it last sent a request
         while not should_stop():
             now = time.monotonic()
             if now - last_expiry > 1.0:
@@ -237,20 +240,28 @@ class PolicyServer:
                 last_expiry = now
             if not poller.poll(100):
                 continue
-            items, first = [], time.monotonic()
+            items, first, senders = [], time.monotonic(), set()
             while True:
-                while sock.poll(0, zmq.POLLIN) and len(items) < self.max_batch:
+                while sock.poll(0, zmq.POLLIN) and len(items) < self.max_batch and (dynamic_batching or not items):
                     frames = sock.recv_multipart()
                     if len(frames) < 2:
                         self.rejected("empty", "no message after the identity")
                         continue
                     now = time.monotonic()
+                    active[frames[0]] = now
+                    senders.add(frames[0])
                     new, replies = self.parse(frames[0], frames[1:], now)
                     items += new
                     for ident, body in replies:
                         _send(sock, ident, body)
                 if not dynamic_batching or len(items) >= self.max_batch:
                     break
+                if len(active) > 4 * self.max_batch:  # forget clients gone quiet
+                    cutoff = time.monotonic() - 1.0
+                    active = {k: t for k, t in active.items() if t > cutoff}
+                cutoff = time.monotonic() - 1.0
+                if not any(t > cutoff for k, t in active.items() if k not in senders):
+                    break  # every recently active client is in this batch: waiting gains nothing
                 left = self.max_wait - (time.monotonic() - first)
                 if left <= 0 or not sock.poll(max(1, int(left * 1000)), zmq.POLLIN):
                     break
