@@ -163,15 +163,6 @@ def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int 
             "kills_mean": s["eval/kills_mean"], "summary": s, "per_episode": eps, "action_names": names}
 
 
-def weights_of(state: dict) -> tuple[str, dict]:
-    """(algorithm, network weights) of a learner checkpoint."""
-    algo = state.get("algo_name")
-    key = {"dqn": "online", "a3c": "model"}.get(algo)
-    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
-        raise ConfigError(f"the checkpoint holds no {algo!r} network weights")
-    return algo, state["algo"][key]
-
-
 def _write_json(path: str, obj: dict) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
@@ -180,7 +171,7 @@ def _write_json(path: str, obj: dict) -> None:
 
 
 def main(argv=None) -> int:
-    from common.checkpoint import CheckpointError, load_file
+    from common.checkpoint import CheckpointError, load_file, network_weights
     from common.logs import setup_logging
 
     ap = argparse.ArgumentParser(prog="python -m actor.evaluate", description=__doc__,
@@ -208,7 +199,7 @@ def main(argv=None) -> int:
         algo, weights, net = "random", None, None
         if args.checkpoint and not args.random:
             state = load_file(args.checkpoint)
-            algo, weights = weights_of(state)
+            algo, weights = network_weights(state)
             net = state["net"]
         if net is None:
             from common.scenario import obs_spec

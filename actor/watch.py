@@ -10,7 +10,7 @@ import sys
 import numpy as np
 
 from actor.env import DoomEnv
-from actor.evaluate import make_eval_policy, play, weights_of
+from actor.evaluate import make_eval_policy, play
 from common.config import Config, ConfigError, load_json
 
 
@@ -95,10 +95,10 @@ class Recorder:
 
 def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = None, seed: int = 7,
           epsilon: float | None = None, scale: int = 1) -> dict:
-    from common.checkpoint import load_file
+    from common.checkpoint import load_file, network_weights
 
     state = load_file(checkpoint)
-    algo, weights = weights_of(state)
+    algo, weights = network_weights(state)
     cfg = Config.from_dict(load_json(config or run_config_of(checkpoint)))
     fps = 35.0 / cfg.env.frame_skip  # Doom runs 35 tics per second
     sink = VideoSink(out, fps)

@@ -69,6 +69,16 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
     return path
 
 
+def network_weights(state: dict) -> tuple[str, dict]:
+    """(algorithm, network state dict) of a learner checkpoint: DQN's online network or A3C's
+    actor-critic."""
+    algo = state.get("algo_name")
+    key = {"dqn": "online", "a3c": "model"}.get(algo)
+    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
+        raise CheckpointError(f"the checkpoint holds no dqn or a3c network (algo {algo!r})")
+    return algo, state["algo"][key]
+
+
 def load_file(path: str, sha256: str | None = None) -> dict:
     if not os.path.isfile(path):
         raise CheckpointError(f"no checkpoint file at {path}")

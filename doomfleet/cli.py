@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="the policy service from a checkpoint, without a learner",
                        description="Answer PolicyClient requests (doomfleet_client) with a checkpoint's policy: "
                        "dynamic batching, sessions for recurrent policies and raw screens.")
-    s.add_argument("checkpoint", help="a checkpoint file (RUN/checkpoints/*.pt)")
+    s.add_argument("checkpoint", nargs="?", help="a checkpoint file (RUN/checkpoints/*.pt)")
+    s.add_argument("--checkpoint", dest="checkpoint_flag", metavar="PATH", help="the same, as a flag")
     s.add_argument("--config", help="the run's config.json (default: the one beside the checkpoints folder)")
     s.add_argument("--host", default="127.0.0.1", help="interface to bind (default loopback)")
     s.add_argument("--port", type=int, default=5558, help="port to bind (default 5558)")
@@ -80,6 +81,10 @@ def _serve(args) -> int:
     from common.sockets import bound
     from learner.policy_service import from_checkpoint
 
+    args.checkpoint = args.checkpoint or args.checkpoint_flag
+    if not args.checkpoint:
+        print("doomfleet serve: give a checkpoint (RUN/checkpoints/*.pt)", file=sys.stderr)
+        return 2
     try:
         server = from_checkpoint(args.checkpoint, args.config or watch.run_config_of(args.checkpoint),
                                  max_batch=args.max_batch, max_wait_ms=args.max_wait_ms,

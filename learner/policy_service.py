@@ -305,16 +305,13 @@ class ServiceThread:
 
 def from_checkpoint(checkpoint: str, config_path: str, **kw) -> PolicyServer:
     """A server for a learner checkpoint and its run's config.json (`doomfleet serve`)."""
-    from common.checkpoint import load_file
-    from common.config import Config, ConfigError, load_json
+    from common.checkpoint import load_file, network_weights
+    from common.config import Config, load_json
     from common.scenario import button_names
 
     state = load_file(checkpoint)
-    algo = state.get("algo_name")
-    key = {"dqn": "online", "a3c": "model"}.get(algo)
-    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
-        raise ConfigError(f"{checkpoint} holds no dqn or a3c network")
+    algo, weights = network_weights(state)
     cfg = Config.from_dict(load_json(config_path))
     server = PolicyServer(cfg.env, algo, state["net"], button_names(cfg.env), **kw)
-    server.set_weights(int(state.get("counters", {}).get("version", 0)), state["algo"][key])
+    server.set_weights(int(state.get("counters", {}).get("version", 0)), weights)
     return server

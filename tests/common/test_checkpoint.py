@@ -237,3 +237,13 @@ def test_pruning_never_deletes_the_file_just_saved(tmp_path):
         path = save(str(tmp_path), f"ckpt_{i:012d}.pt", _state(i), keep=1)
         assert os.path.exists(path)
         assert load_latest(str(tmp_path))["counters"]["updates"] == 10 * i
+
+
+def test_network_weights_names_what_a_checkpoint_lacks():
+    from common.checkpoint import network_weights
+
+    assert network_weights({"algo_name": "a3c", "algo": {"model": {"w": 1}}}) == ("a3c", {"w": 1})
+    for bad in ({}, {"algo_name": "dqn", "algo": {}}, {"algo_name": "ppo", "algo": {"online": {}}},
+                {"algo_name": "dqn", "algo": "not a map"}):
+        with pytest.raises(CheckpointError, match="no dqn or a3c network"):
+            network_weights(bad)

@@ -42,7 +42,7 @@ def make_run(folder, algo):
 
 class Server:
     def __init__(self, ckpt, port, *extra):
-        self.cmd = [sys.executable, "-m", "doomfleet.cli", "serve", ckpt, "--port", str(port), *extra]
+        self.cmd = [sys.executable, "-m", "doomfleet.cli", "serve", "--checkpoint", ckpt, "--port", str(port), *extra]
         self.start()
 
     def start(self):
