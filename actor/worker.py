@@ -18,6 +18,7 @@ import torch
 import zmq
 
 from actor.env import DoomEnv, EnvError
+from actor.gameguard import GAME_ERRORS, Watchdog
 from actor.policy import make_policy
 from common.config import Config, ConfigError
 from common.logs import Rejections
@@ -42,7 +43,7 @@ class Actor:
         self.seed_override = seed
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.stopping = False
-        self.frames = self.episodes = self.dropped = 0
+        self.frames = self.episodes = self.dropped = self.game_restarts = 0
         self.rejected = Rejections(log, "message")
         self.latest_version = 0
         self._announced_at = None
@@ -153,7 +154,7 @@ class Actor:
             self._last_beat = now
             self._send_control("heartbeat", {
                 "actor_id": self.actor_id, "frames": self.frames, "episodes": self.episodes,
-                "version": max(self.policy.version, 0), "dropped": self.dropped})
+                "version": max(self.policy.version, 0), "dropped": self.dropped, "restarts": self.game_restarts})
 
     def _request_weights(self) -> None:
         self._last_request = time.monotonic()
@@ -194,7 +195,8 @@ class Actor:
         env, policy = self.env, self.policy
         episode_id = int.from_bytes(os.urandom(8), "little") >> 1
         seq, first = 0, True
-        frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []
+        with self.watchdog:
+            frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []
         policy.begin_episode()  # the LSTM state lives for this episode only
         lstm = policy.state_arrays()  # the state before the chunk's first step
         score, steps, played = 0.0, 0, 0
@@ -204,7 +206,8 @@ class Actor:
             version = max(policy.version, 0)
             action, logp = policy.act(env.stack)
             logps.append(logp)
-            r = env.step(action)
+            with self.watchdog:
+                r = env.step(action)
             steps += 1
             score += r.reward
             frames.append(r.frames)
@@ -269,6 +272,7 @@ class Actor:
         except EnvError as e:
             log.error("%s", e)
             return 2
+        self.watchdog = Watchdog(cfg.run.game_timeout_s)
         spec = self.env.obs_spec()
         if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
             log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
@@ -286,11 +290,39 @@ class Actor:
         log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], self.algo, cfg.env.scenario)
         try:
             while not self.stopping:
-                self._episode(cfg.steps_per_chunk())
+                try:
+                    self._episode(cfg.steps_per_chunk())
+                except GAME_ERRORS as e:
+                    if not self._restart_game(cfg, seed, e):
+                        return 1  # the supervisor starts a fresh process
         finally:
-            self.env.close()
+            self.watchdog.close()
+            try:
+                self.env.close()
+            except GAME_ERRORS:
+                pass
             ctx.destroy(linger=0)
         return self.exit_code
+
+    def _restart_game(self, cfg: Config, seed: int, error: Exception, tries: int = 5) -> bool:
+        """The game crashed or hung: its episode is abandoned (the learner never stitches it
+        onto another), and a new game starts."""
+        self.game_restarts += 1
+        log.warning("the game failed (%s: %s); starting a new one (restart %d); its episode is abandoned",
+                    type(error).__name__, str(error)[:200], self.game_restarts)
+        try:
+            self.env.close()
+        except Exception:  # noqa: BLE001 - the old engine is gone or broken either way
+            pass
+        for attempt in range(tries):
+            try:
+                self.env = DoomEnv(cfg.env, seed + 7919 * self.game_restarts + attempt)
+                return True
+            except (EnvError, *GAME_ERRORS) as e:
+                log.error("cannot start a new game (%s); retrying", e)
+                time.sleep(min(5.0, 0.5 * (attempt + 1)))
+        log.error("gave up starting a game after %d tries", tries)
+        return False
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO") -> int:

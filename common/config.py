@@ -112,6 +112,7 @@ class RunConfig:
     progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows", min=0.1)
     chunk_steps: int = opt(8, "DQN: agent steps per experience message an actor sends (A3C sends rollouts of --a3c.rollout_steps)", min=1, max=1024)
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
+    game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
 
     def epoch_size(self) -> int:

@@ -193,7 +193,8 @@ class Learner:
         elif msg.kind == "heartbeat":
             known = m["actor_id"] in self.actors
             if known:
-                self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"])
+                self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"],
+                                                  restarts=m.get("restarts", 0))
             self._reply(ident, "status", self._status(known))
         elif msg.kind == "weights_request":
             if self._weights_frames is not None:
@@ -310,6 +311,7 @@ class Learner:
             "charts/actor_version_max": max((a["version"] for a in live), default=None),
             "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
             "charts/rejected": self.rejected.total,
+            "charts/game_restarts": sum(a.get("restarts", 0) for a in live),
             "charts/wire_bytes": self.c["wire_bytes"],
         }
         row.update(lag_percentiles(self.lags))

@@ -1,0 +1,92 @@
+"""ViZDoom itself failing inside an actor: an engine that crashes (SIGKILL) or hangs (SIGSTOP)
+is replaced by a new game, and the actor carries on streaming experience."""
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def descendants(pid):
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for task in os.listdir(f"/proc/{p}/task") if os.path.isdir(f"/proc/{p}/task") else []:
+            try:
+                kids = [int(k) for k in open(f"/proc/{p}/task/{task}/children").read().split()]
+            except OSError:
+                continue
+            out += kids
+            todo += kids
+    return out
+
+
+def engine_of(actor_pid):
+    for pid in descendants(actor_pid):
+        try:
+            if b"vizdoom -iwad" in open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" "):
+                return pid
+        except OSError:
+            pass
+    return None
+
+
+def last_row(root):
+    runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+    if not runs or not os.path.exists(os.path.join(runs[0], "metrics.jsonl")):
+        return {}
+    lines = open(os.path.join(runs[0], "metrics.jsonl")).read().splitlines()
+    return json.loads(lines[-1]) if lines else {}
+
+
+def wait_for(cond, timeout, what):
+    end = time.time() + timeout
+    while time.time() < end:
+        if cond():
+            return
+        time.sleep(0.3)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, base_port):
+    root = str(tmp_path)
+    learner = subprocess.Popen([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.frame_skip", "4",
+                                "--env.max_episode_frames", "0", "--dqn.learning_starts", "1000000",
+                                "--run.game_timeout_s", "2", "--run.progress_interval_s", "0.3",
+                                "--run.run_root", root, "--service.port", str(base_port)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                              "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: last_row(root).get("charts/observations", 0) > 50, 90, "experience")
+        engine = engine_of(actor.pid)
+        assert engine
+        os.kill(engine, signal.SIGKILL)  # the game crashes
+        wait_for(lambda: last_row(root).get("charts/game_restarts", 0) >= 1, 30, "a restarted game")
+        crashed_at = last_row(root)["charts/observations"]
+        wait_for(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
+        hung = engine_of(actor.pid)
+        assert hung and hung != engine
+        os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
+        wait_for(lambda: last_row(root).get("charts/game_restarts", 0) >= 2, 30, "the hung game replaced")
+        hung_at = last_row(root)["charts/observations"]
+        wait_for(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
+        assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
+        assert last_row(root)["charts/rejected"] == 0
+    finally:
+        learner.send_signal(signal.SIGINT)
+        learner.wait(60)
+        actor.send_signal(signal.SIGTERM)
+        try:
+            _, err = actor.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            actor.kill()
+            _, err = actor.communicate()
+    assert err.count("starting a new one") >= 2, err[-3000:]
+    assert "has not returned from a step" in err
