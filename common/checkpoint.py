@@ -13,6 +13,7 @@ import os
 import re
 import tempfile
 
+import numpy as np
 import torch
 
 CHECKPOINT_FORMAT = 1
@@ -67,6 +68,27 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
             if f != name:
                 os.unlink(os.path.join(folder, f))
     return path
+
+
+def save_arrays(folder: str, name: str, arrays: dict) -> str:
+    """numpy arrays to folder/name (.npz, uncompressed) atomically; returns the file's sha256,
+    which the checkpoint that refers to it records."""
+    path = os.path.join(folder, name)
+    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    return _sha256(path)
+
+
+def load_arrays(path: str, sha256: str) -> dict:
+    """Arrays saved by save_arrays, verified against their checksum; never unpickles."""
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no file at {path}")
+    if _sha256(path) != sha256:
+        raise CheckpointError(f"{path} does not match its recorded checksum (partial or corrupt write)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:
+        raise CheckpointError(f"{path} is not a readable array file ({type(e).__name__}: {str(e)[:200]})") from None
 
 
 def network_weights(state: dict) -> tuple[str, dict]:

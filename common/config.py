@@ -71,6 +71,7 @@ class DQNConfig:
     target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
     replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
+    replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
 
 
 @dataclass

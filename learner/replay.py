@@ -84,3 +84,51 @@ class ReplayMemory:
 
     def sample(self, batch_size: int) -> dict:
         return self.gather(self.sample_indices(batch_size))
+
+    # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
+    ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
+              "terminals": np.bool_, "truncations": np.bool_}
+
+    def snapshot(self) -> dict:
+        """Plain numpy arrays of the whole memory (frames still in the ring only)."""
+        used = min(self.next_frame_id, self.frame_capacity)
+        out = {k: getattr(self, k)[:self.size] for k in self.ARRAYS}
+        out["frames"] = self.frames[:used]
+        out["counters"] = np.array([self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
+                                    self.frame_capacity, self.history], np.int64)
+        return out
+
+    def restore(self, snap: dict) -> None:
+        """Load a snapshot after checking that it fits this memory exactly and is internally
+        consistent; raises ValueError (and leaves the memory untouched) otherwise."""
+        try:
+            c = np.asarray(snap["counters"])
+            if c.dtype != np.int64 or c.shape != (7,):
+                raise ValueError("counters")
+            next_frame_id, size, cursor, added, capacity, frame_capacity, history = (int(x) for x in c)
+            if (capacity, frame_capacity, history) != (self.capacity, self.frame_capacity, self.history):
+                raise ValueError(f"it was taken of a memory of {capacity} transitions, {frame_capacity} frames and "
+                                 f"history {history}; this one has {self.capacity}, {self.frame_capacity}, {self.history}")
+            if not (0 <= size <= capacity and 0 <= cursor < capacity and added >= size and next_frame_id >= 0):
+                raise ValueError("inconsistent counters")
+            if size < capacity and cursor != size % capacity:
+                raise ValueError("inconsistent counters")
+            frames = np.asarray(snap["frames"])
+            if frames.dtype != np.uint8 or frames.shape != (min(next_frame_id, frame_capacity), *self.frames.shape[1:]):
+                raise ValueError(f"frames of shape {frames.shape} {frames.dtype}")
+            arrays = {}
+            for k, dtype in self.ARRAYS.items():
+                a = np.asarray(snap[k])
+                want = (size, history) if k.endswith("_ids") else (size,)
+                if a.dtype != dtype or a.shape != want:
+                    raise ValueError(f"{k} of shape {a.shape} {a.dtype}")
+                arrays[k] = a
+            for k in ("state_ids", "next_ids"):
+                if size and (arrays[k].min() < 0 or arrays[k].max() >= next_frame_id):
+                    raise ValueError(f"{k} outside the frames written")
+        except KeyError as e:
+            raise ValueError(f"it lacks {e}") from None
+        self.frames[:len(frames)] = frames
+        for k, a in arrays.items():
+            getattr(self, k)[:size] = a
+        self.next_frame_id, self.size, self.cursor, self.added = next_frame_id, size, cursor, added

@@ -102,6 +102,7 @@ class Learner:
             torch.set_rng_state(state["torch_rng"])
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
             raise checkpoint.CheckpointError(f"checkpoint does not fit this learner: {str(e)[:300]}") from None
+        self._restore_replay(state)
         # Versions published after the checkpoint was written: keep counting up from them.
         self.c["version"] = max(self.c["version"], self._read_published_version())
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
@@ -111,9 +112,38 @@ class Learner:
         # Unique, and sorted oldest first: a new checkpoint never overwrites the one in use.
         # Epoch checkpoints (epoch_0001.pt) are kept for good.
         name = name or f"ckpt_{self.c['observations']:012d}_{self.trainer.updates:010d}_{time.time_ns() // 10**6}.pt"
-        path = checkpoint.save(self.ckpt_dir, name, self.state_dict(), keep=self.cfg.run.keep_checkpoints)
-        log.info("%scheckpoint %s", "final " if final else "", path)
+        state = self.state_dict()
+        snapshot = None
+        if self.cfg.run.algo == "dqn" and self.cfg.dqn.replay_snapshot:
+            snapshot = f"replay_{name[:-3]}.npz"  # written first: a checkpoint never names a missing file
+            state["replay_snapshot"] = {"file": snapshot, "sha256": checkpoint.save_arrays(
+                self.ckpt_dir, snapshot, self.trainer.replay.snapshot())}
+        path = checkpoint.save(self.ckpt_dir, name, state, keep=self.cfg.run.keep_checkpoints)
+        if snapshot is not None:  # only the latest checkpoint's replay is kept (it is large)
+            for f in os.listdir(self.ckpt_dir):
+                if f.startswith("replay_") and f.endswith(".npz") and f != snapshot:
+                    os.unlink(os.path.join(self.ckpt_dir, f))
+        log.info("%scheckpoint %s%s", "final " if final else "", path,
+                 f" with the replay memory ({len(self.trainer.replay)} transitions)" if snapshot else "")
         return path
+
+    def _restore_replay(self, state: dict) -> None:
+        """The replay snapshot named by the checkpoint, if any and if asked for. One that is
+        missing, corrupt or does not fit is reported and ignored: training then refills the
+        replay, as without a snapshot."""
+        ref = state.get("replay_snapshot")
+        if self.cfg.run.algo != "dqn" or not self.cfg.dqn.replay_snapshot:
+            return
+        if not isinstance(ref, dict) or not isinstance(ref.get("file"), str) or "/" in ref["file"]:
+            log.warning("the checkpoint has no replay snapshot; the replay memory starts empty")
+            return
+        try:
+            arrays = checkpoint.load_arrays(os.path.join(self.ckpt_dir, ref["file"]), str(ref.get("sha256")))
+            self.trainer.replay.restore(arrays)
+        except (checkpoint.CheckpointError, ValueError) as e:
+            log.error("replay snapshot not used (%s); the replay memory starts empty", e)
+            return
+        log.info("replay memory restored: %d transitions", len(self.trainer.replay))
 
     # -- epochs (5.4) -------------------------------------------------------------------------
     def _epochs_due(self) -> None:

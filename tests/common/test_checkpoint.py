@@ -247,3 +247,18 @@ def test_network_weights_names_what_a_checkpoint_lacks():
                 {"algo_name": "dqn", "algo": "not a map"}):
         with pytest.raises(CheckpointError, match="no dqn or a3c network"):
             network_weights(bad)
+
+
+def test_array_files_are_checked_and_never_unpickled(tmp_path):
+    import numpy as np
+
+    from common.checkpoint import load_arrays, save_arrays
+
+    digest = save_arrays(str(tmp_path), "r.npz", {"a": np.arange(5), "b": np.zeros((2, 3), np.uint8)})
+    back = load_arrays(str(tmp_path / "r.npz"), digest)
+    assert back["a"].tolist() == [0, 1, 2, 3, 4] and back["b"].shape == (2, 3)
+    with pytest.raises(CheckpointError, match="checksum"):
+        load_arrays(str(tmp_path / "r.npz"), "0" * 64)
+    np.savez(tmp_path / "evil.npz", x=np.array([{"code": 1}], dtype=object))  # needs pickle to load
+    with pytest.raises(CheckpointError, match="not a readable array file"):
+        load_arrays(str(tmp_path / "evil.npz"), __import__("hashlib").sha256((tmp_path / "evil.npz").read_bytes()).hexdigest())

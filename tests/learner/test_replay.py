@@ -140,3 +140,52 @@ def test_transition_ring_overwrites_oldest_first():
     assert len(replay) == 3 and replay.added == 5
     t = all_transitions(replay)
     assert sorted(map(labels, t["states"])) == [[3], [4], [5]]
+
+
+def filled(capacity=50, frame_capacity=None):
+    asm, replay = make(capacity=capacity, frame_capacity=frame_capacity)
+    label = 1
+    for ep in range(12):
+        n, terminal = 3 + ep % 4, ep % 2 == 0
+        values = list(range(label, label + 3 + 3 * (n - terminal)))
+        label += len(values)
+        asm.add(chunk("a", ep, 0, True, [v % 250 for v in values], [i % 4 for i in range(n)], terminal=terminal,
+                      truncated=not terminal, rewards=np.arange(n) * 0.5))
+    return asm, replay
+
+
+def test_a_snapshot_restores_the_same_memory_and_samples_alike():
+    _, replay = filled()
+    snap = replay.snapshot()
+    _, fresh = make(capacity=50)
+    fresh.restore(snap)
+    assert (len(fresh), fresh.cursor, fresh.added, fresh.next_frame_id) == \
+           (len(replay), replay.cursor, replay.added, replay.next_frame_id)
+    a, b = all_transitions(replay), all_transitions(fresh)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    fresh.rng.bit_generator.state = replay.rng.bit_generator.state
+    x, y = replay.sample(16), fresh.sample(16)
+    for k in x:
+        np.testing.assert_array_equal(x[k], y[k])
+
+
+@pytest.mark.parametrize("damage", ["other_capacity", "ids_beyond_frames", "wrong_dtype", "missing", "bad_counters"])
+def test_a_snapshot_that_does_not_fit_is_refused_and_leaves_the_memory_untouched(damage):
+    _, replay = filled()
+    snap = {k: v.copy() for k, v in replay.snapshot().items()}
+    capacity = 50
+    if damage == "other_capacity":
+        capacity = 60
+    elif damage == "ids_beyond_frames":
+        snap["next_ids"][0, 0] = replay.next_frame_id + 5
+    elif damage == "wrong_dtype":
+        snap["actions"] = snap["actions"].astype(np.float64)
+    elif damage == "missing":
+        del snap["rewards"]
+    else:
+        snap["counters"][2] = 999  # cursor outside the memory
+    _, fresh = make(capacity=capacity)
+    with pytest.raises(ValueError):
+        fresh.restore(snap)
+    assert len(fresh) == 0 and fresh.next_frame_id == 0
