@@ -18,6 +18,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="base seed (default: the run's seed); worker i uses seed + 1000*(i+1)")
     p.add_argument("--pin-cpus", choices=["auto", "none"], default="auto",
                    help="pin each worker and its game engine to one core, round-robin (default: auto)")
+    p.add_argument("--keys", metavar="DIR", default=None,
+                   help="this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
+                   "started with --service.keys")
     add_log_level(p)
 
 
@@ -32,7 +35,15 @@ def run(args) -> int:
     if args.workers < 1:
         print("error: --workers must be at least 1", file=sys.stderr)
         return 2
-    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level)
+    if args.keys:
+        from common.security import KeysError, client_keys
+
+        try:
+            client_keys(args.keys)  # fail here, with the reason, rather than in every worker
+        except KeysError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level, keys_dir=args.keys)
 
 
 def main(argv=None) -> int:

@@ -31,7 +31,7 @@ def cpu_plan(workers: int, pin: str) -> list:
 
 
 def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
-              log_level: str = "INFO", max_restarts: int = 1000) -> int:
+              log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None) -> int:
     ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
     cpus = cpu_plan(workers, pin)
     stopping = False
@@ -45,7 +45,8 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
-        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level), name=f"actor{i}", daemon=False)
+        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir), name=f"actor{i}",
+                        daemon=False)
         p.start()
         return p
 

@@ -36,8 +36,9 @@ NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor sta
 
 
 class Actor:
-    def __init__(self, address: str, index: int = 0, seed: int | None = None):
+    def __init__(self, address: str, index: int = 0, seed: int | None = None, keys=None):
         self.address = address
+        self.keys = keys  # common.security.ClientKeys: CURVE on every socket
         self.host, _ = parse_address(address)
         self.index = index
         self.seed_override = seed
@@ -254,7 +255,7 @@ class Actor:
     def run(self) -> int:
         ctx = zmq.Context()
         ident = self.actor_id.encode()
-        self.control = connected(ctx, zmq.DEALER, self.address, identity=ident, sndhwm=16, rcvhwm=64)
+        self.control = connected(ctx, zmq.DEALER, self.address, identity=ident, sndhwm=16, rcvhwm=64, curve=self.keys)
         welcome = self._handshake()
         try:
             cfg, net, ports = self._read_welcome(welcome)
@@ -279,9 +280,9 @@ class Actor:
             return 2
         self.policy = make_policy(self.algo, net, seed)
         self.weights = connected(ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
-                                 max_bytes=256 << 20)
+                                 max_bytes=256 << 20, curve=self.keys)
         self.weights.setsockopt(zmq.SUBSCRIBE, b"")
-        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2)
+        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2, curve=self.keys)
         self.poller = zmq.Poller()
         self.poller.register(self.control, zmq.POLLIN)
         self.poller.register(self.weights, zmq.POLLIN)
@@ -325,7 +326,8 @@ class Actor:
         return False
 
 
-def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO") -> int:
+def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
+                keys_dir: str | None = None) -> int:
     """Entry point of one actor process."""
     from common.logs import setup_logging
 
@@ -338,7 +340,16 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
         # half the frames/s measured here). Children (the engine) inherit the mask.
         os.sched_setaffinity(0, {pin_cpu})
     torch.set_num_threads(1)
-    actor = Actor(address, index, seed)
+    keys = None
+    if keys_dir:
+        from common.security import KeysError, client_keys
+
+        try:
+            keys = client_keys(keys_dir)
+        except KeysError as e:
+            log.error("%s", e)
+            return 2
+    actor = Actor(address, index, seed, keys)
 
     def _stop(signum, frame):
         actor.stopping = True

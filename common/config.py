@@ -136,6 +136,8 @@ class ServiceConfig:
     max_message_mb: int = opt(64, "largest message accepted on any bound socket, MiB", min=1, max=1024)
     rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)", min=1, max=100000)
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)
+    keys: str = opt("", "folder of the learner's CURVE keys (OUT/learner from `doomfleet keys OUT`): every socket authenticated and encrypted; only listed actors and clients get in")
+    insecure: bool = opt(False, "allow binding beyond loopback without --service.keys (a trusted network only)")
 
 
 @dataclass

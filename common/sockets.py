@@ -6,6 +6,8 @@ import re
 
 import zmq
 
+from common.security import ClientKeys, ServerKeys, as_client, as_server
+
 _ADDR = re.compile(r"^tcp://(?P<host>[^:/]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
 
@@ -18,9 +20,11 @@ def parse_address(address: str) -> tuple[str, int]:
 
 
 def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
-          rcvhwm: int = 1000, sndhwm: int = 1000) -> zmq.Socket:
-    """A bound socket that refuses messages over max_bytes (peers sending them are dropped)."""
+          rcvhwm: int = 1000, sndhwm: int = 1000, curve: ServerKeys | None = None) -> zmq.Socket:
+    """A bound socket that refuses messages over max_bytes (peers sending them are dropped);
+    with `curve`, a CURVE server (the context's authenticator decides who may connect)."""
     s = ctx.socket(kind)
+    as_server(s, curve)
     s.setsockopt(zmq.LINGER, 0)
     s.setsockopt(zmq.MAXMSGSIZE, max_bytes)
     s.setsockopt(zmq.RCVHWM, rcvhwm)
@@ -33,10 +37,11 @@ def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
 
 def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
               rcvhwm: int = 1000, identity: bytes | None = None,
-              max_bytes: int | None = None) -> zmq.Socket:
+              max_bytes: int | None = None, curve: ClientKeys | None = None) -> zmq.Socket:
     """A connecting socket: linger 0 (a dying actor must not hang on unsent data), quick
-    reconnects with back-off, and bounded queues."""
+    reconnects with back-off, and bounded queues; with `curve`, a CURVE client."""
     s = ctx.socket(kind)
+    as_client(s, curve)
     s.setsockopt(zmq.LINGER, 0)
     s.setsockopt(zmq.SNDHWM, sndhwm)
     s.setsockopt(zmq.RCVHWM, rcvhwm)

@@ -7,6 +7,7 @@ import sys
 
 from actor import cli as actor_cli
 from actor import watch
+from common import security
 from common.logs import setup_logging
 from doomfleet import report
 from learner import cli as learner_cli
@@ -65,7 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=int, default=7)
     pl.add_argument("--epsilon", type=float, default=None, help="DQN exploration (default: the thesis's 0.05)")
     pl.add_argument("--timeout-s", type=float, default=5.0)
-    for p in (r, w, s, pl):
+    k = sub.add_parser("keys", help="make CURVE key pairs for a learner, its actors and policy clients",
+                       description=security.__doc__, formatter_class=raw)
+    k.add_argument("out", help="folder to write (OUT/learner, OUT/actor1, ..., OUT/client1, ...)")
+    k.add_argument("--actors", type=int, default=1, help="actor key pairs (one per actor machine; default 1)")
+    k.add_argument("--clients", type=int, default=1, help="policy client key pairs (default 1)")
+    s.add_argument("--keys", metavar="DIR", help="CURVE: the learner key folder (OUT/learner); only its "
+                   "authorized clients get in")
+    s.add_argument("--insecure", action="store_true", help="allow a non-loopback --host without --keys")
+    pl.add_argument("--keys", metavar="DIR", help="this client's CURVE key folder (OUT/client1)")
+    for p in (r, w, s, pl, k):
         p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
     return top
 
@@ -85,12 +95,19 @@ def _serve(args) -> int:
     if not args.checkpoint:
         print("doomfleet serve: give a checkpoint (RUN/checkpoints/*.pt)", file=sys.stderr)
         return 2
+    if not args.keys and not security.is_loopback(args.host) and not args.insecure:
+        print(f"refusing to serve on {args.host} without --keys (see `doomfleet keys`), or pass --insecure",
+              file=sys.stderr)
+        return 2
     try:
         server = from_checkpoint(args.checkpoint, args.config or watch.run_config_of(args.checkpoint),
                                  max_batch=args.max_batch, max_wait_ms=args.max_wait_ms,
                                  session_timeout_s=args.session_timeout_s)
-        sock = bound(zmq.Context.instance(), zmq.ROUTER, args.host, args.port, max_bytes=64 << 20)
-    except (CheckpointError, ConfigError, OSError) as e:
+        ctx = zmq.Context.instance()
+        keys = security.server_keys(args.keys) if args.keys else None
+        auth = security.authenticator(ctx, keys) if keys else None
+        sock = bound(ctx, zmq.ROUTER, args.host, args.port, max_bytes=64 << 20, curve=keys)
+    except (CheckpointError, ConfigError, OSError, security.KeysError) as e:
         print(f"cannot serve: {e}", file=sys.stderr)
         return 2
     except zmq.ZMQError as e:
@@ -104,6 +121,8 @@ def _serve(args) -> int:
           file=sys.stderr, flush=True)
     server.serve(sock, lambda: bool(stop), dynamic_batching=not args.no_batching)
     sock.close(linger=0)
+    if auth is not None:
+        auth.stop()
     print(f"answered {server.answered} observations in {server.batches} forward passes", file=sys.stderr)
     return 0
 
@@ -121,6 +140,16 @@ def main(argv=None) -> int:
         return watch.run(args)
     if args.command == "serve":
         return _serve(args)
+    if args.command == "keys":
+        if os.path.exists(os.path.join(args.out, "learner")):
+            print(f"{args.out}/learner exists: keys are not overwritten; pick another folder", file=sys.stderr)
+            return 2
+        for folder in security.make_keys(args.out, args.actors, args.clients):
+            print(folder)
+        print(f"learner: --service.keys {args.out}/learner; actors: --keys {args.out}/actorN; "
+              f"clients: PolicyClient(..., keys='{args.out}/clientN'). Copy each folder to its machine only.",
+              file=sys.stderr)
+        return 0
     if args.command == "play":
         from doomfleet.play import run as play_run
 

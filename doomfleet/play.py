@@ -8,11 +8,12 @@ import sys
 from doomfleet_client import PolicyClient, PolicyServerError
 
 
-def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None, timeout_s: float = 5.0) -> list:
+def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None, timeout_s: float = 5.0,
+         keys: str | None = None) -> list:
     from actor.env import DoomEnv
     from common.config import Config
 
-    client = PolicyClient(server, timeout_s=timeout_s)
+    client = PolicyClient(server, timeout_s=timeout_s, keys=keys)
     try:
         info = client.info()
         env_cfg = Config.from_dict({"env": info["env"]}).env  # the server's preprocessing, checked
@@ -46,7 +47,7 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None
 
 def run(args) -> int:
     try:
-        eps = play(args.server, args.episodes, args.seed, args.epsilon, args.timeout_s)
+        eps = play(args.server, args.episodes, args.seed, args.epsilon, args.timeout_s, args.keys)
     except PolicyServerError as e:
         print(f"cannot play: {e}", file=sys.stderr)
         return 2

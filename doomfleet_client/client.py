@@ -19,8 +19,12 @@ class PolicyServerError(RuntimeError):
 
 
 class PolicyClient:
-    def __init__(self, address: str, timeout_s: float = 5.0, retries: int = 2, context: zmq.Context | None = None):
+    def __init__(self, address: str, timeout_s: float = 5.0, retries: int = 2, context: zmq.Context | None = None,
+                 keys: str | None = None):
+        """`keys`: this client's CURVE key folder (OUT/client1 from `doomfleet keys OUT`) for a
+        learner started with --service.keys."""
         self.address, self.timeout_ms, self.retries = address, int(timeout_s * 1000), retries
+        self._curve = _load_keys(keys) if keys else None
         self._ctx = context or zmq.Context.instance()
         self._ids = itertools.count(1)
         self._sock = None
@@ -31,6 +35,8 @@ class PolicyClient:
         self._sock = self._ctx.socket(zmq.DEALER)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.IDENTITY, f"client-{os.getpid()}-{uuid.uuid4().hex[:8]}".encode())
+        if self._curve is not None:
+            self._sock.curve_publickey, self._sock.curve_secretkey, self._sock.curve_serverkey = self._curve
         self._sock.connect(self.address)
 
     def close(self) -> None:
@@ -151,6 +157,21 @@ class Session:
         msg = self.client.request("act", meta, arrays)
         self._reset = False
         return self.client._result(msg, 0)
+
+
+def _load_keys(folder: str) -> tuple:
+    """(public, secret, server public) from a client key folder, without importing the server side."""
+    import glob
+
+    import zmq.auth
+
+    secrets = glob.glob(os.path.join(folder, "*.key_secret"))
+    server = os.path.join(folder, "learner.key")
+    if len(secrets) != 1 or not os.path.isfile(server):
+        raise PolicyServerError(f"{folder} is not a client key folder (one *.key_secret and learner.key); "
+                                f"make one with `doomfleet keys OUT`")
+    public, secret = zmq.auth.load_certificate(secrets[0])
+    return public, secret, zmq.auth.load_certificate(server)[0]
 
 
 def planar_screens(x) -> np.ndarray:

@@ -280,11 +280,11 @@ def _send(sock: zmq.Socket, ident: bytes, body: list) -> None:
 class ServiceThread:
     """The policy service beside the learner's loop: its own socket, thread and model copy."""
 
-    def __init__(self, server: PolicyServer, host: str, port: int):
+    def __init__(self, server: PolicyServer, host: str, port: int, ctx: zmq.Context | None = None, curve=None):
         self.server, self.host, self.port = server, host, port
         self._stop = False
-        self._ctx = zmq.Context.instance()
-        self.sock = bound(self._ctx, zmq.ROUTER, host, port, max_bytes=64 << 20)
+        self._ctx = ctx or zmq.Context.instance()  # the learner's: its authenticator guards this socket too
+        self.sock = bound(self._ctx, zmq.ROUTER, host, port, max_bytes=64 << 20, curve=curve)
         self.thread = threading.Thread(target=self._run, name="policy-service", daemon=True)
 
     def _run(self) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import zmq
 
-from common import checkpoint
+from common import checkpoint, security
 from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
@@ -73,6 +73,7 @@ class Learner:
         self.finished = False  # the budget is spent: actors are told to leave
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         self.policy = None  # the policy service thread, once bound
+        self.auth = None  # the CURVE authenticator, with --service.keys
         if resume:
             self._restore(checkpoint.load_latest(self.ckpt_dir))
             self.evals.pending_from_disk(self.c["epoch"])
@@ -306,14 +307,25 @@ class Learner:
         s = self.cfg.service
         self.limits = Limits(max_message_bytes=s.max_message_mb << 20, max_array_bytes=s.max_message_mb << 20)
         maxb = (s.max_message_mb << 20) + (1 << 20)
+        keys = None
+        if s.keys:
+            try:
+                keys = security.server_keys(s.keys)
+            except security.KeysError as e:
+                raise SystemExit(str(e)) from None
+            self.auth = security.authenticator(ctx, keys)
+        elif not security.is_loopback(s.host) and not s.insecure:
+            raise SystemExit(f"refusing to listen on {s.host} without authentication: make keys with "
+                             f"`doomfleet keys OUT` and pass --service.keys OUT/learner (actors: --keys OUT/actor1), "
+                             f"or pass --service.insecure true on a trusted network")
         try:
-            self.control = bound(ctx, zmq.ROUTER, s.host, s.port, max_bytes=1 << 20)
-            self.pull = bound(ctx, zmq.PULL, s.host, s.port + 1, max_bytes=maxb, rcvhwm=s.rcvhwm)
-            self.pub = bound(ctx, zmq.PUB, s.host, s.port + 2, max_bytes=1 << 16, sndhwm=4)
+            self.control = bound(ctx, zmq.ROUTER, s.host, s.port, max_bytes=1 << 20, curve=keys)
+            self.pull = bound(ctx, zmq.PULL, s.host, s.port + 1, max_bytes=maxb, rcvhwm=s.rcvhwm, curve=keys)
+            self.pub = bound(ctx, zmq.PUB, s.host, s.port + 2, max_bytes=1 << 16, sndhwm=4, curve=keys)
             self.policy = None
             if s.policy_service:
                 server = PolicyServer(self.cfg.env, self.cfg.run.algo, self.net, self.action_names, seed=self.cfg.run.seed)
-                self.policy = ServiceThread(server, s.host, s.port + 3)
+                self.policy = ServiceThread(server, s.host, s.port + 3, ctx=ctx, curve=keys)
         except zmq.ZMQError as e:
             raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 3} ({e}); is another learner "
                              f"running? pick another --service.port") from None
@@ -423,6 +435,8 @@ class Learner:
                     self._farewell()
                 if self.policy is not None:
                     self.policy.stop()
+                if self.auth is not None:
+                    self.auth.stop()
                 ctx.destroy(linger=0)
             self._finish_evaluations()
         return row

@@ -1,0 +1,128 @@
+"""ZeroMQ CURVE authentication and encryption (zmq.auth).
+
+`doomfleet keys OUT` writes one folder per machine role:
+
+    OUT/learner/    learner.key, learner.key_secret, authorized/ (the public keys it accepts)
+    OUT/actor1/     actor1.key_secret, learner.key     (copy to an actor machine)
+    OUT/client1/    client1.key_secret, learner.key    (copy to a PolicyClient machine)
+
+The learner (`--service.keys OUT/learner`) makes every bound socket a CURVE server and accepts
+only peers whose public key is in `authorized/`; a peer without a listed key completes no
+handshake, so it receives nothing and nothing it sends is read. Plain sockets stay available on
+loopback; binding beyond loopback without keys needs `--service.insecure true`.
+"""
+from __future__ import annotations
+
+import glob
+import ipaddress
+import os
+import shutil
+from dataclasses import dataclass
+
+import zmq
+import zmq.auth
+from zmq.auth.thread import ThreadAuthenticator
+
+
+class KeysError(ValueError):
+    """Keys that cannot be used; the message says which file and what to do."""
+
+
+@dataclass(frozen=True)
+class ServerKeys:
+    public: bytes
+    secret: bytes
+    authorized: str  # folder of accepted public keys
+
+
+@dataclass(frozen=True)
+class ClientKeys:
+    public: bytes
+    secret: bytes
+    server: bytes  # the learner's public key
+
+
+def is_loopback(host: str) -> bool:
+    if host in ("localhost",):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def make_keys(out: str, actors: int = 1, clients: int = 1) -> list:
+    """Key pairs for a learner, `actors` actors and `clients` policy clients; returns the
+    folders written."""
+    learner = os.path.join(out, "learner")
+    authorized = os.path.join(learner, "authorized")
+    os.makedirs(authorized, exist_ok=True)
+    lpub, _ = zmq.auth.create_certificates(learner, "learner")
+    folders = [learner]
+    for role, n in (("actor", actors), ("client", clients)):
+        for i in range(1, n + 1):
+            folder = os.path.join(out, f"{role}{i}")
+            os.makedirs(folder, exist_ok=True)
+            pub, secret = zmq.auth.create_certificates(folder, f"{role}{i}")
+            shutil.move(pub, os.path.join(authorized, os.path.basename(pub)))  # the learner lists it
+            shutil.copy(lpub, os.path.join(folder, "learner.key"))
+            folders.append(folder)
+    for f in glob.glob(os.path.join(out, "**", "*.key_secret"), recursive=True):
+        os.chmod(f, 0o600)
+    return folders
+
+
+def _load(path: str, want_secret: bool) -> tuple:
+    try:
+        public, secret = zmq.auth.load_certificate(path)
+    except (OSError, ValueError) as e:
+        raise KeysError(f"cannot read the key file {path}: {e}") from None
+    if want_secret and secret is None:
+        raise KeysError(f"{path} holds no secret key; give the .key_secret file made by `doomfleet keys`")
+    return public, secret
+
+
+def server_keys(folder: str) -> ServerKeys:
+    """The learner's keys from a folder made by `doomfleet keys` (OUT/learner)."""
+    secret_files = glob.glob(os.path.join(folder, "*.key_secret"))
+    authorized = os.path.join(folder, "authorized")
+    if len(secret_files) != 1 or not os.path.isdir(authorized):
+        raise KeysError(f"{folder} is not a learner key folder (one *.key_secret and authorized/); "
+                        f"make one with `doomfleet keys OUT`")
+    public, secret = _load(secret_files[0], True)
+    return ServerKeys(public, secret, authorized)
+
+
+def client_keys(folder: str) -> ClientKeys:
+    """An actor's or client's keys (OUT/actor1 or OUT/client1): its own secret key and the
+    learner's public key."""
+    secret_files = glob.glob(os.path.join(folder, "*.key_secret"))
+    server_file = os.path.join(folder, "learner.key")
+    if len(secret_files) != 1 or not os.path.isfile(server_file):
+        raise KeysError(f"{folder} is not an actor or client key folder (one *.key_secret and learner.key); "
+                        f"make one with `doomfleet keys OUT`")
+    public, secret = _load(secret_files[0], True)
+    server, _ = _load(server_file, False)
+    return ClientKeys(public, secret, server)
+
+
+def authenticator(ctx: zmq.Context, keys: ServerKeys) -> ThreadAuthenticator:
+    """Starts the ZAP handler that admits only the authorized public keys (on this context)."""
+    auth = ThreadAuthenticator(ctx)
+    auth.start()
+    auth.configure_curve(domain="*", location=keys.authorized)
+    return auth
+
+
+def as_server(sock: zmq.Socket, keys: ServerKeys | None) -> None:
+    if keys is not None:
+        sock.curve_secretkey = keys.secret
+        sock.curve_publickey = keys.public
+        sock.curve_server = True
+
+
+def as_client(sock: zmq.Socket, keys: ClientKeys | None) -> None:
+    if keys is not None:
+        sock.curve_secretkey = keys.secret
+        sock.curve_publickey = keys.public
+        sock.curve_serverkey = keys.server
