@@ -1,0 +1,118 @@
+"""A link cut between an actor host and the learner (network namespaces): the link goes down
+for 10 s and up again. The actor neither crashes nor piles up memory, the learner sees it go
+silent and come back, and experience flows again."""
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+LEARNER_IP, ACTOR_IP = "10.213.0.1", "10.213.0.2"
+
+
+def sh(*cmd):
+    subprocess.run(cmd, check=True, capture_output=True, timeout=30)
+
+
+@pytest.fixture
+def actor_host():
+    """A network namespace joined to this host by a veth pair: (namespace, host-side link)."""
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    tag = uuid.uuid4().hex[:6]
+    ns, host_if, ns_if = f"dfl{tag}", f"dfh{tag}", f"dfn{tag}"
+    sh("ip", "netns", "add", ns)
+    try:
+        sh("ip", "link", "add", host_if, "type", "veth", "peer", "name", ns_if)
+        sh("ip", "link", "set", ns_if, "netns", ns)
+        sh("ip", "addr", "add", f"{LEARNER_IP}/30", "dev", host_if)
+        sh("ip", "link", "set", host_if, "up")
+        sh("ip", "netns", "exec", ns, "ip", "addr", "add", f"{ACTOR_IP}/30", "dev", ns_if)
+        sh("ip", "netns", "exec", ns, "ip", "link", "set", ns_if, "up")
+        sh("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")
+        yield ns, host_if
+    finally:
+        subprocess.run(["ip", "link", "del", host_if], capture_output=True)
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def rows(root):
+    runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+    path = os.path.join(runs[0], "metrics.jsonl") if runs else ""
+    return [json.loads(x) for x in open(path).read().splitlines()] if os.path.exists(path) else []
+
+
+def rss_kb(pid):
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def children(pid):
+    out = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        out += [int(k) for k in open(f"/proc/{pid}/task/{task}/children").read().split()]
+    return out
+
+
+def worker_pids(pid):
+    """The actor's worker processes: the children that run a game engine."""
+    def runs_game(p):
+        return any(b"vizdoom" in open(f"/proc/{c}/cmdline", "rb").read() for c in children(p))
+    return [p for p in children(pid) if runs_game(p)]
+
+
+def wait_for(cond, timeout, what):
+    end = time.time() + timeout
+    while time.time() < end:
+        if cond():
+            return
+        time.sleep(0.5)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, actor_host):
+    ns, link = actor_host
+    root = str(tmp_path)
+    learner = subprocess.Popen([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.frame_skip", "4",
+                                "--env.max_episode_frames", "0", "--dqn.learning_starts", "1000000",
+                                "--service.host", LEARNER_IP, "--service.insecure", "true",
+                                "--service.actor_timeout_s", "3", "--run.progress_interval_s", "0.5",
+                                "--run.run_root", root, "--service.port", str(base_port)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    actor = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "actor", "--learner",
+                              f"tcp://{LEARNER_IP}:{base_port}", "--workers", "1"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: rows(root) and rows(root)[-1]["charts/observations"] > 100, 90, "experience over the link")
+        (worker,) = worker_pids(actor.pid)
+        rss_before = rss_kb(worker)
+        sh("ip", "link", "set", link, "down")
+        time.sleep(2)  # what was already queued at the learner drains, and a metrics row is written
+        cut_at = rows(root)[-1]["charts/observations"]
+        time.sleep(8)  # 10 s down in all
+        during = rows(root)[-1]
+        assert during["charts/observations"] == cut_at  # nothing gets through a cut link
+        assert during["charts/actors"] == 0  # the learner saw the actor go silent
+        assert actor.poll() is None and worker in worker_pids(actor.pid)  # the same worker, alive
+        assert rss_kb(worker) < rss_before + 50_000  # under 50 MB more: nothing piled up
+        sh("ip", "link", "set", link, "up")
+        wait_for(lambda: rows(root)[-1]["charts/observations"] > cut_at + 200, 60, "experience after the link came back")
+        assert rows(root)[-1]["charts/actors"] == 1
+        assert worker in worker_pids(actor.pid)
+    finally:
+        learner.send_signal(signal.SIGINT)
+        learner.wait(60)
+        actor.send_signal(signal.SIGTERM)
+        try:
+            actor.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            actor.kill()
