@@ -20,7 +20,7 @@ def rows(run_dir):
     return [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
 
 
-def test_a_resumed_learner_keeps_its_replay_memory_and_ignores_a_damaged_one(tmp_path, base_port):
+def test_a_resumed_learner_keeps_its_replay_memory(tmp_path, base_port):
     train = [sys.executable, "-m", "doomfleet.cli", "train"]
     r = run_cmd([*train, *FLAGS, "--run.total_observations", "200", "--run.run_root", str(tmp_path),
                  "--service.port", str(base_port)], timeout=240)
@@ -38,13 +38,33 @@ def test_a_resumed_learner_keeps_its_replay_memory_and_ignores_a_damaged_one(tmp
     resumed = rows(run_dir)[n:]
     assert resumed[0]["charts/replay_size"] >= kept  # not refilled from empty
     assert resumed[-1]["charts/updates"] > rows(run_dir)[n - 1]["charts/updates"]  # it trained within 60 observations
-    (snap,) = glob.glob(os.path.join(run_dir, "checkpoints", "replay_*.npz"))
-    with open(snap, "r+b") as fh:  # damage the snapshot the latest checkpoint names
+
+
+def test_a_damaged_snapshot_is_reported_and_ignored(tmp_path, caplog):
+    import logging
+
+    from common.config import Config
+    from learner.service import Learner
+    from protos.experience import ObsSpec
+
+    cfg = Config()
+    cfg.env.scenario = "basic"
+    cfg.dqn.replay_snapshot = True
+    spec = ObsSpec(60, 80, 6, 6, 3)
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    first = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    replay = first.trainer.replay
+    ids = replay.add_frames(__import__("numpy").zeros((12, 60, 80), "uint8"))
+    replay.add(ids[:6], 1, -1.0, False, False, ids[6:])
+    first.save_checkpoint()
+    again = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"], resume=True)
+    assert len(again.trainer.replay) == 1  # restored
+    (snap,) = glob.glob(str(run_dir / "checkpoints" / "replay_*.npz"))
+    with open(snap, "r+b") as fh:
         fh.seek(os.path.getsize(snap) // 2)
         fh.write(b"\xff" * 64)
-    n = len(rows(run_dir))
-    r = run_cmd([*train, "--resume", run_dir, "--run.total_observations", "320", "--service.port", str(base_port)],
-                timeout=240)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "replay snapshot not used" in r.stderr and "checksum" in r.stderr
-    assert rows(run_dir)[n]["charts/replay_size"] < kept  # started empty, refilling
+    with caplog.at_level(logging.ERROR, logger="learner"):
+        damaged = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"], resume=True)
+    assert len(damaged.trainer.replay) == 0  # the weights and counters resume; the replay starts empty
+    assert "replay snapshot not used" in caplog.text and "checksum" in caplog.text

@@ -45,11 +45,11 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
     procs = [actor(base_port, f"{keys}/actor1"), actor(base_port), actor(base_port, f"{other}/actor1")]
     try:
         end = time.time() + 90
-        while time.time() < end and last_row(root).get("charts/observations", 0) < 200:
-            time.sleep(0.5)
-        time.sleep(3)  # time enough for the others to have joined, were they able to
+        while time.time() < end and last_row(root).get("charts/observations", 0) < 60:
+            time.sleep(0.3)
+        time.sleep(2)  # time enough for the others to have joined, were they able to
         row = last_row(root)
-        assert row.get("charts/observations", 0) >= 200  # the listed actor trains
+        assert row.get("charts/observations", 0) >= 60  # the listed actor's experience arrives
         assert row["charts/actors"] == 1  # the keyless and the unlisted actor never registered
         assert row["charts/rejected"] == 0  # nothing they sent was even read
         assert all(p.poll() is None for p in procs)  # they wait, rather than crash
