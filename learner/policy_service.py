@@ -288,8 +288,7 @@ class ServiceThread:
         self.thread = threading.Thread(target=self._run, name="policy-service", daemon=True)
 
     def _run(self) -> None:
-        torch.set_num_threads(1)
-        try:
+        try:  # (torch's thread count is the learner's: set_num_threads would change it process-wide)
             self.server.serve(self.sock, lambda: self._stop)
         finally:
             self.sock.close(linger=0)
