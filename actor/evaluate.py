@@ -52,8 +52,6 @@ class Tracker:
         self.stuck = self.moved = 0
         self.weapons0 = sum(self._var(w) > 0 for w in WEAPON_SLOTS)
         self.items0 = self._var(vzd.GameVariable.ITEMCOUNT)
-        self.kills = self.items = 0.0
-        self.weapons = 0
         self.pos = self._pos()
 
     def step(self, action: int, terminal: bool) -> None:
@@ -64,14 +62,14 @@ class Tracker:
                 self.moved += 1
                 self.stuck += math.dist(pos, self.pos) < STUCK_DISTANCE
             self.pos = pos
-        self.kills = self._var(vzd.GameVariable.KILLCOUNT)
-        self.items = self._var(vzd.GameVariable.ITEMCOUNT) - self.items0
-        self.weapons = max(0, sum(self._var(w) > 0 for w in WEAPON_SLOTS) - self.weapons0)
 
     def episode(self) -> dict:
+        """Counters are read once, at the end (ViZDoom keeps them readable after the game's end)."""
         steps = int(self.counts.sum())
-        return {"kills": self.kills, "deaths": float(self.g.is_player_dead()), "items": self.items,
-                "weapons": float(self.weapons), "action_counts": self.counts.tolist(),
+        weapons = max(0, sum(self._var(w) > 0 for w in WEAPON_SLOTS) - self.weapons0)
+        return {"kills": self._var(vzd.GameVariable.KILLCOUNT), "deaths": float(self.g.is_player_dead()),
+                "items": self._var(vzd.GameVariable.ITEMCOUNT) - self.items0,
+                "weapons": float(weapons), "action_counts": self.counts.tolist(),
                 "attack_steps": int(self.counts[self.attacks].sum()), "move_steps": self.moved,
                 "stuck_steps": self.stuck, "steps": steps}
 

@@ -82,27 +82,26 @@ def _load(path: str, want_secret: bool) -> tuple:
     return public, secret
 
 
+def _own_pair(folder: str, beside: str, what: str) -> tuple:
+    """(public, secret) of the one *.key_secret in folder, which must also hold `beside`."""
+    secret_files = glob.glob(os.path.join(folder, "*.key_secret"))
+    if len(secret_files) != 1 or not os.path.exists(os.path.join(folder, beside)):
+        raise KeysError(f"{folder} is not {what} key folder (one *.key_secret and {beside}); "
+                        f"make one with `doomfleet keys OUT`")
+    return _load(secret_files[0], True)
+
+
 def server_keys(folder: str) -> ServerKeys:
     """The learner's keys from a folder made by `doomfleet keys` (OUT/learner)."""
-    secret_files = glob.glob(os.path.join(folder, "*.key_secret"))
-    authorized = os.path.join(folder, "authorized")
-    if len(secret_files) != 1 or not os.path.isdir(authorized):
-        raise KeysError(f"{folder} is not a learner key folder (one *.key_secret and authorized/); "
-                        f"make one with `doomfleet keys OUT`")
-    public, secret = _load(secret_files[0], True)
-    return ServerKeys(public, secret, authorized)
+    public, secret = _own_pair(folder, "authorized", "a learner")
+    return ServerKeys(public, secret, os.path.join(folder, "authorized"))
 
 
 def client_keys(folder: str) -> ClientKeys:
     """An actor's or client's keys (OUT/actor1 or OUT/client1): its own secret key and the
     learner's public key."""
-    secret_files = glob.glob(os.path.join(folder, "*.key_secret"))
-    server_file = os.path.join(folder, "learner.key")
-    if len(secret_files) != 1 or not os.path.isfile(server_file):
-        raise KeysError(f"{folder} is not an actor or client key folder (one *.key_secret and learner.key); "
-                        f"make one with `doomfleet keys OUT`")
-    public, secret = _load(secret_files[0], True)
-    server, _ = _load(server_file, False)
+    public, secret = _own_pair(folder, "learner.key", "an actor or client")
+    server, _ = _load(os.path.join(folder, "learner.key"), False)
     return ClientKeys(public, secret, server)
 
 

@@ -160,18 +160,14 @@ class Session:
 
 
 def _load_keys(folder: str) -> tuple:
-    """(public, secret, server public) from a client key folder, without importing the server side."""
-    import glob
+    """(public, secret, server public) from a client key folder."""
+    from common.security import KeysError, client_keys  # zmq only: the client stays light
 
-    import zmq.auth
-
-    secrets = glob.glob(os.path.join(folder, "*.key_secret"))
-    server = os.path.join(folder, "learner.key")
-    if len(secrets) != 1 or not os.path.isfile(server):
-        raise PolicyServerError(f"{folder} is not a client key folder (one *.key_secret and learner.key); "
-                                f"make one with `doomfleet keys OUT`")
-    public, secret = zmq.auth.load_certificate(secrets[0])
-    return public, secret, zmq.auth.load_certificate(server)[0]
+    try:
+        k = client_keys(folder)
+    except KeysError as e:
+        raise PolicyServerError(str(e)) from None
+    return k.public, k.secret, k.server
 
 
 def planar_screens(x) -> np.ndarray:

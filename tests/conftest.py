@@ -35,3 +35,15 @@ def doomfleet_cmd():
 def run_cmd(cmd, timeout, **kw):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, **kw)
+
+
+def wait_until(cond, timeout, what, every=0.3):
+    """Poll cond() until it holds, or fail the test naming what never happened."""
+    import time
+
+    end = time.time() + timeout
+    while time.time() < end:
+        if cond():
+            return
+        time.sleep(every)
+    pytest.fail(f"timed out waiting for {what}")

@@ -12,6 +12,8 @@ import uuid
 
 import pytest
 
+from conftest import wait_until
+
 pytestmark = pytest.mark.slow
 
 LEARNER_IP, ACTOR_IP = "10.213.0.1", "10.213.0.2"
@@ -70,14 +72,6 @@ def worker_pids(pid):
     return [p for p in children(pid) if runs_game(p)]
 
 
-def wait_for(cond, timeout, what):
-    end = time.time() + timeout
-    while time.time() < end:
-        if cond():
-            return
-        time.sleep(0.5)
-    pytest.fail(f"timed out waiting for {what}")
-
 
 def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, actor_host):
     ns, link = actor_host
@@ -92,7 +86,7 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
                               f"tcp://{LEARNER_IP}:{base_port}", "--workers", "1"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for(lambda: rows(root) and rows(root)[-1]["charts/observations"] > 100, 90, "experience over the link")
+        wait_until(lambda: rows(root) and rows(root)[-1]["charts/observations"] > 100, 90, "experience over the link")
         (worker,) = worker_pids(actor.pid)
         rss_before = rss_kb(worker)
         sh("ip", "link", "set", link, "down")
@@ -105,7 +99,7 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
         assert actor.poll() is None and worker in worker_pids(actor.pid)  # the same worker, alive
         assert rss_kb(worker) < rss_before + 50_000  # under 50 MB more: nothing piled up
         sh("ip", "link", "set", link, "up")
-        wait_for(lambda: rows(root)[-1]["charts/observations"] > cut_at + 200, 60, "experience after the link came back")
+        wait_until(lambda: rows(root)[-1]["charts/observations"] > cut_at + 200, 60, "experience after the link came back")
         assert rows(root)[-1]["charts/actors"] == 1
         assert worker in worker_pids(actor.pid)
     finally:

@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from conftest import wait_until
+
 pytestmark = pytest.mark.slow
 
 
@@ -45,14 +47,6 @@ def last_row(root):
     return json.loads(lines[-1]) if lines else {}
 
 
-def wait_for(cond, timeout, what):
-    end = time.time() + timeout
-    while time.time() < end:
-        if cond():
-            return
-        time.sleep(0.3)
-    pytest.fail(f"timed out waiting for {what}")
-
 
 def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, base_port):
     root = str(tmp_path)
@@ -64,19 +58,19 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
     actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
                               "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for(lambda: last_row(root).get("charts/observations", 0) > 50, 90, "experience")
+        wait_until(lambda: last_row(root).get("charts/observations", 0) > 50, 90, "experience")
         engine = engine_of(actor.pid)
         assert engine
         os.kill(engine, signal.SIGKILL)  # the game crashes
-        wait_for(lambda: last_row(root).get("charts/game_restarts", 0) >= 1, 30, "a restarted game")
+        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 1, 30, "a restarted game")
         crashed_at = last_row(root)["charts/observations"]
-        wait_for(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
+        wait_until(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
         hung = engine_of(actor.pid)
         assert hung and hung != engine
         os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
-        wait_for(lambda: last_row(root).get("charts/game_restarts", 0) >= 2, 30, "the hung game replaced")
+        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 2, 30, "the hung game replaced")
         hung_at = last_row(root)["charts/observations"]
-        wait_for(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
+        wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
         assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
         assert last_row(root)["charts/rejected"] == 0
     finally:
