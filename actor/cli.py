@@ -21,6 +21,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keys", metavar="DIR", default=None,
                    help="this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
                    "started with --service.keys")
+    p.add_argument("--audit-dir", metavar="DIR", default=None,
+                   help="append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
+                   "snapshot against (common/audit.py; costs about 50 us a step)")
     add_log_level(p)
 
 
@@ -43,7 +46,8 @@ def run(args) -> int:
         except KeysError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level, keys_dir=args.keys)
+    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level, keys_dir=args.keys,
+                     audit_dir=args.audit_dir)
 
 
 def main(argv=None) -> int:

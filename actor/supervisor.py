@@ -1,5 +1,6 @@
 """Starts N actor processes and keeps them running: a worker that dies is started again, with a
-back-off; one that exits cleanly (the run is over) is not. SIGINT/SIGTERM stop them all."""
+back-off that grows with its quick deaths and starts over once it has run a minute; one that
+exits cleanly (the run is over) is not. SIGINT/SIGTERM stop them all."""
 from __future__ import annotations
 
 import logging
@@ -11,6 +12,8 @@ import time
 from actor.worker import NEW_RUN_EXIT, worker_main
 
 log = logging.getLogger("actors")
+
+HEALTHY_S = 60.0  # a worker that ran this long before dying restarts without back-off
 
 
 def kill_group(pid: int) -> None:
@@ -31,7 +34,8 @@ def cpu_plan(workers: int, pin: str) -> list:
 
 
 def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
-              log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None) -> int:
+              log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None,
+              audit_dir: str | None = None) -> int:
     ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
     cpus = cpu_plan(workers, pin)
     stopping = False
@@ -45,11 +49,13 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
-        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir), name=f"actor{i}",
+        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir), name=f"actor{i}",
                         daemon=False)
         p.start()
+        started[i] = time.monotonic()
         return p
 
+    started: dict = {}
     procs = {i: start(i) for i in range(workers)}
     restarts = {i: 0 for i in range(workers)}
     done: set = set()
@@ -71,13 +77,15 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
                 log.error("actor %d cannot run with this learner's configuration; not restarting", i)
                 done.add(i)
                 continue
+            if time.monotonic() - started[i] > HEALTHY_S:
+                restarts[i] = 0
             restarts[i] += 1
             if restarts[i] > max_restarts:
-                log.error("actor %d died %d times; giving up on it", i, restarts[i])
+                log.error("actor %d died %d times in a row; giving up on it", i, restarts[i])
                 done.add(i)
                 continue
             log.warning("actor %d exited with %s; restarting (%d)", i, p.exitcode, restarts[i])
-            time.sleep(min(5.0, 0.2 * restarts[i]))
+            time.sleep(min(5.0, 0.2 * (restarts[i] - 1)))
             procs[i] = start(i)
     for p in procs.values():
         if p.is_alive():

@@ -36,8 +36,11 @@ NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor sta
 
 
 class Actor:
-    def __init__(self, address: str, index: int = 0, seed: int | None = None, keys=None):
+    def __init__(self, address: str, index: int = 0, seed: int | None = None, keys=None,
+                 audit_dir: str | None = None):
         self.address = address
+        self.audit_dir = audit_dir  # record a digest of every transition sent (common/audit.py)
+        self.audit = None
         self.keys = keys  # common.security.ClientKeys: CURVE on every socket
         self.host, _ = parse_address(address)
         self.index = index
@@ -45,6 +48,7 @@ class Actor:
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.stopping = False
         self.frames = self.episodes = self.dropped = self.game_restarts = 0
+        self.blocked_s = 0.0  # time spent waiting for the learner's credit (a slow learner)
         self.rejected = Rejections(log, "message")
         self.latest_version = 0
         self._announced_at = None
@@ -155,7 +159,8 @@ class Actor:
             self._last_beat = now
             self._send_control("heartbeat", {
                 "actor_id": self.actor_id, "frames": self.frames, "episodes": self.episodes,
-                "version": max(self.policy.version, 0), "dropped": self.dropped, "restarts": self.game_restarts})
+                "version": max(self.policy.version, 0), "dropped": self.dropped, "restarts": self.game_restarts,
+                "blocked_s": round(self.blocked_s, 3)})
 
     def _request_weights(self) -> None:
         self._last_request = time.monotonic()
@@ -183,7 +188,10 @@ class Actor:
             if time.monotonic() - waited > CREDIT_TIMEOUT_S:
                 log.warning("no credit from the learner for %.0f s; sending anyway", CREDIT_TIMEOUT_S)
                 self.credits = 1
+        self.blocked_s += time.monotonic() - waited
         self.credits -= 1
+        if self.audit is not None:
+            self.audit.flush()
         while not self.stopping:
             try:
                 self.push.send_multipart(msg, zmq.NOBLOCK, copy=False)
@@ -198,6 +206,9 @@ class Actor:
         seq, first = 0, True
         with self.watchdog:
             frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []
+        audit = self.audit
+        if audit is not None:
+            audit.discard()  # records of an abandoned episode's unsent chunk
         policy.begin_episode()  # the LSTM state lives for this episode only
         lstm = policy.state_arrays()  # the state before the chunk's first step
         score, steps, played = 0.0, 0, 0
@@ -205,10 +216,14 @@ class Actor:
         while not self.stopping and not self.abandon_episode:
             self._service()
             version = max(policy.version, 0)
-            action, logp = policy.act(env.stack)
+            state = env.stack
+            action, logp = policy.act(state)
             logps.append(logp)
             with self.watchdog:
                 r = env.step(action)
+            if audit is not None:
+                audit.record(episode_id, steps, state, action, r.reward, r.terminal, r.truncated,
+                             state if r.terminal else env.stack)
             steps += 1
             score += r.reward
             frames.append(r.frames)
@@ -288,6 +303,10 @@ class Actor:
         self.poller.register(self.weights, zmq.POLLIN)
         self._last_beat = 0.0
         self._request_weights()
+        if self.audit_dir:
+            from common.audit import AuditLog
+
+            self.audit = AuditLog(self.audit_dir, self.actor_id)
         log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], self.algo, cfg.env.scenario)
         try:
             while not self.stopping:
@@ -327,7 +346,7 @@ class Actor:
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
-                keys_dir: str | None = None) -> int:
+                keys_dir: str | None = None, audit_dir: str | None = None) -> int:
     """Entry point of one actor process."""
     from common.logs import setup_logging
 
@@ -349,7 +368,7 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
         except KeysError as e:
             log.error("%s", e)
             return 2
-    actor = Actor(address, index, seed, keys)
+    actor = Actor(address, index, seed, keys, audit_dir)
 
     def _stop(signum, frame):
         actor.stopping = True

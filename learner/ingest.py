@@ -36,26 +36,28 @@ class EpisodeStreams:
 
     def __init__(self, max_open: int = 4096):
         self.max_open = max_open
-        self.open: collections.OrderedDict = collections.OrderedDict()  # actor -> (episode, seq, tail)
+        # actor -> (episode, seq, tail, steps applied so far)
+        self.open: collections.OrderedDict = collections.OrderedDict()
         self.episodes: list = []  # summaries of finished episodes, drained by the learner
 
     def continuing(self, msg: Message):
-        """The tail the chunk continues from, or None for an episode's first chunk. Raises
-        ProtocolError (and closes the episode) if the chunk does not continue it."""
+        """(tail, step): what the chunk continues from and the episode step its first
+        transition is, or (None, 0) for an episode's first chunk. Raises ProtocolError (and
+        closes the episode) if the chunk does not continue it."""
         m = msg.meta
         actor = m["actor_id"]
         if m["first"]:
             if m["seq"] != 0:
                 raise ProtocolError("bad_sequence", "first chunk must have seq 0")
             self.open.pop(actor, None)
-            return None
+            return None, 0
         entry = self.open.get(actor)
         if entry is None or entry[0] != m["episode_id"] or entry[1] != m["seq"]:
             self.open.pop(actor, None)
             raise ProtocolError("bad_sequence", f"chunk {m['seq']} does not continue an open episode of {actor}")
-        return entry[2]
+        return entry[2], entry[3]
 
-    def advance(self, msg: Message, tail) -> None:
+    def advance(self, msg: Message, tail, step: int = 0) -> None:
         """Record that the chunk was applied: close its episode if it ended, else expect the next."""
         m = msg.meta
         actor = m["actor_id"]
@@ -65,7 +67,7 @@ class EpisodeStreams:
             if summary is not None:
                 self.episodes.append(summary)
             return
-        self.open[actor] = (m["episode_id"], m["seq"] + 1, tail)
+        self.open[actor] = (m["episode_id"], m["seq"] + 1, tail, step + m["n_steps"])
         self.open.move_to_end(actor)
         while len(self.open) > self.max_open:
             self.open.popitem(last=False)
@@ -81,7 +83,7 @@ class Assembler(EpisodeStreams):
     def add(self, msg: Message) -> int:
         """Insert one chunk; returns the transitions added. Raises ProtocolError on rejection."""
         check_experience(msg, self.spec)
-        tail = self.continuing(msg)
+        tail, step = self.continuing(msg)
         m, a = msg.meta, msg.arrays
         h, k = self.spec.history, self.spec.frames_per_step
         ids = self.replay.add_frames(a["frames"])
@@ -98,7 +100,7 @@ class Assembler(EpisodeStreams):
                 nxt = np.concatenate([tail, ids[pos:pos + k]])[-h:]
                 pos += k
             self.replay.add(tail, int(a["actions"][i]), float(a["rewards"][i]), terminal,
-                            bool(m["truncated"]) and last, nxt)
+                            bool(m["truncated"]) and last, nxt, (m["episode_id"], step + i))
             tail = nxt
-        self.advance(msg, tail)
+        self.advance(msg, tail, step)
         return n

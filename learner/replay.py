@@ -5,6 +5,10 @@ the ids of its state's and its next state's frames. A transition is valid while 
 are still in the ring, so no sampled stack can straddle the write cursor; stacks never straddle
 an episode start because an episode's first state is its own first `history` frames. Terminal
 and truncated are kept apart: only a terminal stops the bootstrap.
+
+Each transition also keeps its origin, (episode id, step in that episode's stream), so that a
+snapshot can be checked transition by transition against what the actors sent
+(common/audit.py).
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ class ReplayMemory:
         self.rewards = np.zeros(capacity, np.float32)
         self.terminals = np.zeros(capacity, np.bool_)
         self.truncations = np.zeros(capacity, np.bool_)
+        self.origins = np.zeros((capacity, 2), np.int64)  # (episode id, step)
         self.size = self.cursor = 0
         self.added = 0  # transitions ever added
         self.rng = np.random.default_rng(seed)
@@ -41,8 +46,10 @@ class ReplayMemory:
         self.next_frame_id += n
         return ids
 
-    def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids) -> None:
+    def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids,
+            origin: tuple = (0, 0)) -> None:
         i = self.cursor
+        self.origins[i] = origin
         self.state_ids[i] = state_ids
         self.next_ids[i] = next_ids
         self.actions[i], self.rewards[i] = action, reward
@@ -87,7 +94,7 @@ class ReplayMemory:
 
     # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
     ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
-              "terminals": np.bool_, "truncations": np.bool_}
+              "terminals": np.bool_, "truncations": np.bool_, "origins": np.int64}
 
     def snapshot(self) -> dict:
         """Plain numpy arrays of the whole memory (frames still in the ring only)."""
@@ -119,7 +126,7 @@ class ReplayMemory:
             arrays = {}
             for k, dtype in self.ARRAYS.items():
                 a = np.asarray(snap[k])
-                want = (size, history) if k.endswith("_ids") else (size,)
+                want = (size, history) if k.endswith("_ids") else (size, 2) if k == "origins" else (size,)
                 if a.dtype != dtype or a.shape != want:
                     raise ValueError(f"{k} of shape {a.shape} {a.dtype}")
                 arrays[k] = a

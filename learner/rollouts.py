@@ -40,7 +40,7 @@ class RolloutAssembler(EpisodeStreams):
         for name in ("behaviour_logp", "lstm_h", "lstm_c"):
             if name not in a:
                 raise ProtocolError("missing_array", f"{name} is required for A3C rollouts")
-        tail = self.continuing(msg)
+        tail, step = self.continuing(msg)
         m, frames = msg.meta, a["frames"]
         h, k = self.spec.history, self.spec.frames_per_step
         if tail is None:
@@ -50,7 +50,7 @@ class RolloutAssembler(EpisodeStreams):
             tail = np.concatenate([tail, frames[pos:pos + k]])[-h:]
             states.append(tail)
             pos += k
-        self.advance(msg, tail.copy())
+        self.advance(msg, tail.copy(), step)
         return Rollout(m["actor_id"], np.stack(states), a["actions"].astype(np.int64), a["rewards"].copy(),
                        a["behaviour_logp"].copy(), a["lstm_h"].copy(), a["lstm_c"].copy(),
                        bool(m["terminal"]), bool(m["truncated"]), m["policy_version"])

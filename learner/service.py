@@ -225,7 +225,8 @@ class Learner:
             known = m["actor_id"] in self.actors
             if known:
                 self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"],
-                                                  restarts=m.get("restarts", 0))
+                                                  restarts=m.get("restarts", 0), dropped=m["dropped"],
+                                                  blocked_s=float(m.get("blocked_s", 0.0)))
             self._reply(ident, "status", self._status(known))
         elif msg.kind == "weights_request":
             if self._weights_frames is not None:
@@ -354,6 +355,9 @@ class Learner:
             "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
             "charts/rejected": self.rejected.total,
             "charts/game_restarts": sum(a.get("restarts", 0) for a in live),
+            # a slow learner: what the live actors waited for credit, and what they dropped
+            "actors/blocked_s": round(sum(a.get("blocked_s", 0.0) for a in live), 3),
+            "actors/dropped": sum(a.get("dropped", 0) for a in live),
             "charts/wire_bytes": self.c["wire_bytes"],
         }
         row.update(lag_percentiles(self.lags))

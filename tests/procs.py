@@ -1,0 +1,46 @@
+"""Process helpers for the fault tests and the soak benchmark (Linux /proc)."""
+from __future__ import annotations
+
+import os
+import subprocess
+
+
+def cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            return fh.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def children(pid: int) -> list:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [int(x) for x in out]
+
+
+def actor_workers(supervisor_pid: int) -> list:
+    """The worker processes of a `python -m actor` supervisor (multiprocessing spawn children)."""
+    return [c for c in children(supervisor_pid) if "spawn_main" in cmdline(c)]
+
+
+def engines_of(pid: int) -> list:
+    return [c for c in children(pid) if "vizdoom" in cmdline(c)]
+
+
+def memory_kb(pid: int) -> dict:
+    """{'rss': current, 'hwm': peak} resident memory of a process in kB ({} once it is gone)."""
+    out = {}
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    out["rss"] = int(line.split()[1])
+                elif line.startswith("VmHWM:"):
+                    out["hwm"] = int(line.split()[1])
+    except OSError:
+        return {}
+    return out
+
+
+def alive(pid: int) -> bool:
+    return os.path.exists(f"/proc/{pid}")

@@ -1,0 +1,104 @@
+"""Actors SIGKILLed at random moments and the learner SIGKILLed once, during DQN training; then
+the replay memory is checked transition by transition against what the actors recorded
+sending (--audit-dir): nothing half-written, mixed up, stitched or foreign, nothing lost from
+the middle of an episode, and every killed actor replaced by one that rejoins with current
+weights."""
+import glob
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import wait_until
+from procs import actor_workers
+
+from common.audit import check_replay, read_audits
+
+pytestmark = pytest.mark.slow
+
+FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "200",
+         "--dqn.batch_size", "16", "--dqn.replay_ratio", "0", "--dqn.replay_capacity", "100000",
+         "--dqn.replay_snapshot", "true", "--run.publish_interval_s", "0.2", "--run.progress_interval_s", "0.5",
+         "--run.checkpoint_interval_s", "3", "--run.total_observations", "100000000", "--service.actor_timeout_s", "3"]
+
+
+def rows(run_dir):
+    with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
+        return [json.loads(line) for line in fh if line.strip()] or [{}]
+
+
+def latest_snapshot(run_dir):
+    ck = os.path.join(run_dir, "checkpoints")
+    with open(os.path.join(ck, "latest.json")) as fh:
+        latest = json.load(fh)
+    import torch
+
+    state = torch.load(os.path.join(ck, latest["file"]), weights_only=True)
+    return dict(np.load(os.path.join(ck, state["replay_snapshot"]["file"]), allow_pickle=False))
+
+
+def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
+    root, audit = str(tmp_path / "runs"), str(tmp_path / "audit")
+    addr = ["--service.port", str(base_port)]
+    learner_cmd = [sys.executable, "-m", "learner", *FLAGS, *addr, "--run.run_root", root]
+    learner = subprocess.Popen(learner_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                               "--workers", "3", "--audit-dir", audit],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rng = random.Random(int(time.time()))
+    kills, learner_kills = 0, 0
+    try:
+        wait_until(lambda: glob.glob(os.path.join(root, "*", "checkpoints", "latest.json")), 120, "a first checkpoint")
+        (run_dir,) = glob.glob(os.path.join(root, "*"))
+        wait_until(lambda: rows(run_dir)[-1].get("charts/actors") == 3, 60, "three actors")
+        end = time.time() + 40
+        learner_kill_at = time.time() + rng.uniform(12, 20)
+        while time.time() < end:
+            time.sleep(rng.uniform(0.5, 3.0))
+            workers = actor_workers(actors.pid)
+            if workers:
+                os.kill(rng.choice(workers), signal.SIGKILL)
+                kills += 1
+            if learner_kills == 0 and time.time() > learner_kill_at:
+                learner.kill()  # mid-training, no final checkpoint
+                learner.wait()
+                learner_kills += 1
+                learner = subprocess.Popen([sys.executable, "-m", "learner", "--resume", run_dir, *addr],
+                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        # the killed actors were replaced, and the replacements hold current weights
+        killed_at = len(rows(run_dir))
+
+        def caught_up():
+            r = rows(run_dir)[killed_at:]
+            return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
+                r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
+
+        wait_until(caught_up, 30, "three actors on current weights after the last kill")
+        learner.send_signal(signal.SIGTERM)  # a final checkpoint with the replay memory
+        assert learner.wait(60) == 0
+    finally:
+        for p in (learner, actors):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in (learner, actors):
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    assert kills >= 10 and learner_kills == 1
+    audits = read_audits(audit)
+    assert len(os.listdir(audit)) > 3  # replacements sent experience too (a kill may hit one before it joins)
+    report = check_replay(latest_snapshot(run_dir), audits)
+    print(report)
+    assert report["transitions"] > 1000
+    assert report["expired"] == 0 and report["checked"] == report["transitions"]
+    assert report["matched"] == report["checked"], report
+    assert report["corrupted"] == report["foreign"] == report["duplicated"] == report["holes"] == 0, report
+    # what was in flight from each killed actor (its send window) and what the killed learner
+    # held since its last checkpoint is lost, always at the end of an episode's stream
+    assert report["unheld_tail"] + report["unheld_episodes"] > 0
