@@ -4,58 +4,22 @@ huge declared sizes and lz4 bombs. The learner stays up, answers requests with a
 every rejection, and nothing reaches the replay memory or the optimizer."""
 import os
 
-import lz4.block
-import msgpack
 import numpy as np
 import pytest
 import zmq
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protos import decode, encode
+from hostile import variants
+from protos import decode
 from test_service import SPEC, chunk, ctx, dealer, hello, learner, wait_for  # noqa: F401  (fixtures)
 
 pytestmark = pytest.mark.slow
 
 
-def header(frames):
-    return msgpack.unpackb(frames[0], raw=False)
-
-
-def rebuild(h, payloads):
-    return [msgpack.packb(h, use_bin_type=True)] + payloads
-
-
 def hostile_variants(rng):
-    """Messages an attacker or a broken peer might send, built from a valid chunk."""
-    good = chunk(1, 0, True, 3, rng)
-    h, payloads = header(good), good[1:]
-    out = [[b""], [b"\x00" * 3], [good[0][:7]], good[:1], good[:-1]]  # empty, junk, truncated, missing arrays
-    for change in ("version", "kind", "shape", "dtype", "n_steps", "huge", "bomb", "nan", "extra"):
-        x = msgpack.unpackb(good[0], raw=False)
-        p = list(payloads)
-        if change == "version":
-            x["v"] = 99
-        elif change == "kind":
-            x["kind"] = "weights"
-        elif change == "shape":
-            x["arrays"][0][2] = [5, 60, 80]
-        elif change == "dtype":
-            x["arrays"][1][1] = "float32"
-        elif change == "n_steps":
-            x["meta"]["n_steps"] = 4
-        elif change == "huge":
-            x["arrays"][0][2] = [2**31, 2**31, 2**31]
-        elif change == "bomb":  # 1 kB of lz4 that would inflate to 3 GB
-            x["arrays"][0][2] = [50_000, 240, 256]
-            x["arrays"][0][3] = "lz4"
-            p[0] = lz4.block.compress(b"\x00" * 1_000_000, store_size=False)[:1000]
-        elif change == "nan":
-            p[2] = np.full(3, np.nan, np.float32).tobytes()
-        else:
-            x["meta"]["__class__"] = {"py/object": "os.system"}
-        out.append(rebuild(x, p))
-    return out
+    """Every hostile variant of a valid chunk (tests/hostile.py)."""
+    return [frames for _, frames in variants(chunk(1, 0, True, 3, rng))]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
