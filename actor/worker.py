@@ -160,7 +160,7 @@ class Actor:
             self._send_control("heartbeat", {
                 "actor_id": self.actor_id, "frames": self.frames, "episodes": self.episodes,
                 "version": max(self.policy.version, 0), "dropped": self.dropped, "restarts": self.game_restarts,
-                "blocked_s": round(self.blocked_s, 3)})
+                "blocked_s": round(self.blocked_s, 3), "rejected": self.rejected.total})
 
     def _request_weights(self) -> None:
         self._last_request = time.monotonic()

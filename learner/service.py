@@ -226,7 +226,8 @@ class Learner:
             if known:
                 self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"],
                                                   restarts=m.get("restarts", 0), dropped=m["dropped"],
-                                                  blocked_s=float(m.get("blocked_s", 0.0)))
+                                                  blocked_s=float(m.get("blocked_s", 0.0)),
+                                                  rejected=m.get("rejected", 0))
             self._reply(ident, "status", self._status(known))
         elif msg.kind == "weights_request":
             if self._weights_frames is not None:
@@ -358,6 +359,7 @@ class Learner:
             # a slow learner: what the live actors waited for credit, and what they dropped
             "actors/blocked_s": round(sum(a.get("blocked_s", 0.0) for a in live), 3),
             "actors/dropped": sum(a.get("dropped", 0) for a in live),
+            "actors/rejected": sum(a.get("rejected", 0) for a in live),  # bad messages from the learner's side
             "charts/wire_bytes": self.c["wire_bytes"],
         }
         row.update(lag_percentiles(self.lags))

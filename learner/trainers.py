@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 
-from common.config import Config
+from common.config import Config, ConfigError
 from learner.a3c import A3C
 from learner.dqn import DQN
 from learner.ingest import Assembler
@@ -25,8 +25,13 @@ class DQNTrainer:
     def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
         self.cfg = cfg
         self.algo = DQN(cfg, net)
-        self.replay = ReplayMemory(cfg.dqn.replay_capacity, spec.history, (spec.height, spec.width),
-                                   spec.frames_per_step, seed=cfg.run.seed)
+        try:
+            self.replay = ReplayMemory(cfg.dqn.replay_capacity, spec.history, (spec.height, spec.width),
+                                       spec.frames_per_step, seed=cfg.run.seed)
+        except MemoryError:
+            gib = cfg.dqn.replay_capacity * spec.frames_per_step * 1.25 * spec.height * spec.width / 2**30
+            raise ConfigError(f"a replay memory of {cfg.dqn.replay_capacity:,} transitions needs about {gib:.1f} GiB "
+                              f"of frames, more than this machine can give; lower --dqn.replay_capacity") from None
         self.assembler = Assembler(self.replay, spec)
         self.epsilon = self.algo.epsilon(None)
         self.last_losses: dict = {}

@@ -62,7 +62,7 @@ KINDS: dict[str, KindSpec] = {
     "heartbeat": KindSpec(meta={
         "actor_id": ("str", R), "frames": ("uint", R), "episodes": ("uint", R),
         "version": ("uint", R), "dropped": ("uint", R), "restarts": ("uint", O),
-        "blocked_s": ("float", O),
+        "blocked_s": ("float", O), "rejected": ("uint", O),
     }),
     # learner -> actor, answer to hello-less heartbeats and heartbeats.
     "status": KindSpec(meta={

@@ -172,8 +172,9 @@ def main() -> int:
     p.add_argument("--learner-every", type=float, default=60.0, help="seconds between learner restarts (default 60)")
     p.add_argument("--checkpoint-s", type=float, default=10.0, help="learner checkpoint interval (default 10)")
     p.add_argument("--fuzz-rate", type=float, default=50.0, help="hostile messages per second (default 50)")
-    p.add_argument("--replay-capacity", type=int, default=1_000_000,
-                   help="large enough that nothing is overwritten, so every transition is checked")
+    p.add_argument("--replay-capacity", type=int, default=150_000,
+                   help="large enough that nothing is overwritten, so every transition is checked (default "
+                   "150,000: 5.4 GiB of frames at most, touched only as they fill)")
     p.add_argument("--port", type=int, default=47310)
     p.add_argument("--seed", type=int, default=None)
     args = p.parse_args()
@@ -196,10 +197,14 @@ def main() -> int:
     try:
         deadline = time.time() + 180
         while not glob.glob(os.path.join(root, "*", "metrics.jsonl")) and time.time() < deadline:
+            if learner.poll() is not None:
+                raise SystemExit(f"the learner exited with {learner.returncode}; see {tmp}/learner.log")
             time.sleep(0.5)
         (run_dir,) = glob.glob(os.path.join(root, "*"))
         while len(watch.seen) < args.workers and time.time() < deadline:
             time.sleep(0.5)
+        if len(watch.seen) < args.workers:
+            raise SystemExit(f"the actors did not join; see {tmp}/actors.log")
         fuzzer.start()
         t0 = time.monotonic()
         end = t0 + 60 * args.minutes
@@ -214,7 +219,8 @@ def main() -> int:
             if time.monotonic() >= next_learner:
                 how = "SIGKILL" if sum(restarts.values()) % 2 == 0 else "SIGTERM"
                 learner.send_signal(getattr(signal, how))
-                learner.wait(120)
+                if learner.wait(120) not in (0, -signal.SIGKILL):
+                    raise SystemExit(f"the learner failed ({learner.returncode}); see {tmp}/learner.log")
                 rejected += (rows(run_dir) or [{}])[-1].get("charts/rejected", 0)
                 restarts[how] += 1
                 learner = subprocess.Popen(learner_cmd(args, root, run_dir), stdout=log, stderr=log)
