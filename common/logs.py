@@ -18,17 +18,15 @@ class Rejections:
     def __init__(self, log: logging.Logger, what: str):
         self.log, self.what = log, what
         self.counts: collections.Counter = collections.Counter()
+        self.total = 0  # a plain int, safe to read from another thread
 
     def __call__(self, reason: str, detail: str = "", peer: str = "") -> None:
         self.counts[reason] += 1
+        self.total += 1
         n = self.counts[reason]
         if n == 1 or n % 1000 == 0:
             src = f" from {peer}" if peer else ""
             self.log.warning("rejected %s%s: %s %s (%d so far with this reason)", self.what, src, reason, detail, n)
-
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())
 
 
 def add_log_level(parser) -> None:

@@ -355,6 +355,7 @@ class Learner:
             "charts/actor_version_max": max((a["version"] for a in live), default=None),
             "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
             "charts/rejected": self.rejected.total,
+            "policy/rejected": self.policy.server.rejected.total if self.policy is not None else 0,
             "charts/game_restarts": sum(a.get("restarts", 0) for a in live),
             # a slow learner: what the live actors waited for credit, and what they dropped
             "actors/blocked_s": round(sum(a.get("blocked_s", 0.0) for a in live), 3),

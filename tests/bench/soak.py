@@ -47,6 +47,13 @@ def rows(run_dir: str) -> list:
         return []
 
 
+def counted(run_dir: str) -> int:
+    """Rejections the learner (control and experience) and its policy service counted, as of the
+    last metrics row of its life (a SIGKILLed learner's last second is missing)."""
+    r = (rows(run_dir) or [{}])[-1]
+    return r.get("charts/rejected", 0) + r.get("policy/rejected", 0)
+
+
 def hostile_messages(scenario: str, rng) -> dict:
     """Per socket, the invalid messages the fuzzer draws from (each rebuilt from a valid one)."""
     cfg = Config()
@@ -158,7 +165,8 @@ def learner_cmd(args, root: str, run_dir: str | None) -> list:
         return [sys.executable, "-m", "learner", "--resume", run_dir, "--service.port", str(args.port)]
     return [sys.executable, "-m", "learner", "--run.run_root", root, "--service.port", str(args.port),
             "--env.scenario", args.scenario, "--dqn.replay_capacity", str(args.replay_capacity),
-            "--dqn.replay_snapshot", "true", "--dqn.learning_starts", "1000", "--run.checkpoint_interval_s",
+            "--dqn.replay_snapshot", "true", "--dqn.learning_starts", "1000", "--dqn.replay_ratio", str(args.replay_ratio),
+            "--run.checkpoint_interval_s",
             str(args.checkpoint_s), "--run.total_observations", "1000000000", "--service.actor_timeout_s", "3",
             "--run.progress_interval_s", "1", "--run.evaluate", "false", "--run.torch_threads", "1"]
 
@@ -175,6 +183,8 @@ def main() -> int:
     p.add_argument("--replay-capacity", type=int, default=150_000,
                    help="large enough that nothing is overwritten, so every transition is checked (default "
                    "150,000: 5.4 GiB of frames at most, touched only as they fill)")
+    p.add_argument("--replay-ratio", type=float, default=0.0,
+                   help="updates per observation (default 0: never throttle the actors, for the most traffic)")
     p.add_argument("--port", type=int, default=47310)
     p.add_argument("--seed", type=int, default=None)
     args = p.parse_args()
@@ -221,7 +231,7 @@ def main() -> int:
                 learner.send_signal(getattr(signal, how))
                 if learner.wait(120) not in (0, -signal.SIGKILL):
                     raise SystemExit(f"the learner failed ({learner.returncode}); see {tmp}/learner.log")
-                rejected += (rows(run_dir) or [{}])[-1].get("charts/rejected", 0)
+                rejected += counted(run_dir)
                 restarts[how] += 1
                 learner = subprocess.Popen(learner_cmd(args, root, run_dir), stdout=log, stderr=log)
                 next_learner = time.monotonic() + args.learner_every
@@ -235,7 +245,7 @@ def main() -> int:
         fuzzer.join(10)
         learner.send_signal(signal.SIGTERM)
         learner.wait(120)
-        rejected += (rows(run_dir) or [{}])[-1].get("charts/rejected", 0)
+        rejected += counted(run_dir)
     finally:
         watch.stop.set()
         fuzzer.stop.set()
@@ -277,7 +287,7 @@ def main() -> int:
         **{f"peak_mb_{k}": round(v / 1024, 1) for k, v in watch.peak_kb.items()},
     }
     report("soak", [row], {"matched/checked": check["matched"] / max(1, check["checked"]),
-                           "rejected_counted/fuzz_delivered": rejected / max(1, row["fuzzed"] - fuzzer.undelivered)})
+                           "rejected_counted/fuzz_sent": rejected / max(1, row["fuzzed"])})
     if fuzzer.wrongly_accepted:
         print("wrongly accepted replies:", fuzzer.wrongly_accepted[:20])
     ok = row["wrongly_accepted"] == 0 and check["corrupted"] == check["duplicated"] == check["holes"] == 0
