@@ -1,0 +1,144 @@
+"""A real actor process joined to a hostile learner, written here: garbage on the weights
+subscription and as control replies (random bytes, truncated frames, wrong versions, shapes and
+dtypes, huge declared sizes, lz4 bombs, weights for another network or holding NaN). The actor
+stays up with flat memory, never acts with any of those weights, counts each rejection in its
+heartbeats, and still takes the next valid weights."""
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+import zmq
+from hostile import junk, variants
+from procs import actor_workers, memory_kb
+
+from common.config import Config
+from common.networks import build_network, to_arrays
+from common.scenario import obs_spec
+from protos import ProtocolError, decode, encode
+
+pytestmark = pytest.mark.slow
+
+
+class HostileLearner:
+    """Speaks just enough of the protocol to keep one actor playing: welcome, status, credits."""
+
+    def __init__(self, port: int):
+        self.port = port
+        cfg = Config()
+        cfg.env.scenario, cfg.env.max_episode_frames = "basic", 0
+        spec = obs_spec(cfg.env)
+        self.cfg = cfg
+        self.net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+                    "n_actions": spec.n_actions}
+        self.ctx = zmq.Context()
+        self.router = self.ctx.socket(zmq.ROUTER)
+        self.pull = self.ctx.socket(zmq.PULL)
+        self.pub = self.ctx.socket(zmq.PUB)
+        for i, s in enumerate((self.router, self.pull, self.pub)):
+            s.setsockopt(zmq.LINGER, 0)
+            s.bind(f"tcp://127.0.0.1:{port + i}")
+        self.ident = None
+        self.beat: dict = {}
+        self.chunks = 0
+        self.latest = 0  # the version the status replies announce
+
+    def weights(self, version: int, net: dict | None = None, poison: bool = False) -> list:
+        torch.manual_seed(version)
+        arrays = to_arrays(build_network("dqn", net or self.net))
+        if poison:
+            arrays[next(iter(arrays))][...] = np.nan
+        return encode("weights", {"version": version, "epsilon": 0.0, "global_frames": 0, "algo": "dqn",
+                                  "net": net or self.net}, arrays)
+
+    def pump(self, seconds: float, on_request=None) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if self.router.poll(20):
+                ident, *body = self.router.recv_multipart()
+                msg = decode(body)
+                if msg.kind == "hello":
+                    self.ident = ident
+                    self.router.send_multipart([ident] + encode("welcome", {
+                        "actor_id": msg.meta["actor_id"], "run_id": "hostile", "algo": "dqn",
+                        "config": self.cfg.to_dict(), "net": self.net, "version": 0,
+                        "ports": {"experience": self.port + 1, "weights": self.port + 2}}))
+                elif msg.kind == "heartbeat":
+                    self.beat = msg.meta
+                    self.router.send_multipart([ident] + encode("status", {
+                        "registered": True, "version": self.latest, "epsilon": 0.0, "global_frames": 0, "stop": False}))
+                elif msg.kind == "weights_request" and on_request:
+                    self.router.send_multipart([ident] + on_request())
+            while self.pull.poll(0):
+                try:
+                    m = decode(self.pull.recv_multipart())
+                    self.chunks += 1
+                    self.router.send_multipart([m.meta["actor_id"].encode()] + encode("credit", {"n": 1}))
+                except ProtocolError:
+                    pass
+
+    def close(self):
+        self.ctx.destroy(linger=0)
+
+
+def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights(base_port):
+    fake = HostileLearner(base_port)
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                               "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        good = fake.weights(1)
+        fake.latest = 1
+        end = time.monotonic() + 90
+        while fake.beat.get("version") != 1 and time.monotonic() < end:
+            fake.pump(0.5, on_request=lambda: good)
+            fake.pub.send_multipart(good)
+        assert fake.beat.get("version") == 1 and fake.chunks > 0, "the actor never joined and took valid weights"
+        (worker,) = actor_workers(actors.pid)
+        rss0 = memory_kb(worker)["rss"]
+        rng = np.random.default_rng(0)
+        valid_v5 = fake.weights(5)
+        bad = [f for _, f in variants(valid_v5, wrong_kind="experience")]
+        bad += [fake.weights(5, poison=True), fake.weights(5, net=dict(fake.net, n_actions=fake.net["n_actions"] + 1))]
+        bad += [junk(rng) for _ in range(20)]
+        fake.latest = 5  # announce v5, so the actor asks for it: every answer it gets is hostile
+        served = iter(bad * 2)
+        replies = 0
+
+        def hostile_reply():
+            nonlocal replies
+            replies += 1
+            return next(served, bad[0])
+
+        rejected0 = fake.beat.get("rejected", 0)
+        for frames in bad:
+            fake.pub.send_multipart(frames)
+            if fake.ident is not None:
+                fake.router.send_multipart([fake.ident] + frames)  # the same garbage as control replies
+            fake.pump(0.1, on_request=hostile_reply)
+        fake.pump(3, on_request=hostile_reply)
+        assert actors.poll() is None and actor_workers(actors.pid) == [worker], "the actor process died"
+        assert fake.beat["version"] == 1, "the actor took hostile weights"
+        assert memory_kb(worker)["rss"] - rss0 < 50_000
+        # each control reply is read and rejected; broadcasts the actor skips for a newer one are not
+        assert fake.beat["rejected"] - rejected0 >= len(bad), (fake.beat, len(bad))
+        chunks = fake.chunks
+        fake.latest = 7
+        good7 = fake.weights(7)
+        end = time.monotonic() + 30
+        while fake.beat.get("version") != 7 and time.monotonic() < end:
+            fake.pub.send_multipart(good7)
+            fake.pump(0.5, on_request=lambda: good7)
+        assert fake.beat["version"] == 7 and fake.chunks > chunks, "the actor no longer works"
+    finally:
+        actors.terminate()
+        try:
+            _, err = actors.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            actors.kill()
+            err = ""
+        fake.close()
+    assert "Traceback" not in err, err[-3000:]
+    assert "rejected message from learner" in err
