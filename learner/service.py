@@ -13,6 +13,7 @@ reading experience and returns no credits, so the actors wait (never an unbounde
 from __future__ import annotations
 
 import collections
+import copy
 import dataclasses
 import logging
 import os
@@ -27,6 +28,7 @@ from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
 from common.sockets import bound
+from learner.background import BackgroundWriter
 from learner.epochs import EVAL_SEED, EpochLog, Evaluations, write_train
 from learner.policy_service import PolicyServer, ServiceThread
 from learner.progress import Rates, lag_percentiles, progress_line, show
@@ -72,6 +74,7 @@ class Learner:
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
+        self.writer = BackgroundWriter()  # periodic checkpoints are written off the loop
         self.policy = None  # the policy service thread, once bound
         self.auth = None  # the CURVE authenticator, with --service.keys
         if resume:
@@ -109,24 +112,39 @@ class Learner:
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_id,
                  self.c["observations"], self.trainer.updates, self.c["version"])
 
-    def save_checkpoint(self, final: bool = False, name: str | None = None) -> str:
+    def save_checkpoint(self, final: bool = False, name: str | None = None, background: bool = False) -> str:
+        """Write a checkpoint (and the replay snapshot, with --dqn.replay_snapshot). In the
+        background, the loop only copies the state (a fraction of a second for a full replay)
+        and a thread writes it; any earlier write is finished first, so files never interleave."""
+        self.writer.wait()
         # Unique, and sorted oldest first: a new checkpoint never overwrites the one in use.
         # Epoch checkpoints (epoch_0001.pt) are kept for good.
         name = name or f"ckpt_{self.c['observations']:012d}_{self.trainer.updates:010d}_{time.time_ns() // 10**6}.pt"
         state = self.state_dict()
-        snapshot = None
+        arrays = None
         if self.cfg.run.algo == "dqn" and self.cfg.dqn.replay_snapshot:
+            arrays = self.trainer.replay.snapshot()
+        path = os.path.join(self.ckpt_dir, name)
+        if not background:
+            self._write_checkpoint(name, state, arrays, final)
+            return path
+        state = copy.deepcopy(state)  # tensors cloned: training goes on while it is written
+        arrays = None if arrays is None else {k: v.copy() for k, v in arrays.items()}
+        self.writer.submit(f"checkpoint {name}", lambda: self._write_checkpoint(name, state, arrays, final))
+        return path
+
+    def _write_checkpoint(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:
+        snapshot = None
+        if arrays is not None:
             snapshot = f"replay_{name[:-3]}.npz"  # written first: a checkpoint never names a missing file
-            state["replay_snapshot"] = {"file": snapshot, "sha256": checkpoint.save_arrays(
-                self.ckpt_dir, snapshot, self.trainer.replay.snapshot())}
+            state["replay_snapshot"] = {"file": snapshot, "sha256": checkpoint.save_arrays(self.ckpt_dir, snapshot, arrays)}
         path = checkpoint.save(self.ckpt_dir, name, state, keep=self.cfg.run.keep_checkpoints)
         if snapshot is not None:  # only the latest checkpoint's replay is kept (it is large)
             for f in os.listdir(self.ckpt_dir):
                 if f.startswith("replay_") and f.endswith(".npz") and f != snapshot:
                     os.unlink(os.path.join(self.ckpt_dir, f))
         log.info("%scheckpoint %s%s", "final " if final else "", path,
-                 f" with the replay memory ({len(self.trainer.replay)} transitions)" if snapshot else "")
-        return path
+                 f" with the replay memory ({int(arrays['counters'][1])} transitions)" if snapshot else "")
 
     def _restore_replay(self, state: dict) -> None:
         """The replay snapshot named by the checkpoint, if any and if asked for. One that is
@@ -362,6 +380,7 @@ class Learner:
             "actors/dropped": sum(a.get("dropped", 0) for a in live),
             "actors/rejected": sum(a.get("rejected", 0) for a in live),  # bad messages from the learner's side
             "charts/wire_bytes": self.c["wire_bytes"],
+            "charts/checkpoint_failures": self.writer.failures,
         }
         row.update(lag_percentiles(self.lags))
         row.update(self.trainer.metrics())
@@ -419,10 +438,10 @@ class Learner:
                     self.evals.poll()
                 if ingested:
                     self._epochs_due()
-                if now - last_ckpt >= self.cfg.run.checkpoint_interval_s:
+                if now - last_ckpt >= self.cfg.run.checkpoint_interval_s and not self.writer.busy:
                     self.c["elapsed_s"] += now - started
                     started = self._started = now
-                    self.save_checkpoint()
+                    self.save_checkpoint(background=True)
                     last_ckpt = now
                 if not trained and not ingested:
                     poller.poll(5)
