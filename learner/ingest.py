@@ -1,8 +1,9 @@
 """Turns validated experience chunks into learning data, one episode stream per actor.
 
 A chunk is applied whole or not at all. A chunk that does not continue its actor's open
-episode (lost or reordered message, restarted actor) is rejected and that episode is closed:
-no episode is ever stitched onto another.
+episode (lost or reordered message, restarted actor) is rejected: no episode is ever stitched
+onto another. The open episode still waits for its own next chunk, so a stray or forged chunk
+under an actor's id cannot break that actor's honest stream.
 """
 from __future__ import annotations
 
@@ -42,8 +43,8 @@ class EpisodeStreams:
 
     def continuing(self, msg: Message):
         """(tail, step): what the chunk continues from and the episode step its first
-        transition is, or (None, 0) for an episode's first chunk. Raises ProtocolError (and
-        closes the episode) if the chunk does not continue it."""
+        transition is, or (None, 0) for an episode's first chunk. Raises ProtocolError if the
+        chunk does not continue it (the open episode is left as it was)."""
         m = msg.meta
         actor = m["actor_id"]
         if m["first"]:
@@ -53,7 +54,6 @@ class EpisodeStreams:
             return None, 0
         entry = self.open.get(actor)
         if entry is None or entry[0] != m["episode_id"] or entry[1] != m["seq"]:
-            self.open.pop(actor, None)
             raise ProtocolError("bad_sequence", f"chunk {m['seq']} does not continue an open episode of {actor}")
         return entry[2], entry[3]
 

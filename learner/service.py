@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections
 import copy
 import dataclasses
+import json
 import logging
 import os
 import time
@@ -232,7 +233,8 @@ class Learner:
                 return
             if m["actor_id"] not in self.actors:
                 log.info("actor %s joined from %s (pid %d)", m["actor_id"], m["host"], m["pid"])
-            self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "frames": 0, "version": 0}
+            self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "pid": m["pid"], "frames": 0, "version": 0,
+                                          "joined": time.time()}
             if len(self.actors) > MAX_ACTORS:
                 del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
             self._reply(ident, "welcome", {
@@ -292,6 +294,22 @@ class Learner:
     def live_actors(self) -> list:
         now = time.monotonic()
         return [a for a in self.actors.values() if now - a["seen"] < self.cfg.service.actor_timeout_s]
+
+    def write_actors(self) -> None:
+        """`actors.json` in the run directory: every actor the learner knows, alive or silent
+        (liveness from heartbeats), for people and tools. Replaced atomically."""
+        now = time.monotonic()
+        table = [{"actor_id": k, "alive": now - a["seen"] < self.cfg.service.actor_timeout_s,
+                  "silent_s": round(now - a["seen"], 1), **{f: a.get(f) for f in (
+                      "host", "pid", "joined", "frames", "version", "restarts", "blocked_s", "dropped", "rejected")}}
+                 for k, a in sorted(self.actors.items())]
+        path = os.path.join(self.run_dir, "actors.json")
+        try:
+            with open(path + ".tmp", "w") as fh:
+                json.dump({"time": time.time(), "weights_version": self.c["version"], "actors": table}, fh, indent=1)
+            os.replace(path + ".tmp", path)
+        except OSError as e:
+            log.debug("cannot write %s: %s", path, e)
 
     def _read_published_version(self) -> int:
         try:
@@ -434,6 +452,7 @@ class Learner:
                     metrics.write(row)
                     self.epoch_log.scalars(row, self.c["observations"])
                     show(progress_line(row))
+                    self.write_actors()
                     last_progress = now
                     self.evals.poll()
                 if ingested:

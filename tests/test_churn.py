@@ -79,6 +79,9 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                 r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
 
         wait_until(caught_up, 30, "three actors on current weights after the last kill")
+        with open(os.path.join(run_dir, "actors.json")) as fh:
+            table = json.load(fh)["actors"]
+        assert sum(a["alive"] for a in table) == 3 and sum(not a["alive"] for a in table) >= 1, table
         learner.send_signal(signal.SIGTERM)  # a final checkpoint with the replay memory
         assert learner.wait(60) == 0
     finally:

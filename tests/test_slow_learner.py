@@ -56,6 +56,9 @@ def test_actors_block_on_a_stalled_learner_with_flat_memory_and_it_is_reported(t
         n = rows(run_dir)[-1]["charts/observations"]
         wait_until(lambda: rows(run_dir)[-1]["charts/observations"] > n + 100, 30, "experience to flow again")
         assert rows(run_dir)[-1]["charts/actors"] == 1
+        with open(os.path.join(run_dir, "actors.json")) as fh:
+            (entry,) = json.load(fh)["actors"]
+        assert entry["alive"] and entry["blocked_s"] >= 6 and entry["pid"] == worker, entry
     finally:
         for p in (learner, actors):
             p.send_signal(signal.SIGCONT)

@@ -5,7 +5,8 @@ what the actors recorded sending (common/audit.py).
 
     python tests/bench/soak.py --minutes 5 --workers 3
 
-Figures: actors killed, replacements that joined and how fast, learner restarts, messages
+Figures: actors killed, replacements that joined and how fast (while the learner was up, and
+over its restarts), learner restarts and how long it took to serve again, messages
 fuzzed, answered and rejected, messages wrongly accepted (must be 0), transitions corrupted,
 foreign, duplicated or lost from the middle of an episode (must be 0), what was in flight at
 the kills, and peak memory of the learner and of the actor workers.
@@ -203,6 +204,7 @@ def main() -> int:
     watch.start()
     fuzzer = Fuzzer(args.port, args.scenario, args.fuzz_rate, seed)
     kills, kill_times, restarts, rejected = 0, [], {"SIGKILL": 0, "SIGTERM": 0}, 0
+    down: list = []  # (from, to): the learner stopped until it served again
     print(f"soak for {args.minutes} min in {tmp} (seed {seed})", flush=True)
     try:
         deadline = time.time() + 180
@@ -228,12 +230,16 @@ def main() -> int:
                 kill_times.append(time.monotonic())
             if time.monotonic() >= next_learner:
                 how = "SIGKILL" if sum(restarts.values()) % 2 == 0 else "SIGTERM"
+                down_from, n_rows = time.monotonic(), len(rows(run_dir))
                 learner.send_signal(getattr(signal, how))
                 if learner.wait(120) not in (0, -signal.SIGKILL):
                     raise SystemExit(f"the learner failed ({learner.returncode}); see {tmp}/learner.log")
                 rejected += counted(run_dir)
                 restarts[how] += 1
                 learner = subprocess.Popen(learner_cmd(args, root, run_dir), stdout=log, stderr=log)
+                while len(rows(run_dir)) <= n_rows + 1 and learner.poll() is None:  # resumed and serving
+                    time.sleep(0.2)
+                down.append((down_from, time.monotonic()))
                 next_learner = time.monotonic() + args.learner_every
             r = (rows(run_dir) or [{}])[-1]
             print(f"  {time.monotonic() - t0:5.0f} s: {kills} actor kills, {sum(restarts.values())} learner restarts, "
@@ -264,17 +270,21 @@ def main() -> int:
     snap = dict(np.load(os.path.join(ck, state["replay_snapshot"]["file"]), allow_pickle=False))
     check = check_replay(snap, read_audits(audit))
     first_seen = sorted(watch.seen.values())
-    rejoin = []
+    rejoin, rejoin_up = [], []  # seconds from a kill to the next new actor joining
     for t in kill_times:
         later = [s for s in first_seen if s > t]
         if later:
             rejoin.append(later[0] - t)
+            if not any(a < later[0] and t < b for a, b in down):  # the learner was up all along
+                rejoin_up.append(later[0] - t)
     row = {
         "minutes": args.minutes, "workers": args.workers, "observations": final.get("charts/observations"),
         "updates": final.get("charts/updates"), "actors_killed": kills,
         "replacements_joined": len(watch.seen) - args.workers,
-        "rejoin_s_p50": float(np.median(rejoin)) if rejoin else None,
-        "rejoin_s_max": float(max(rejoin)) if rejoin else None,
+        "rejoin_s_p50": float(np.median(rejoin_up)) if rejoin_up else None,
+        "rejoin_s_max": float(max(rejoin_up)) if rejoin_up else None,
+        "rejoin_s_max_over_learner_restarts": float(max(rejoin)) if rejoin else None,
+        "learner_down_s_max": float(max(b - a for a, b in down)) if down else None,
         "learner_sigkill": restarts["SIGKILL"], "learner_sigterm": restarts["SIGTERM"],
         "fuzzed": sum(fuzzer.sent.values()), **{f"fuzzed_{k}": v for k, v in fuzzer.sent.items()},
         "fuzz_answered": fuzzer.answered, "fuzz_unanswered": fuzzer.unanswered,

@@ -78,3 +78,38 @@ def test_resume_with_a_network_that_does_not_fit_is_refused_clearly(tmp_path):
     other = ObsSpec(60, 80, 6, 6, 4)  # a scenario with four actions
     with pytest.raises(CheckpointError, match="resume without changing"):
         Learner(make_cfg(tmp_path), run_dir, other, ["a", "b", "c", "d"], resume=True)
+
+
+def test_a_background_checkpoint_holds_the_state_of_the_moment_it_was_taken(tmp_path):
+    """Training goes on while the writer thread saves: the file must not pick up later updates."""
+    run_dir = str(tmp_path / "run")
+    os.makedirs(run_dir)
+    first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
+    for i in range(3):
+        first.algo.update(batch(i), observations=12_000 + i)
+    first.c.update(observations=13_000, version=3)
+    taken = {k: v.clone() for k, v in first.algo.online.state_dict().items()}
+    first.save_checkpoint(background=True)
+    for i in range(3, 6):  # meanwhile, on the loop
+        first.algo.update(batch(i), observations=13_000 + i)
+    first.c.update(observations=14_000)
+    first.writer.wait()
+    assert first.writer.failures == 0
+    second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
+    assert second.c["observations"] == 13_000 and second.algo.updates == 3
+    assert tensors_equal(second.algo.online.state_dict(), taken)
+
+
+def test_a_failed_background_checkpoint_is_counted_and_training_goes_on(tmp_path):
+    run_dir = str(tmp_path / "run")
+    os.makedirs(run_dir)
+    learner = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
+    with open(learner.ckpt_dir, "w"):  # a file where the folder should be: every write fails
+        pass
+    learner.save_checkpoint(background=True)
+    learner.writer.wait()
+    os.unlink(learner.ckpt_dir)
+    assert learner.writer.failures == 1
+    learner.save_checkpoint(background=True)  # the next one works
+    learner.writer.wait()
+    assert learner.writer.failures == 1 and os.path.exists(os.path.join(learner.ckpt_dir, "latest.json"))

@@ -98,15 +98,18 @@ def test_terminal_stops_bootstrap_and_truncation_does_not():
     assert labels(t["next_states"][2]) == [10, 11, 12]  # truncated: a real next state
 
 
-def test_chunk_that_skips_a_sequence_number_is_rejected_and_closes_the_episode():
+def test_chunk_that_skips_a_sequence_number_is_rejected_and_the_stream_waits_for_its_own():
     asm, replay = make()
     asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
-    with pytest.raises(ProtocolError, match="bad_sequence"):
-        asm.add(chunk("a", 1, 2, False, [7, 8, 9], [0]))
     size, frames = len(replay), replay.next_frame_id
-    with pytest.raises(ProtocolError):  # the episode is closed: even the right seq is refused now
-        asm.add(chunk("a", 1, 1, False, [7, 8, 9], [0]))
+    for stray in (chunk("a", 1, 2, False, [7, 8, 9], [0]),  # skips seq 1
+                  chunk("a", 9, 1, False, [7, 8, 9], [0])):  # another episode under a's id (forged, or a bug)
+        with pytest.raises(ProtocolError, match="bad_sequence"):
+            asm.add(stray)
     assert (len(replay), replay.next_frame_id) == (size, frames)
+    asm.add(chunk("a", 1, 1, False, [7, 8, 9], [1]))  # a's own next chunk still continues its episode
+    t = all_transitions(replay)
+    assert labels(t["states"][1]) == [4, 5, 6] and labels(t["next_states"][1]) == [7, 8, 9]
 
 
 def test_rejected_chunk_leaves_replay_untouched():
