@@ -132,3 +132,12 @@ def load_latest(folder: str) -> dict:
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"{mpath} is corrupt: {e}") from None
     return load_file(os.path.join(folder, name), digest)
+
+
+def replay_snapshot(folder: str, state: dict | None = None) -> dict:
+    """The replay snapshot that a checkpoint (default: the latest in folder) names, verified."""
+    state = load_latest(folder) if state is None else state
+    ref = state.get("replay_snapshot")
+    if not isinstance(ref, dict) or not isinstance(ref.get("file"), str) or "/" in ref["file"]:
+        raise CheckpointError(f"the checkpoint in {folder} has no replay snapshot (train with --dqn.replay_snapshot true)")
+    return load_arrays(os.path.join(folder, ref["file"]), str(ref.get("sha256")))

@@ -1,4 +1,5 @@
-"""The `doomfleet` command: train (learner + actors here), learner, actor, report, watch."""
+"""The `doomfleet` command: train (learner + actors here), learner, actor, report, watch, serve,
+play, audit, keys."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +10,7 @@ from actor import cli as actor_cli
 from actor import watch
 from common import security
 from common.logs import setup_logging
-from doomfleet import report
+from doomfleet import audit, report
 from learner import cli as learner_cli
 
 
@@ -66,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=int, default=7)
     pl.add_argument("--epsilon", type=float, default=None, help="DQN exploration (default: the thesis's 0.05)")
     pl.add_argument("--timeout-s", type=float, default=5.0)
+    au = sub.add_parser("audit", help="check a replay snapshot against the actors' --audit-dir records",
+                        description=audit.__doc__, formatter_class=raw)
+    audit.add_args(au)
     k = sub.add_parser("keys", help="make CURVE key pairs for a learner, its actors and policy clients",
                        description=security.__doc__, formatter_class=raw)
     k.add_argument("out", help="folder to write (OUT/learner, OUT/actor1, ..., OUT/client1, ...)")
@@ -75,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "authorized clients get in")
     s.add_argument("--insecure", action="store_true", help="allow a non-loopback --host without --keys")
     pl.add_argument("--keys", metavar="DIR", help="this client's CURVE key folder (OUT/client1)")
-    for p in (r, w, s, pl, k):
+    for p in (r, w, s, pl, k, au):
         p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
     return top
 
@@ -136,6 +140,8 @@ def main(argv=None) -> int:
         return learner_cli.run(args)
     if args.command == "report":
         return report.run(args)
+    if args.command == "audit":
+        return audit.run(args)
     if args.command == "watch":
         return watch.run(args)
     if args.command == "serve":

@@ -151,15 +151,10 @@ class Learner:
         """The replay snapshot named by the checkpoint, if any and if asked for. One that is
         missing, corrupt or does not fit is reported and ignored: training then refills the
         replay, as without a snapshot."""
-        ref = state.get("replay_snapshot")
         if self.cfg.run.algo != "dqn" or not self.cfg.dqn.replay_snapshot:
             return
-        if not isinstance(ref, dict) or not isinstance(ref.get("file"), str) or "/" in ref["file"]:
-            log.warning("the checkpoint has no replay snapshot; the replay memory starts empty")
-            return
         try:
-            arrays = checkpoint.load_arrays(os.path.join(self.ckpt_dir, ref["file"]), str(ref.get("sha256")))
-            self.trainer.replay.restore(arrays)
+            self.trainer.replay.restore(checkpoint.replay_snapshot(self.ckpt_dir, state))
         except (checkpoint.CheckpointError, ValueError) as e:
             log.error("replay snapshot not used (%s); the replay memory starts empty", e)
             return

@@ -44,3 +44,21 @@ def memory_kb(pid: int) -> dict:
 
 def alive(pid: int) -> bool:
     return os.path.exists(f"/proc/{pid}")
+
+
+def metrics_rows(run_dir: str) -> list:
+    """The rows of a run's metrics.jsonl so far; a last line still being written is left out."""
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return []
+    out = []
+    for line in lines:
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            pass  # torn: the learner is writing it now
+    return out

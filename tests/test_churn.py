@@ -12,12 +12,12 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
-from conftest import wait_until
-from procs import actor_workers
+from conftest import run_cmd, wait_until
+from procs import actor_workers, metrics_rows
 
 from common.audit import check_replay, read_audits
+from common.checkpoint import replay_snapshot
 
 pytestmark = pytest.mark.slow
 
@@ -28,18 +28,7 @@ FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.lear
 
 
 def rows(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
-        return [json.loads(line) for line in fh if line.strip()] or [{}]
-
-
-def latest_snapshot(run_dir):
-    ck = os.path.join(run_dir, "checkpoints")
-    with open(os.path.join(ck, "latest.json")) as fh:
-        latest = json.load(fh)
-    import torch
-
-    state = torch.load(os.path.join(ck, latest["file"]), weights_only=True)
-    return dict(np.load(os.path.join(ck, state["replay_snapshot"]["file"]), allow_pickle=False))
+    return metrics_rows(run_dir) or [{}]
 
 
 def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
@@ -96,7 +85,7 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
     assert kills >= 10 and learner_kills == 1
     audits = read_audits(audit)
     assert len(os.listdir(audit)) > 3  # replacements sent experience too (a kill may hit one before it joins)
-    report = check_replay(latest_snapshot(run_dir), audits)
+    report = check_replay(replay_snapshot(os.path.join(run_dir, "checkpoints")), audits)
     print(report)
     assert report["transitions"] > 1000
     assert report["expired"] == 0 and report["checked"] == report["transitions"]
@@ -105,3 +94,9 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
     # what was in flight from each killed actor (its send window) and what the killed learner
     # held since its last checkpoint is lost, always at the end of an episode's stream
     assert report["unheld_tail"] + report["unheld_episodes"] > 0
+    # the same check from the command line
+    r = run_cmd([sys.executable, "-m", "doomfleet.cli", "audit", run_dir, audit, "--json"], timeout=120)
+    assert r.returncode == 0 and json.loads(r.stdout) == report, r.stderr
+    os.unlink(os.path.join(audit, sorted(os.listdir(audit))[0]))  # one actor's records gone: its transitions are foreign
+    r = run_cmd([sys.executable, "-m", "doomfleet.cli", "audit", run_dir, audit], timeout=120)
+    assert r.returncode == 1 and "FAIL: foreign" in r.stderr, r.stderr

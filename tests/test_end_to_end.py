@@ -8,8 +8,8 @@ import sys
 import time
 
 import pytest
-
 from conftest import run_cmd
+from procs import metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -19,8 +19,7 @@ SMALL = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.lear
 
 
 def rows(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
-        return [json.loads(line) for line in fh]
+    return metrics_rows(run_dir)
 
 
 def only_run(root):

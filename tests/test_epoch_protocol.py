@@ -9,7 +9,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import run_cmd
 
 pytestmark = pytest.mark.slow

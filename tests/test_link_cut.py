@@ -2,7 +2,6 @@
 for 10 s and up again. The actor neither crashes nor piles up memory, the learner sees it go
 silent and come back, and experience flows again."""
 import glob
-import json
 import os
 import signal
 import subprocess
@@ -11,8 +10,8 @@ import time
 import uuid
 
 import pytest
-
 from conftest import wait_until
+from procs import metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -47,8 +46,7 @@ def actor_host():
 
 def rows(root):
     runs = glob.glob(os.path.join(root, "basic__dqn__*"))
-    path = os.path.join(runs[0], "metrics.jsonl") if runs else ""
-    return [json.loads(x) for x in open(path).read().splitlines()] if os.path.exists(path) else []
+    return metrics_rows(runs[0]) if runs else []
 
 
 def rss_kb(pid):

@@ -1,13 +1,12 @@
 """--dqn.replay_snapshot: the replay memory travels with the checkpoint, so a resumed learner
 trains at once instead of refilling it; a damaged snapshot is reported and ignored."""
 import glob
-import json
 import os
 import sys
 
 import pytest
-
 from conftest import run_cmd
+from procs import metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -17,7 +16,7 @@ FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.fram
 
 
 def rows(run_dir):
-    return [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
+    return metrics_rows(run_dir)
 
 
 def test_a_resumed_learner_keeps_its_replay_memory(tmp_path, base_port):

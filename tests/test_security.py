@@ -1,7 +1,6 @@
 """CURVE: with --service.keys only the listed actors and clients get in; a peer without a
 valid key gets nothing and nothing it sends is accepted; no plain listening beyond loopback."""
 import glob
-import json
 import os
 import signal
 import subprocess
@@ -10,8 +9,9 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import run_cmd
+from procs import metrics_rows
+
 from doomfleet_client import PolicyClient, PolicyServerError
 
 pytestmark = pytest.mark.slow
@@ -19,11 +19,7 @@ pytestmark = pytest.mark.slow
 
 def last_row(root):
     runs = glob.glob(os.path.join(root, "basic__dqn__*"))
-    path = os.path.join(runs[0], "metrics.jsonl") if runs else ""
-    if not os.path.exists(path):
-        return {}
-    lines = open(path).read().splitlines()
-    return json.loads(lines[-1]) if lines else {}
+    return (metrics_rows(runs[0]) or [{}])[-1] if runs else {}
 
 
 def actor(port, keys=None):

@@ -11,7 +11,7 @@ import time
 
 import pytest
 from conftest import wait_until
-from procs import actor_workers, memory_kb
+from procs import actor_workers, memory_kb, metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -21,8 +21,7 @@ FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.lear
 
 
 def rows(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
-        return [json.loads(line) for line in fh if line.strip()]
+    return metrics_rows(run_dir)
 
 
 def last(run_dir):

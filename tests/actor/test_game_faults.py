@@ -1,16 +1,14 @@
 """ViZDoom itself failing inside an actor: an engine that crashes (SIGKILL) or hangs (SIGSTOP)
 is replaced by a new game, and the actor carries on streaming experience."""
 import glob
-import json
 import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
-
 from conftest import wait_until
+from procs import metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -41,10 +39,7 @@ def engine_of(actor_pid):
 
 def last_row(root):
     runs = glob.glob(os.path.join(root, "basic__dqn__*"))
-    if not runs or not os.path.exists(os.path.join(runs[0], "metrics.jsonl")):
-        return {}
-    lines = open(os.path.join(runs[0], "metrics.jsonl")).read().splitlines()
-    return json.loads(lines[-1]) if lines else {}
+    return (metrics_rows(runs[0]) or [{}])[-1] if runs else {}
 
 
 

@@ -3,7 +3,6 @@ subscription and as control replies (random bytes, truncated frames, wrong versi
 dtypes, huge declared sizes, lz4 bombs, weights for another network or holding NaN). The actor
 stays up with flat memory, never acts with any of those weights, counts each rejection in its
 heartbeats, and still takes the next valid weights."""
-import os
 import subprocess
 import sys
 import time

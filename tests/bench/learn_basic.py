@@ -20,19 +20,20 @@ from harness import report  # noqa: E402
 from learning import train_then_evaluate  # noqa: E402
 
 
-def settings(observations: int, port: int, root: str, workers: int = 2) -> list:
+def settings(observations: int, port: int, root: str, workers: int = 2, replay_ratio: float = 1.0) -> list:
     anneal_frames = observations // 2 * 6
     return ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--env.frame_skip", "4",
             "--dqn.learning_starts", "500", "--dqn.lr", "2.5e-4", "--dqn.lr_final", "2.5e-5",
             "--dqn.epsilon_anneal_frames", str(anneal_frames), "--dqn.target_update_period", "100",
-            "--dqn.replay_ratio", "1", "--run.total_observations", str(observations),
+            "--dqn.replay_ratio", str(replay_ratio), "--run.total_observations", str(observations),
             "--run.run_root", root, "--service.port", str(port), "--workers", str(workers),
             "--run.progress_interval_s", "5"]
 
 
-def train_and_evaluate(observations: int, port: int, episodes: int = 30, root: str | None = None) -> dict:
+def train_and_evaluate(observations: int, port: int, episodes: int = 30, root: str | None = None,
+                       replay_ratio: float = 1.0) -> dict:
     root = root or tempfile.mkdtemp(prefix="learn-basic-")
-    return train_then_evaluate(settings(observations, port, root), root, episodes)
+    return train_then_evaluate(settings(observations, port, root, replay_ratio=replay_ratio), root, episodes)
 
 
 def main():
@@ -40,8 +41,9 @@ def main():
     ap.add_argument("--observations", type=int, default=6000)
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--port", type=int, default=47200)
+    ap.add_argument("--replay-ratio", type=float, default=1.0, help="updates per observation (default 1, the thesis)")
     args = ap.parse_args()
-    row = train_and_evaluate(args.observations, args.port, args.episodes)
+    row = train_and_evaluate(args.observations, args.port, args.episodes, replay_ratio=args.replay_ratio)
     report("DQN learns basic (eval epsilon 0.05 vs random, same seeds)", [row],
            {"score gain over random": row["learned_score"] - row["random_score"]})
 

@@ -35,6 +35,7 @@ from hostile import junk, variants  # noqa: E402
 from procs import actor_workers, engines_of, memory_kb  # noqa: E402
 
 from common.audit import check_replay, read_audits  # noqa: E402
+from common.checkpoint import replay_snapshot  # noqa: E402
 from common.config import Config  # noqa: E402
 from common.scenario import obs_spec  # noqa: E402
 from protos import decode, encode  # noqa: E402
@@ -263,12 +264,7 @@ def main() -> int:
                 proc.wait(30)
             except subprocess.TimeoutExpired:
                 proc.kill()
-    ck = os.path.join(run_dir, "checkpoints")
-    import torch
-
-    state = torch.load(os.path.join(ck, json.load(open(os.path.join(ck, "latest.json")))["file"]), weights_only=True)
-    snap = dict(np.load(os.path.join(ck, state["replay_snapshot"]["file"]), allow_pickle=False))
-    check = check_replay(snap, read_audits(audit))
+    check = check_replay(replay_snapshot(os.path.join(run_dir, "checkpoints")), read_audits(audit))
     first_seen = sorted(watch.seen.values())
     rejoin, rejoin_up = [], []  # seconds from a kill to the next new actor joining
     for t in kill_times:

@@ -7,12 +7,12 @@ import os
 import numpy as np
 import pytest
 import zmq
+from hostile import variants
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from hostile import variants
-from protos import decode
 from test_service import SPEC, chunk, ctx, dealer, hello, learner, wait_for  # noqa: F401  (fixtures)
+
+from protos import decode
 
 pytestmark = pytest.mark.slow
 
