@@ -31,7 +31,7 @@ class ConvTrunk(nn.Module):
         self.out_dim = hidden
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        x = frames.float() / 255.0
+        x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
         return self.fc(self.conv(x))
 
 

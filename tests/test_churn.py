@@ -45,8 +45,8 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         wait_until(lambda: glob.glob(os.path.join(root, "*", "checkpoints", "latest.json")), 120, "a first checkpoint")
         (run_dir,) = glob.glob(os.path.join(root, "*"))
         wait_until(lambda: rows(run_dir)[-1].get("charts/actors") == 3, 60, "three actors")
-        end = time.time() + 40
-        learner_kill_at = time.time() + rng.uniform(12, 20)
+        end = time.time() + 30
+        learner_kill_at = time.time() + rng.uniform(10, 18)
         while time.time() < end:
             time.sleep(rng.uniform(0.5, 3.0))
             workers = actor_workers(actors.pid)

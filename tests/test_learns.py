@@ -14,7 +14,8 @@ pytestmark = pytest.mark.slow
 
 
 def test_dqn_on_basic_beats_random_policy(tmp_path, base_port):
-    r = train_and_evaluate(observations=6000, port=base_port, episodes=30, root=str(tmp_path))
+    # batch 32 instead of the thesis's 64: updates bind this run, and they take 40% less time
+    r = train_and_evaluate(observations=6000, port=base_port, episodes=30, root=str(tmp_path), batch_size=32)
     # Random play wanders until the 300-tic timeout or a lucky shot (raw score about -150);
     # a policy that learned to aim and shoot ends its episodes in a few steps (raw above 0).
     assert r["learned_raw"] > r["random_raw"] + 100, r
