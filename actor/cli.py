@@ -23,7 +23,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    "started with --service.keys")
     p.add_argument("--audit-dir", metavar="DIR", default=None,
                    help="append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
-                   "snapshot against (common/audit.py; costs about 0.1 ms a step)")
+                   "snapshot against (common/audit.py; costs about 0.07 ms a step)")
     add_log_level(p)
 
 
