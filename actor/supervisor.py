@@ -9,6 +9,7 @@ import os
 import signal
 import time
 
+from actor.gameguard import WEDGED_EXIT
 from actor.worker import NEW_RUN_EXIT, worker_main
 
 log = logging.getLogger("actors")
@@ -84,7 +85,8 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
                 log.error("actor %d died %d times in a row; giving up on it", i, restarts[i])
                 done.add(i)
                 continue
-            log.warning("actor %d exited with %s; restarting (%d)", i, p.exitcode, restarts[i])
+            why = "its game library stayed blocked" if p.exitcode == WEDGED_EXIT else f"exited with {p.exitcode}"
+            log.warning("actor %d %s; restarting (%d)", i, why, restarts[i])
             time.sleep(min(5.0, 0.2 * (restarts[i] - 1)))
             procs[i] = start(i)
     for p in procs.values():

@@ -60,3 +60,14 @@ def recv_frames(sock: zmq.Socket, timeout_ms: int) -> list | None:
     if sock.poll(timeout_ms, zmq.POLLIN):
         return sock.recv_multipart(copy=True)
     return None
+
+
+def recv_with_peer(sock: zmq.Socket) -> tuple[list, str | None]:
+    """One multipart message as bytes, and the CURVE public key (z85) its sender authenticated
+    with, or None on a socket without CURVE."""
+    frames = sock.recv_multipart(copy=False)
+    try:
+        peer = frames[-1].get("User-Id")
+    except zmq.ZMQError:  # no such property: not an authenticated connection
+        peer = None
+    return [f.bytes for f in frames], peer

@@ -28,7 +28,7 @@ from common import checkpoint, security
 from common.config import Config
 from common.logs import Rejections
 from common.networks import to_arrays
-from common.sockets import bound
+from common.sockets import bound, recv_with_peer
 from learner.background import BackgroundWriter
 from learner.epochs import EVAL_SEED, EpochLog, Evaluations, write_train
 from learner.policy_service import PolicyServer, ServiceThread
@@ -208,7 +208,7 @@ class Learner:
         return {"registered": registered, "version": self.c["version"], "epsilon": self.epsilon,
                 "global_frames": self.c["frames"], "stop": self.finished}
 
-    def _on_control(self, frames: list) -> None:
+    def _on_control(self, frames: list, peer_key: str | None = None) -> None:
         if len(frames) < 2:
             self.rejected("empty", "no message after the identity")
             return
@@ -228,8 +228,14 @@ class Learner:
                 return
             if m["actor_id"] not in self.actors:
                 log.info("actor %s joined from %s (pid %d)", m["actor_id"], m["host"], m["pid"])
+            old = self.actors.get(m["actor_id"])
+            if self.auth is not None and old is not None and old.get("key") != peer_key:
+                self.rejected("wrong_peer", "hello for an actor registered with another key", peer)
+                self._reply(ident, "error", {"reason": "wrong_peer: this actor id belongs to another key"})
+                return
+            # with CURVE, the actor id is bound to the key it registered with (see _on_experience)
             self.actors[m["actor_id"]] = {"seen": now, "host": m["host"], "pid": m["pid"], "frames": 0, "version": 0,
-                                          "joined": time.time()}
+                                          "joined": time.time(), "key": peer_key}
             if len(self.actors) > MAX_ACTORS:
                 del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
             self._reply(ident, "welcome", {
@@ -237,7 +243,7 @@ class Learner:
                 "config": self.cfg.to_dict(), "net": self.net, "version": self.c["version"],
                 "ports": {"experience": self.cfg.service.port + 1, "weights": self.cfg.service.port + 2}})
         elif msg.kind == "heartbeat":
-            known = m["actor_id"] in self.actors
+            known = m["actor_id"] in self.actors and (self.auth is None or self.actors[m["actor_id"]].get("key") == peer_key)
             if known:
                 self.actors[m["actor_id"]].update(seen=now, frames=m["frames"], version=m["version"],
                                                   restarts=m.get("restarts", 0), dropped=m["dropped"],
@@ -254,11 +260,16 @@ class Learner:
     def _credit(self, actor_id: str) -> None:
         self._reply(actor_id.encode(), "credit", {"n": 1})
 
-    def _on_experience(self, frames: list) -> None:
+    def _on_experience(self, frames: list, peer_key: str | None = None) -> None:
         self.c["wire_bytes"] += sum(len(f) for f in frames)
         msg = None
         try:
             msg = decode(frames, self.limits, expect="experience")
+            if self.auth is not None:  # only the key an actor registered with may write its episodes
+                owner = self.actors.get(msg.meta["actor_id"], {}).get("key")
+                if owner is None or owner != peer_key:
+                    raise ProtocolError("wrong_peer", f"chunk for actor {msg.meta['actor_id'][:64]} from a key "
+                                        "that did not register it")
             n = self.trainer.ingest(msg, self.c)
         except ProtocolError as e:
             self.rejected(e.reason, str(e))
@@ -428,10 +439,10 @@ class Learner:
                 if max_seconds is not None and now - started > max_seconds:
                     break
                 while self.control.poll(0, zmq.POLLIN):
-                    self._on_control(self.control.recv_multipart())
+                    self._on_control(*recv_with_peer(self.control))
                 ingested = 0
                 while ingested < 8 and self.trainer.may_ingest(self.c, self._n_live) and self.pull.poll(0, zmq.POLLIN):
-                    self._on_experience(self.pull.recv_multipart())
+                    self._on_experience(*recv_with_peer(self.pull))
                     ingested += 1
                 if self.learning and not was_learning:
                     was_learning = True
@@ -497,4 +508,4 @@ class Learner:
         end = time.monotonic() + seconds
         while time.monotonic() < end and self.live_actors():
             if self.control.poll(100, zmq.POLLIN):
-                self._on_control(self.control.recv_multipart())
+                self._on_control(*recv_with_peer(self.control))

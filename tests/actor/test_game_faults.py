@@ -50,8 +50,10 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
                                 "--run.game_timeout_s", "2", "--run.progress_interval_s", "0.3",
                                 "--run.run_root", root, "--service.port", str(base_port)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log_path = tmp_path / "actor.log"
     actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                              "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                              "--workers", "1", "--log-level", "DEBUG"], stdout=subprocess.DEVNULL,
+                             stderr=open(log_path, "w"))
     try:
         wait_until(lambda: last_row(root).get("charts/observations", 0) > 50, 90, "experience")
         engine = engine_of(actor.pid)
@@ -63,19 +65,47 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         hung = engine_of(actor.pid)
         assert hung and hung != engine
         os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
-        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 2, 30, "the hung game replaced")
+        # ViZDoom usually raises once the engine is killed, and the actor starts a new game;
+        # when it stays blocked, the watchdog ends the process and the supervisor starts another
+        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 2
+                   or "restarting this actor process" in log_path.read_text(), 30, "the hung game replaced")
         hung_at = last_row(root)["charts/observations"]
         wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
-        assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
+        if "restarting this actor process" not in log_path.read_text():
+            assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
         assert last_row(root)["charts/rejected"] == 0
     finally:
         learner.send_signal(signal.SIGINT)
         learner.wait(60)
         actor.send_signal(signal.SIGTERM)
         try:
-            _, err = actor.communicate(timeout=30)
+            actor.wait(timeout=30)
         except subprocess.TimeoutExpired:
             actor.kill()
-            _, err = actor.communicate()
-    assert err.count("starting a new one") >= 2, err[-3000:]
+            actor.wait()
+        err = log_path.read_text()
+        print(err[-6000:])  # shown when the test fails
+    assert err.count("starting a new one") + err.count("restarting this actor process") >= 2, err[-3000:]
     assert "has not returned from a step" in err
+
+
+def test_a_call_still_blocked_after_the_kill_ends_the_actor_process():
+    """The watchdog's second stage, on a call that never returns (no engine to kill here)."""
+    import threading
+    import time
+
+    from actor.gameguard import Watchdog
+
+    wedged = threading.Event()
+    wd = Watchdog(0.3, on_wedged=wedged.set, grace_s=1.0)
+    try:
+        with wd:
+            assert wedged.wait(10), "a call blocked after the kill must end the process"
+        assert wd.killed == 1
+        wedged.clear()
+        with wd:  # a call that returns in time: nothing happens
+            time.sleep(0.1)
+        time.sleep(2)
+        assert not wedged.is_set() and wd.killed == 1
+    finally:
+        wd.close()
