@@ -62,3 +62,19 @@ def metrics_rows(run_dir: str) -> list:
         except ValueError:
             pass  # torn: the learner is writing it now
     return out
+
+
+def stop(*procs, timeout: float = 30.0) -> None:
+    """SIGCONT and SIGTERM to each process still running, then SIGKILL what outlives timeout."""
+    import signal
+
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)  # a stopped process cannot act on SIGTERM
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -12,11 +12,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from conftest import run_cmd, wait_until
-from procs import actor_workers, metrics_rows
+from procs import actor_workers, metrics_rows, stop
 
-from common.audit import check_replay, read_audits
+from common.audit import RECORD, check_replay, read_audits
 from common.checkpoint import replay_snapshot
 
 pytestmark = pytest.mark.slow
@@ -74,18 +75,12 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         learner.send_signal(signal.SIGTERM)  # a final checkpoint with the replay memory
         assert learner.wait(60) == 0
     finally:
-        for p in (learner, actors):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in (learner, actors):
-            try:
-                p.wait(30)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(learner, actors)
     assert kills >= 10 and learner_kills == 1
     audits = read_audits(audit)
     assert len(os.listdir(audit)) > 3  # replacements sent experience too (a kill may hit one before it joins)
-    report = check_replay(replay_snapshot(os.path.join(run_dir, "checkpoints")), audits)
+    snap = replay_snapshot(os.path.join(run_dir, "checkpoints"))
+    report = check_replay(snap, audits)
     print(report)
     assert report["transitions"] > 1000
     assert report["expired"] == 0 and report["checked"] == report["transitions"]
@@ -97,6 +92,13 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
     # the same check from the command line
     r = run_cmd([sys.executable, "-m", "doomfleet.cli", "audit", run_dir, audit, "--json"], timeout=120)
     assert r.returncode == 0 and json.loads(r.stdout) == report, r.stderr
-    os.unlink(os.path.join(audit, sorted(os.listdir(audit))[0]))  # one actor's records gone: its transitions are foreign
+    held = set(snap["origins"][:, 0].tolist())
+
+    def episodes_of(name):
+        data = open(os.path.join(audit, name), "rb").read()
+        return set(np.frombuffer(data[:len(data) - len(data) % RECORD.itemsize], RECORD)["episode"].tolist())
+
+    contributor = next(f for f in sorted(os.listdir(audit)) if held & episodes_of(f))
+    os.unlink(os.path.join(audit, contributor))  # one actor's records gone: its transitions are foreign
     r = run_cmd([sys.executable, "-m", "doomfleet.cli", "audit", run_dir, audit], timeout=120)
     assert r.returncode == 1 and "FAIL: foreign" in r.stderr, r.stderr

@@ -11,7 +11,7 @@ import time
 
 import pytest
 from conftest import wait_until
-from procs import actor_workers, memory_kb, metrics_rows
+from procs import actor_workers, memory_kb, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -59,11 +59,4 @@ def test_actors_block_on_a_stalled_learner_with_flat_memory_and_it_is_reported(t
             (entry,) = json.load(fh)["actors"]
         assert entry["alive"] and entry["blocked_s"] >= 6 and entry["pid"] == worker, entry
     finally:
-        for p in (learner, actors):
-            p.send_signal(signal.SIGCONT)
-            p.send_signal(signal.SIGTERM)
-        for p in (learner, actors):
-            try:
-                p.wait(30)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(learner, actors)

@@ -32,7 +32,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [HERE, os.path.dirname(HERE), os.path.dirname(os.path.dirname(HERE))]
 from harness import report  # noqa: E402
 from hostile import junk, variants  # noqa: E402
-from procs import actor_workers, engines_of, memory_kb  # noqa: E402
+from procs import actor_workers, engines_of, memory_kb, stop  # noqa: E402
 
 from common.audit import check_replay, read_audits  # noqa: E402
 from common.checkpoint import replay_snapshot  # noqa: E402
@@ -256,14 +256,7 @@ def main() -> int:
     finally:
         watch.stop.set()
         fuzzer.stop.set()
-        for proc in (learner, actors):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in (learner, actors):
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop(learner, actors)
     check = check_replay(replay_snapshot(os.path.join(run_dir, "checkpoints")), read_audits(audit))
     first_seen = sorted(watch.seen.values())
     rejoin, rejoin_up = [], []  # seconds from a kill to the next new actor joining
