@@ -126,6 +126,8 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
         learner.wait()
         run_dir = runs[0]
         n_before = len(rows(run_dir))
+        with open(os.path.join(run_dir, "checkpoints", "latest.json")) as fh:
+            _, ckpt_obs, ckpt_updates, _ = json.load(fh)["file"].split("_")  # ckpt_<obs>_<updates>_<ms>.pt
         time.sleep(2)
         assert actors.poll() is None, "actors must outlive the learner"
         resumed = subprocess.run([sys.executable, "-m", "learner", "--resume", run_dir, *addr,
@@ -142,7 +144,9 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     before, after = rows(run_dir)[:n_before], rows(run_dir)[n_before:]
     assert max(r["charts/actors"] for r in after) == 2  # both rejoined the new learner
     assert after[0]["charts/observations"] > 0 and after[0]["charts/updates"] > 0  # counters resumed
-    assert after[0]["charts/updates"] <= before[-1]["charts/updates"]  # from the last checkpoint
+    # exactly from the last whole checkpoint (what it trained on after it is lost with the learner)
+    assert f"at {int(ckpt_obs)} observations, {int(ckpt_updates)} updates" in resumed.stderr, resumed.stderr[-2000:]
+    assert after[0]["charts/updates"] >= int(ckpt_updates)
     assert after[-1]["charts/updates"] > after[0]["charts/updates"]  # and training went on
     # weight versions only grow across the restart, though the checkpoint was older
     assert min(r["charts/weights_version"] for r in after) > max(r["charts/weights_version"] for r in before)
