@@ -29,6 +29,6 @@ def test_a3c_on_defend_the_center_beats_random_policy(tmp_path, base_port):
     # Random play kills about 1.9 monsters before it dies (score about 0.45); the benchmark's
     # run of this size reached 3.9 kills (score 2.4), but a run this short swings: one CI run
     # of six ended at 2.5 kills. Half a kill and half a point above random over 30 episodes
-    # each is still several standard errors beyond what random play reaches.
+    # each is still more than two standard errors beyond what random play reaches.
     assert r["learned_kills"] > r["random_kills"] + 0.5, r
     assert r["learned_score"] > r["random_score"] + 0.5, r
