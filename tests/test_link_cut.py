@@ -3,7 +3,6 @@ for 10 s and up again. The actor neither crashes nor piles up memory, the learne
 silent and come back, and experience flows again."""
 import glob
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -11,7 +10,7 @@ import uuid
 
 import pytest
 from conftest import wait_until
-from procs import metrics_rows
+from procs import children, memory_kb, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -49,20 +48,6 @@ def rows(root):
     return metrics_rows(runs[0]) if runs else []
 
 
-def rss_kb(pid):
-    for line in open(f"/proc/{pid}/status"):
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
-
-
-def children(pid):
-    out = []
-    for task in os.listdir(f"/proc/{pid}/task"):
-        out += [int(k) for k in open(f"/proc/{pid}/task/{task}/children").read().split()]
-    return out
-
-
 def worker_pids(pid):
     """The actor's worker processes: the children that run a game engine."""
     def runs_game(p):
@@ -86,7 +71,7 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
     try:
         wait_until(lambda: rows(root) and rows(root)[-1]["charts/observations"] > 100, 90, "experience over the link")
         (worker,) = worker_pids(actor.pid)
-        rss_before = rss_kb(worker)
+        rss_before = memory_kb(worker)["rss"]
         sh("ip", "link", "set", link, "down")
         time.sleep(2)  # what was already queued at the learner drains, and a metrics row is written
         cut_at = rows(root)[-1]["charts/observations"]
@@ -95,16 +80,10 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
         assert during["charts/observations"] == cut_at  # nothing gets through a cut link
         assert during["charts/actors"] == 0  # the learner saw the actor go silent
         assert actor.poll() is None and worker in worker_pids(actor.pid)  # the same worker, alive
-        assert rss_kb(worker) < rss_before + 50_000  # under 50 MB more: nothing piled up
+        assert memory_kb(worker)["rss"] < rss_before + 50_000  # under 50 MB more: nothing piled up
         sh("ip", "link", "set", link, "up")
         wait_until(lambda: rows(root)[-1]["charts/observations"] > cut_at + 200, 60, "experience after the link came back")
         assert rows(root)[-1]["charts/actors"] == 1
         assert worker in worker_pids(actor.pid)
     finally:
-        learner.send_signal(signal.SIGINT)
-        learner.wait(60)
-        actor.send_signal(signal.SIGTERM)
-        try:
-            actor.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            actor.kill()
+        stop(learner, actor)

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 from conftest import wait_until
-from procs import metrics_rows
+from procs import metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -75,14 +75,7 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
             assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
         assert last_row(root)["charts/rejected"] == 0
     finally:
-        learner.send_signal(signal.SIGINT)
-        learner.wait(60)
-        actor.send_signal(signal.SIGTERM)
-        try:
-            actor.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            actor.kill()
-            actor.wait()
+        stop(learner, actor)
         err = log_path.read_text()
         print(err[-6000:])  # shown when the test fails
     assert err.count("starting a new one") + err.count("restarting this actor process") >= 2, err[-3000:]

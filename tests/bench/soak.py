@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import json
 import os
 import random
 import signal
@@ -32,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [HERE, os.path.dirname(HERE), os.path.dirname(os.path.dirname(HERE))]
 from harness import report  # noqa: E402
 from hostile import junk, variants  # noqa: E402
-from procs import actor_workers, engines_of, memory_kb, stop  # noqa: E402
+from procs import actor_workers, engines_of, memory_kb, metrics_rows, stop  # noqa: E402
 
 from common.audit import check_replay, read_audits  # noqa: E402
 from common.checkpoint import replay_snapshot  # noqa: E402
@@ -41,12 +40,7 @@ from common.scenario import obs_spec  # noqa: E402
 from protos import decode, encode  # noqa: E402
 
 
-def rows(run_dir: str) -> list:
-    try:
-        with open(os.path.join(run_dir, "metrics.jsonl")) as fh:
-            return [json.loads(line) for line in fh if line.strip().endswith("}")]
-    except OSError:
-        return []
+rows = metrics_rows
 
 
 def counted(run_dir: str) -> int:
