@@ -59,20 +59,24 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         engine = engine_of(actor.pid)
         assert engine
         os.kill(engine, signal.SIGKILL)  # the game crashes
-        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 1, 30, "a restarted game")
+        # ViZDoom usually raises once the engine is gone, and the actor starts a new game; when it
+        # stays blocked, the watchdog ends the process and the supervisor starts another
+        def recoveries():
+            log = log_path.read_text()
+            return log.count("starting a new one") + log.count("restarting this actor process")
+
+        wait_until(lambda: recoveries() >= 1, 30, "a restarted game")
         crashed_at = last_row(root)["charts/observations"]
         wait_until(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
         hung = engine_of(actor.pid)
         assert hung and hung != engine
         os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
-        # ViZDoom usually raises once the engine is killed, and the actor starts a new game;
-        # when it stays blocked, the watchdog ends the process and the supervisor starts another
-        wait_until(lambda: last_row(root).get("charts/game_restarts", 0) >= 2
-                   or "restarting this actor process" in log_path.read_text(), 30, "the hung game replaced")
+        wait_until(lambda: recoveries() >= 2, 30, "the hung game replaced")
         hung_at = last_row(root)["charts/observations"]
         wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
         if "restarting this actor process" not in log_path.read_text():
             assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
+            assert last_row(root)["charts/game_restarts"] >= 2  # and the learner shows its game restarts
         assert last_row(root)["charts/rejected"] == 0
     finally:
         stop(learner, actor)
