@@ -4,26 +4,18 @@ from __future__ import annotations
 import argparse
 import sys
 
+from common.config import ConfigError, add_options, read_options
 from common.logs import add_log_level, setup_logging
+from common.options import ActorOptions
 from common.sockets import parse_address
 
 DESCRIPTION = ("Start actor processes that play ViZDoom and stream experience to a learner. They take "
-               "their whole configuration from the learner; a worker that dies is started again.")
+               "what they need from the learner (the game, its preprocessing, the network); a worker that "
+               "dies is started again.")
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--learner", required=True, metavar="tcp://HOST:PORT", help="the learner's control address")
-    p.add_argument("--workers", type=int, default=1, help="actor processes to start (default: 1)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="base seed (default: the run's seed); worker i uses seed + 1000*(i+1)")
-    p.add_argument("--pin-cpus", choices=["auto", "none"], default="auto",
-                   help="pin each worker and its game engine to one core, round-robin (default: auto)")
-    p.add_argument("--keys", metavar="DIR", default=None,
-                   help="this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
-                   "started with --service.keys")
-    p.add_argument("--audit-dir", metavar="DIR", default=None,
-                   help="append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
-                   "snapshot against (common/audit.py; costs about 0.07 ms a step)")
+    add_options(p, ActorOptions)
     add_log_level(p)
 
 
@@ -31,23 +23,21 @@ def run(args) -> int:
     from actor.supervisor import supervise
 
     try:
-        parse_address(args.learner)
-    except ValueError as e:
+        o = read_options(args, ActorOptions)
+        parse_address(o.learner)
+    except (ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if args.workers < 1:
-        print("error: --workers must be at least 1", file=sys.stderr)
-        return 2
-    if args.keys:
+    if o.keys:
         from common.security import KeysError, client_keys
 
         try:
-            client_keys(args.keys)  # fail here, with the reason, rather than in every worker
+            client_keys(o.keys)  # fail here, with the reason, rather than in every worker
         except KeysError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-    return supervise(args.learner, args.workers, args.seed, args.pin_cpus, args.log_level, keys_dir=args.keys,
-                     audit_dir=args.audit_dir)
+    return supervise(o.learner, o.workers, None if o.seed < 0 else o.seed, o.pin_cpus, args.log_level,
+                     keys_dir=o.keys or None, audit_dir=o.audit_dir or None)
 
 
 def main(argv=None) -> int:

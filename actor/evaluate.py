@@ -3,7 +3,7 @@
 Evaluation never reaches a replay memory or a gradient: it runs here, in a process of its own,
 from a checkpoint's weights, and talks to no learner. The learner starts one after each epoch:
 
-    python -m actor.evaluate --config RUN/config.json --checkpoint RUN/checkpoints/epoch_0001.pt \
+    doomfleet evaluate --config RUN/config.json --checkpoint RUN/checkpoints/epoch_0001.pt \
         --observations 10000 --out RUN/epochs/epoch_0001.eval.json
 
 Behaviour statistics follow the thesis's discussion (5.5): how often each action is chosen, how
@@ -13,7 +13,6 @@ unchanged), items and weapons picked up, kills and deaths per episode.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -24,9 +23,11 @@ import torch
 import vizdoom as vzd
 
 from actor.env import DoomEnv
-from actor.policy import make_policy
-from common.config import Config, ConfigError, EnvConfig, load_json
+from actor.policy import Policy
+from common.config import EVAL_SEED, Config, ConfigError, EnvConfig, add_options, load_json, read_options
+from common.files import write_json
 from common.networks import build_network, to_arrays
+from common.options import EvaluateOptions
 
 MOVES = ("MOVE_FORWARD", "MOVE_BACKWARD", "MOVE_LEFT", "MOVE_RIGHT")
 WEAPON_SLOTS = [getattr(vzd.GameVariable, f"WEAPON{i}") for i in range(10)]
@@ -131,12 +132,13 @@ def summarize(episodes: list, action_names: list, observations: int) -> dict:
     return out
 
 
-def make_eval_policy(algo: str, net: dict, weights: dict | None, epsilon: float, seed: int):
-    """DQN plays epsilon-greedily, A3C samples its policy; no weights (or algo random): uniform."""
-    if weights is None or algo == "random":
-        return make_policy("dqn", net, seed)  # epsilon-greedy without weights acts uniformly
-    policy = make_policy(algo, net, seed)
-    model = build_network(algo, net)
+def make_eval_policy(net: dict, weights: dict | None, epsilon: float, seed: int) -> Policy:
+    """The network's own acting rule (epsilon-greedy for Q-values, sampling for a policy head)
+    with frozen weights; no weights: a Q-network's rule plays uniformly at random."""
+    if weights is None:
+        return Policy({**net, "head": "q"}, seed)  # version -1: uniform
+    policy = Policy(net, seed)
+    model = build_network(net)
     model.load_state_dict(weights)
     policy.load(0, to_arrays(model))
     policy.epsilon = epsilon
@@ -144,12 +146,12 @@ def make_eval_policy(algo: str, net: dict, weights: dict | None, epsilon: float,
 
 
 def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int | None, epsilon: float,
-             seed: int = 12345, algo: str = "dqn", observations: int | None = None) -> dict:
+             seed: int = EVAL_SEED, observations: int | None = None) -> dict:
     """Mean and spread of the score over `episodes` (or over `observations` agent steps), with
     the behaviour statistics; weights None plays uniformly at random."""
     torch.set_num_threads(1)
     env = DoomEnv(env_cfg, seed)
-    policy = make_eval_policy(algo, net, weights, epsilon, seed)
+    policy = make_eval_policy(net, weights, epsilon, seed)
     try:
         eps, played = play(env, policy, episodes, observations)
         names = env.action_names
@@ -161,62 +163,59 @@ def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int 
             "kills_mean": s["eval/kills_mean"], "summary": s, "per_episode": eps, "action_names": names}
 
 
-def _write_json(path: str, obj: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh)
-    os.replace(tmp, path)
+def add_args(p: argparse.ArgumentParser) -> None:
+    add_options(p, EvaluateOptions)
+    p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
 
 
-def main(argv=None) -> int:
+def run(args) -> int:
     from common.checkpoint import CheckpointError, load_file, network_weights
-    from common.logs import setup_logging
+    from common.scenario import obs_spec
 
-    ap = argparse.ArgumentParser(prog="python -m actor.evaluate", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", required=True, help="the run's config.json (its env settings are used)")
-    ap.add_argument("--checkpoint", help="a learner checkpoint; without it, or with --random, play uniformly at random")
-    ap.add_argument("--random", action="store_true", help="the random-policy baseline")
-    ap.add_argument("--observations", type=int, default=None, help="agent steps to evaluate on")
-    ap.add_argument("--episodes", type=int, default=None, help="or a number of episodes")
-    ap.add_argument("--epsilon", type=float, default=None, help="DQN's exploration (default: the config's eval_epsilon)")
-    ap.add_argument("--seed", type=int, default=12345)
-    ap.add_argument("--out", required=True, help="JSON file to write (atomically)")
-    ap.add_argument("--log-level", default="warning")
-    args = ap.parse_args(argv)
-    setup_logging(args.log_level)
-    if args.observations is None and args.episodes is None:
-        ap.error("give --observations or --episodes")
+    try:
+        o = read_options(args, EvaluateOptions)
+        if not o.observations and not o.episodes:
+            raise ConfigError("give --observations or --episodes")
+    except ConfigError as e:
+        print(f"evaluation failed: {e}", file=sys.stderr)
+        return 2
     try:
         os.nice(5)  # training comes first on a shared machine
     except OSError:
         pass
     t0 = time.time()
     try:
-        cfg = Config.from_dict(load_json(args.config))
+        cfg = Config.from_dict(load_json(o.config))
         algo, weights, net = "random", None, None
-        if args.checkpoint and not args.random:
-            state = load_file(args.checkpoint)
-            algo, weights = network_weights(state)
-            net = state["net"]
+        if o.checkpoint and not o.random:
+            algo, net, weights = network_weights(load_file(o.checkpoint))
         if net is None:
-            from common.scenario import obs_spec
-
             spec = obs_spec(cfg.env)
-            net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
-                   "n_actions": spec.n_actions}
-        eps = cfg.dqn.eval_epsilon if args.epsilon is None else args.epsilon
-        r = evaluate(cfg.env, net, weights, args.episodes, eps, args.seed, algo, args.observations)
+            net = {"arch": cfg.net.arch, "head": "q", "history": spec.history, "height": spec.height,
+                   "width": spec.width, "n_actions": spec.n_actions}
+        eps = cfg.dqn.eval_epsilon if o.epsilon < 0 else o.epsilon
+        r = evaluate(cfg.env, net, weights, o.episodes or None, eps, o.seed, o.observations or None)
     except (ConfigError, CheckpointError, OSError, ValueError) as e:
         print(f"evaluation failed: {e}", file=sys.stderr)
         return 2
-    _write_json(args.out, {"algo": algo, "checkpoint": args.checkpoint, "seed": args.seed, "epsilon": eps,
-                           "seconds": time.time() - t0, "action_names": r["action_names"],
-                           "summary": r["summary"], "episodes": r["per_episode"]})
+    write_json(o.out, {"algo": algo, "checkpoint": o.checkpoint or None, "seed": o.seed, "epsilon": eps,
+                       "seconds": time.time() - t0, "action_names": r["action_names"],
+                       "summary": r["summary"], "episodes": r["per_episode"]})
     s = r["summary"]
     print(f"{s['eval/episodes']} episodes, {s['eval/observations']} observations: score "
           f"{s['eval/score_mean']:.2f} ± {s['eval/score_std']:.2f}, kills {s['eval/kills_mean']:.2f}", flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    from common.logs import setup_logging
+
+    ap = argparse.ArgumentParser(prog="doomfleet evaluate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_args(ap)
+    args = ap.parse_args(argv)
+    setup_logging(args.log_level)
+    return run(args)
 
 
 if __name__ == "__main__":

@@ -1,72 +1,47 @@
-"""The actor's policy: epsilon-greedy over the Q-network, with the latest weights it received."""
+"""The actor's policy: the shared acting step (common/acting.py) over one stack at a time, with
+the latest weights the actor received, and the recurrent state of the running episode."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from common.networks import build_network, load_arrays
-
-
-def make_policy(algo: str, net: dict, seed: int):
-    return SampledLSTMPolicy(net, seed) if algo == "a3c" else EpsilonGreedy(algo, net, seed)
+from common.acting import acting_for
+from common.networks import load_arrays
 
 
-class EpsilonGreedy:
-    def __init__(self, algo: str, net: dict, seed: int):
-        self.net_desc = net
-        self.model = build_network(algo, net).eval()
-        self.n_actions = net["n_actions"]
-        self.version = -1  # no weights yet: act at random
-        self.epsilon = 1.0
-        self._rng = np.random.default_rng(seed)
-
-    def load(self, version: int, arrays: dict) -> None:
-        load_arrays(self.model, arrays)
-        self.version = version
-
-    def begin_episode(self) -> None:
-        pass  # no recurrent state
-
-    def state_arrays(self):
-        return None
-
-    def act(self, stack: np.ndarray) -> tuple[int, None]:
-        """(action, None): epsilon-greedy has no behaviour probability worth sending."""
-        if self.version < 0 or self._rng.random() < self.epsilon:
-            return int(self._rng.integers(self.n_actions)), None
-        with torch.inference_mode():
-            q = self.model(torch.from_numpy(stack).unsqueeze(0))
-        return int(q.argmax(1).item()), None
-
-
-class SampledLSTMPolicy:
-    """LSTM-A3C acting (thesis 4.2): sample from the softmax policy, carry the LSTM state through
-    the running episode only (reset at its start), and report what the learner needs: the
-    behaviour log-probability of each action and the state at a rollout's start."""
+class Policy:
+    """Acts with the newest weights it holds; before any arrive (version -1) an epsilon-greedy
+    rule plays uniformly at random and a sampling rule samples its initial network."""
 
     def __init__(self, net: dict, seed: int):
         self.net_desc = net
-        self.model = build_network("a3c", net).eval()
+        self.acting = acting_for(net, seed)
+        self.model = self.acting.model
+        self.recurrent = self.acting.recurrent
         self.version = -1
-        self.epsilon = 0.0  # unused: A3C explores by sampling
-        self._gen = torch.Generator().manual_seed(seed)
-        self.state = self.model.initial_state(1)
+        self.epsilon = 1.0  # the learner's schedule (status and weights messages); a sampling rule ignores it
+        self.state = self.acting.initial_state(1)
 
     def load(self, version: int, arrays: dict) -> None:
+        """Wire arrays that must fit the network exactly (ValueError otherwise)."""
         load_arrays(self.model, arrays)
         self.version = version
 
     def begin_episode(self) -> None:
-        self.state = self.model.initial_state(1)
+        self.state = self.acting.initial_state(1)  # recurrent state lives for one episode only
 
-    def state_arrays(self) -> tuple:
-        """The current LSTM state as (layers=1, size) float32 arrays, for the wire."""
-        return self.state[0].numpy().astype(np.float32).copy(), self.state[1].numpy().astype(np.float32).copy()
+    def state_arrays(self):
+        """The recurrent state as (layers=1, size) float32 arrays for the wire, or None."""
+        if self.state is None:
+            return None
+        return tuple(np.array(s.numpy(), np.float32, copy=True) for s in self.state)
 
-    def act(self, stack: np.ndarray) -> tuple[int, float]:
-        """(action, its log-probability), sampled; before any weights arrive, from the initial ones."""
-        with torch.inference_mode():
-            logits, _, self.state = self.model(torch.from_numpy(stack)[None, None], self.state)
-            log_probs = torch.log_softmax(logits[0, 0], -1)
-            action = int(torch.multinomial(log_probs.exp(), 1, generator=self._gen).item())
-        return action, float(log_probs[action])
+    def act(self, stack: np.ndarray) -> tuple[int, float | None]:
+        """(action, its behaviour log-probability or None) for one (history, h, w) stack."""
+        eps = 1.0 if self.version < 0 else self.epsilon
+        step = self.acting.step(stack[None], self.state, epsilon=eps, outputs=False)
+        self.state = step.state
+        return int(step.actions[0]), None if step.logp is None else float(step.logp[0])
+
+
+def make_policy(net: dict, seed: int) -> Policy:
+    return Policy(net, seed)

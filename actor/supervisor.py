@@ -10,7 +10,8 @@ import signal
 import time
 
 from actor.gameguard import WEDGED_EXIT
-from actor.worker import NEW_RUN_EXIT, worker_main
+from actor.worker import CONFIG_EXIT, NEW_RUN_EXIT, worker_main
+from common.stopping import stop_on_signals
 
 log = logging.getLogger("actors")
 
@@ -39,14 +40,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
               audit_dir: str | None = None) -> int:
     ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
     cpus = cpu_plan(workers, pin)
-    stopping = False
-
-    def _stop(signum, frame):
-        nonlocal stopping
-        stopping = True
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stopping = stop_on_signals()
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
@@ -74,7 +68,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
                 log.info("actor %d restarts for the learner's new run", i)
                 procs[i] = start(i)
                 continue
-            if p.exitcode == 2:  # configuration error: restarting will not help
+            if p.exitcode == CONFIG_EXIT:  # the learner's settings do not fit: restarting will not help
                 log.error("actor %d cannot run with this learner's configuration; not restarting", i)
                 done.add(i)
                 continue

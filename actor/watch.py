@@ -11,7 +11,8 @@ import numpy as np
 
 from actor.env import DoomEnv
 from actor.evaluate import make_eval_policy, play
-from common.config import Config, ConfigError, load_json
+from common.config import Config, ConfigError, add_options, load_json, read_options
+from common.options import WatchOptions
 
 
 def run_config_of(checkpoint: str) -> str:
@@ -97,16 +98,14 @@ def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = Non
           epsilon: float | None = None, scale: int = 1) -> dict:
     from common.checkpoint import load_file, network_weights
 
-    state = load_file(checkpoint)
-    algo, weights = network_weights(state)
+    algo, net, weights = network_weights(load_file(checkpoint))
     cfg = Config.from_dict(load_json(config or run_config_of(checkpoint)))
     fps = 35.0 / cfg.env.frame_skip  # Doom runs 35 tics per second
     sink = VideoSink(out, fps)
     env = DoomEnv(cfg.env, seed)
     env.keep_screens = True
     try:
-        policy = make_eval_policy(algo, state["net"], weights,
-                                  cfg.dqn.eval_epsilon if epsilon is None else epsilon, seed)
+        policy = make_eval_policy(net, weights, cfg.dqn.eval_epsilon if epsilon is None else epsilon, seed)
         rec = Recorder(env.action_names, sink, scale)
         eps, _ = play(env, policy, episodes=episodes, on_step=rec.on_step, on_reset=rec.on_reset)
     finally:
@@ -117,20 +116,17 @@ def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = Non
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", help="a checkpoint file (RUN/checkpoints/*.pt)")
-    p.add_argument("--out", default="episode.mp4", help="video to write: .mp4 or .gif (default episode.mp4)")
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--config", help="the run's config.json (default: the one beside the checkpoints folder)")
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--epsilon", type=float, default=None, help="DQN's exploration (default: the run's eval_epsilon)")
-    p.add_argument("--scale", type=int, default=1, help="enlarge each frame this many times (default 1: the game's resolution)")
+    add_options(p, WatchOptions)
 
 
 def run(args) -> int:
     from common.checkpoint import CheckpointError
 
     try:
-        r = watch(args.checkpoint, args.out, args.episodes, args.config, args.seed, args.epsilon, args.scale)
-    except (CheckpointError, ConfigError, OSError) as e:
+        o = read_options(args, WatchOptions)
+        r = watch(args.checkpoint, o.out, o.episodes, o.config or None, o.seed, None if o.epsilon < 0 else o.epsilon,
+                  o.scale)
+    except (CheckpointError, ConfigError, OSError, ValueError) as e:
         print(f"cannot watch: {e}", file=sys.stderr)
         return 2
     for i, e in enumerate(r["episodes"]):

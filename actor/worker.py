@@ -1,14 +1,14 @@
 """One actor process: join the learner, play, stream experience, follow the weights.
 
 The actor keeps nothing that must survive it: a killed actor loses its current episode only.
-It learns its whole configuration from the learner's welcome, so `--learner ADDRESS` is all it
-needs to be told.
+It learns what it needs from the learner's welcome (the game, its preprocessing, chunking,
+send window, seed, game time-out and the network: protos/settings.py), so `--learner ADDRESS`
+is all it needs to be told. The link to the learner is actor/link.py.
 """
 from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import time
 import uuid
@@ -19,20 +19,18 @@ import zmq
 
 from actor.env import DoomEnv, EnvError
 from actor.gameguard import GAME_ERRORS, Watchdog
-from actor.policy import make_policy
-from common.config import Config, ConfigError
-from common.logs import Rejections
-from common.sockets import connected, parse_address, recv_frames
-from protos import ProtocolError, decode, encode
+from actor.link import NEW_RUN_EXIT, Link, read_welcome
+from actor.policy import Policy
+from common.config import ConfigError, EnvConfig
+from common.sockets import parse_address
+from common.stopping import stop_on_signals
+from protos import ProtocolError, encode
 
 log = logging.getLogger("actor")
 
-HEARTBEAT_S = 1.0
-STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
-# No credit for this long: assume it was lost and send one chunk anyway. A restarted learner
-# re-welcomes us (which resets the window), so this is only a last resort.
-CREDIT_TIMEOUT_S = 30.0
-NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
+CONFIG_EXIT = 2  # the learner's settings do not fit this actor: restarting will not help
+
+__all__ = ["Actor", "NEW_RUN_EXIT", "CONFIG_EXIT", "worker_main"]
 
 
 class Actor:
@@ -46,125 +44,22 @@ class Actor:
         self.index = index
         self.seed_override = seed
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.stopping = False
-        self.frames = self.episodes = self.dropped = self.game_restarts = 0
-        self.blocked_s = 0.0  # time spent waiting for the learner's credit (a slow learner)
-        self.rejected = Rejections(log, "message")
-        self.latest_version = 0
-        self._announced_at = None
-        self._last_request = 0.0
+        self.frames = self.episodes = self.game_restarts = 0
+        self.link = None
+        self._stop_early = False
 
-    # -- control channel ------------------------------------------------------------------
-    def _send_control(self, kind: str, meta: dict) -> None:
-        try:
-            self.control.send_multipart(encode(kind, meta), zmq.NOBLOCK)
-        except zmq.Again:
-            self.dropped += 1  # the learner is away; heartbeats are not worth queueing
+    @property
+    def stopping(self) -> bool:
+        return self._stop_early or (self.link is not None and self.link.stopping)
 
-    def _hello(self) -> None:
-        self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
-                                     "pid": os.getpid(), "role": "actor"})
+    @stopping.setter
+    def stopping(self, value: bool) -> None:
+        self._stop_early = value
+        if self.link is not None:
+            self.link.stopping = value
 
-    def _handshake(self) -> dict:
-        waited, t0 = 0, time.monotonic()
-        while not self.stopping:
-            self._hello()
-            frames = recv_frames(self.control, timeout_ms=2000)
-            if frames is not None:
-                try:
-                    msg = decode(frames, expect=("welcome", "error"))
-                except ProtocolError as e:
-                    self.rejected(e.reason, str(e), "learner")
-                    continue
-                if msg.kind == "error":
-                    raise SystemExit(f"learner refused this actor: {msg.meta['reason']}")
-                return msg.meta
-            waited += 1
-            if waited % 5 == 1:
-                log.info("waiting for the learner at %s (%.0f s) ...", self.address, time.monotonic() - t0)
-        raise SystemExit(0)
-
-    def _handle(self, frames) -> None:
-        try:
-            msg = decode(frames, expect=("status", "weights", "welcome", "error", "credit"))
-        except ProtocolError as e:
-            self.rejected(e.reason, str(e), "learner")
-            return
-        if msg.kind == "credit":
-            self.credits = min(self.credits + msg.meta["n"], self.window)
-        elif msg.kind == "welcome":
-            self._rejoin(msg.meta)
-        elif msg.kind == "status":
-            m = msg.meta
-            self.policy.epsilon = float(m["epsilon"])
-            if m["stop"]:
-                log.info("learner says the run is over")
-                self.stopping = True
-            if not m["registered"]:
-                self._hello()  # the learner restarted and does not know us: introduce ourselves again
-            if m["version"] > self.latest_version:
-                self.latest_version = m["version"]
-        elif msg.kind == "weights":
-            self._load_weights(msg)
-
-    def _rejoin(self, welcome: dict) -> None:
-        """A welcome after the first: the learner restarted (and we re-registered)."""
-        if welcome["run_id"] != self.run_id:
-            log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
-            self.exit_code, self.stopping = NEW_RUN_EXIT, True
-            return
-        self.credits = self.window  # the learner starts our window afresh
-        self.abandon_episode = True  # it never saw this episode's start: begin a new one
-        if welcome["version"] < self.policy.version:
-            # Resumed from a checkpoint older than the weights we hold: take its weights.
-            log.info("learner resumed at weights v%d (we hold v%d)", welcome["version"], self.policy.version)
-            self.policy.version = -1
-        self.latest_version = welcome["version"]
-        self._request_weights()
-
-    def _load_weights(self, msg) -> None:
-        m = msg.meta
-        if m["net"] != self.policy.net_desc or m["algo"] != self.algo:
-            self.rejected("wrong_network", f"weights for {m['net']}", "learner")
-            return
-        self.policy.epsilon = float(m["epsilon"])
-        self.latest_version = max(self.latest_version, m["version"])
-        if m["version"] <= self.policy.version:
-            return
-        try:
-            self.policy.load(m["version"], msg.arrays)
-        except ValueError as e:
-            self.rejected("bad_weights", str(e), "learner")
-
-    def _service(self, timeout_ms: int = 0) -> None:
-        """Drain the control and weights sockets; ask for a snapshot if ours are stale."""
-        events = dict(self.poller.poll(timeout_ms))
-        if self.control in events:
-            while self.control.poll(0, zmq.POLLIN):
-                self._handle(self.control.recv_multipart())
-        if self.weights in events:
-            newest = None
-            while self.weights.poll(0, zmq.POLLIN):
-                newest = self.weights.recv_multipart()  # only the newest broadcast matters
-            if newest is not None:
-                self._handle(newest)
-        now = time.monotonic()
-        if self.latest_version > self.policy.version:
-            self._announced_at = self._announced_at or now
-            if now - self._announced_at > STALE_WEIGHTS_S and now - self._last_request > STALE_WEIGHTS_S:
-                self._request_weights()
-        else:
-            self._announced_at = None
-        if now - self._last_beat > HEARTBEAT_S:
-            self._last_beat = now
-            self._send_control("heartbeat", {
-                "actor_id": self.actor_id, "frames": self.frames, "episodes": self.episodes,
-                "version": max(self.policy.version, 0), "dropped": self.dropped, "restarts": self.game_restarts,
-                "blocked_s": round(self.blocked_s, 3), "rejected": self.rejected.total})
-
-    def _request_weights(self) -> None:
-        self._last_request = time.monotonic()
-        self._send_control("weights_request", {"actor_id": self.actor_id, "have_version": max(self.policy.version, 0)})
+    def _counters(self) -> dict:
+        return {"frames": self.frames, "episodes": self.episodes, "restarts": self.game_restarts}
 
     # -- experience -------------------------------------------------------------------------
     def _send_chunk(self, meta: dict, frames: list, actions: list, rewards: list, raw: list,
@@ -177,31 +72,11 @@ class Actor:
         }
         if lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
             arrays.update(behaviour_logp=np.asarray(logps, np.float32), lstm_h=lstm[0], lstm_c=lstm[1])
-        msg = encode("experience", meta, arrays)
-        # Wait for credit (the learner acknowledges each chunk it reads), then for room in the
-        # socket's queue; meanwhile keep serving the control and weights sockets so heartbeats
-        # and new weights still flow. At most `window` chunks are ever queued towards the
-        # learner, so the data it reads is fresh.
-        waited = time.monotonic()
-        while self.credits <= 0 and not self.stopping:
-            self._service(timeout_ms=20)
-            if time.monotonic() - waited > CREDIT_TIMEOUT_S:
-                log.warning("no credit from the learner for %.0f s; sending anyway", CREDIT_TIMEOUT_S)
-                self.credits = 1
-        self.blocked_s += time.monotonic() - waited
-        self.credits -= 1
-        if self.audit is not None:
-            self.audit.flush()
-        while not self.stopping:
-            try:
-                self.push.send_multipart(msg, zmq.NOBLOCK, copy=False)
-                return
-            except zmq.Again:
-                self._service(timeout_ms=50)
-        self.dropped += 1
+        self.link.send(encode("experience", meta, arrays),
+                       before_send=None if self.audit is None else self.audit.flush)
 
     def _episode(self, chunk_steps: int) -> None:
-        env, policy = self.env, self.policy
+        env, policy, link = self.env, self.policy, self.link
         episode_id = int.from_bytes(os.urandom(8), "little") >> 1
         seq, first = 0, True
         with self.watchdog:
@@ -209,12 +84,12 @@ class Actor:
         audit = self.audit
         if audit is not None:
             audit.discard()  # records of an abandoned episode's unsent chunk
-        policy.begin_episode()  # the LSTM state lives for this episode only
+        policy.begin_episode()  # the recurrent state lives for this episode only
         lstm = policy.state_arrays()  # the state before the chunk's first step
         score, steps, played = 0.0, 0, 0
-        self.abandon_episode = False
-        while not self.stopping and not self.abandon_episode:
-            self._service()
+        link.abandon_episode = False
+        while not link.stopping and not link.abandon_episode:
+            link.service()
             version = max(policy.version, 0)
             state = env.stack
             action, logp = policy.act(state)
@@ -249,71 +124,44 @@ class Actor:
                 self.episodes += 1
                 return
 
-    @staticmethod
-    def _read_welcome(welcome: dict):
-        """The run's config, network description and ports, checked before use."""
-        from common.networks import ARCHS
-
-        cfg = Config.from_dict(welcome["config"])
-        net = dict(welcome["net"])
-        sizes = ("history", "height", "width", "n_actions") + (("lstm_size",) if welcome["algo"] == "a3c" else ())
-        if net.get("arch") not in ARCHS or not all(type(net.get(k)) is int and 0 < net[k] < 8192 for k in sizes):
-            raise ValueError(f"bad network description {net}")
-        ports = {k: welcome["ports"][k] for k in ("experience", "weights")}
-        if not all(type(p) is int and 0 < p < 65536 for p in ports.values()):
-            raise ValueError(f"bad ports {ports}")
-        if welcome["algo"] not in ("dqn", "a3c"):
-            raise ValueError(f"this actor does not know algorithm {welcome['algo']!r}")
-        return cfg, net, ports
-
     # -- main ---------------------------------------------------------------------------------
     def run(self) -> int:
         ctx = zmq.Context()
-        ident = self.actor_id.encode()
-        self.control = connected(ctx, zmq.DEALER, self.address, identity=ident, sndhwm=16, rcvhwm=64, curve=self.keys)
-        welcome = self._handshake()
+        self.link = link = Link(ctx, self.address, self.host, self.actor_id, self.keys)
+        link.stopping = self._stop_early
+        link.counters = self._counters
+        welcome = link.handshake()
         try:
-            cfg, net, ports = self._read_welcome(welcome)
-        except (ConfigError, KeyError, TypeError, ValueError) as e:
+            env_cfg, settings, net, ports = read_welcome(welcome)
+        except (ConfigError, ProtocolError, KeyError, TypeError, ValueError) as e:
             log.error("learner sent a welcome this actor cannot use: %s", e)
-            return 2
-        self.algo = welcome["algo"]
-        self.run_id = welcome["run_id"]
-        self.exit_code = 0
-        self.window = self.credits = max(1, cfg.run.send_window)
-        seed = self.seed_override if self.seed_override is not None else cfg.run.seed + 1000 * (self.index + 1)
+            return CONFIG_EXIT
+        seed = self.seed_override if self.seed_override is not None else settings.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)
         try:
-            self.env = DoomEnv(cfg.env, seed)
+            self.env = DoomEnv(env_cfg, seed)
         except EnvError as e:
             log.error("%s", e)
-            return 2
-        self.watchdog = Watchdog(cfg.run.game_timeout_s)
+            return CONFIG_EXIT
+        self.watchdog = Watchdog(settings.game_timeout_s)
         spec = self.env.obs_spec()
         if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
             log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
-            return 2
-        self.policy = make_policy(self.algo, net, seed)
-        self.weights = connected(ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
-                                 max_bytes=256 << 20, curve=self.keys)
-        self.weights.setsockopt(zmq.SUBSCRIBE, b"")
-        self.push = connected(ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2, curve=self.keys)
-        self.poller = zmq.Poller()
-        self.poller.register(self.control, zmq.POLLIN)
-        self.poller.register(self.weights, zmq.POLLIN)
-        self._last_beat = 0.0
-        self._request_weights()
+            return CONFIG_EXIT
+        self.policy = Policy(net, seed)
+        link.connect(welcome, settings, ports, self.policy)
         if self.audit_dir:
             from common.audit import AuditLog
 
             self.audit = AuditLog(self.audit_dir, self.actor_id)
-        log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], self.algo, cfg.env.scenario)
+        log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], welcome["algo"],
+                 env_cfg.scenario)
         try:
-            while not self.stopping:
+            while not link.stopping:
                 try:
-                    self._episode(cfg.steps_per_chunk())
+                    self._episode(settings.steps_per_message)
                 except GAME_ERRORS as e:
-                    if not self._restart_game(cfg, seed, e):
+                    if not self._restart_game(env_cfg, seed, e):
                         return 1  # the supervisor starts a fresh process
         finally:
             self.watchdog.close()
@@ -322,9 +170,9 @@ class Actor:
             except GAME_ERRORS:
                 pass
             ctx.destroy(linger=0)
-        return self.exit_code
+        return link.exit_code
 
-    def _restart_game(self, cfg: Config, seed: int, error: Exception, tries: int = 5) -> bool:
+    def _restart_game(self, env_cfg: EnvConfig, seed: int, error: Exception, tries: int = 5) -> bool:
         """The game crashed or hung: its episode is abandoned (the learner never stitches it
         onto another), and a new game starts."""
         self.game_restarts += 1
@@ -336,7 +184,7 @@ class Actor:
             pass
         for attempt in range(tries):
             try:
-                self.env = DoomEnv(cfg.env, seed + 7919 * self.game_restarts + attempt)
+                self.env = DoomEnv(env_cfg, seed + 7919 * self.game_restarts + attempt)
                 return True
             except (EnvError, *GAME_ERRORS) as e:
                 log.error("cannot start a new game (%s); retrying", e)
@@ -367,12 +215,7 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
             keys = client_keys(keys_dir)
         except KeysError as e:
             log.error("%s", e)
-            return 2
+            return CONFIG_EXIT
     actor = Actor(address, index, seed, keys, audit_dir)
-
-    def _stop(signum, frame):
-        actor.stopping = True
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop_on_signals(lambda: setattr(actor, "stopping", True))
     return actor.run()

@@ -11,12 +11,13 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 
 import numpy as np
 import torch
 
-CHECKPOINT_FORMAT = 1
+from common.files import atomic_write
+
+CHECKPOINT_FORMAT = 2  # 2: the policy network named by policy_key, networks described with a head
 MANIFEST = "latest.json"
 
 
@@ -32,35 +33,15 @@ def _sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def _atomic_write(path: str, write) -> None:
-    folder = os.path.dirname(path) or "."
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    dfd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-
-
 def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
     """Write state to folder/name atomically and make it the latest; keep the newest `keep`
     periodic files (0 keeps all)."""
     os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, name)
     state = dict(state, format=CHECKPOINT_FORMAT)
-    _atomic_write(path, lambda fh: torch.save(state, fh))
+    atomic_write(path, lambda fh: torch.save(state, fh), durable=True)
     manifest = {"file": name, "sha256": _sha256(path), "format": CHECKPOINT_FORMAT}
-    _atomic_write(os.path.join(folder, MANIFEST), lambda fh: fh.write(json.dumps(manifest).encode()))
+    atomic_write(os.path.join(folder, MANIFEST), json.dumps(manifest), durable=True)
     if keep:
         pattern = re.compile(r"^ckpt_[\d_]+\.pt$")
         periodic = sorted(f for f in os.listdir(folder) if pattern.match(f))  # zero-padded: oldest first
@@ -74,7 +55,7 @@ def save_arrays(folder: str, name: str, arrays: dict) -> str:
     """numpy arrays to folder/name (.npz, uncompressed) atomically; returns the file's sha256,
     which the checkpoint that refers to it records."""
     path = os.path.join(folder, name)
-    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez(fh, **arrays), durable=True)
     return _sha256(path)
 
 
@@ -91,14 +72,15 @@ def load_arrays(path: str, sha256: str) -> dict:
         raise CheckpointError(f"{path} is not a readable array file ({type(e).__name__}: {str(e)[:200]})") from None
 
 
-def network_weights(state: dict) -> tuple[str, dict]:
-    """(algorithm, network state dict) of a learner checkpoint: DQN's online network or A3C's
-    actor-critic."""
-    algo = state.get("algo_name")
-    key = {"dqn": "online", "a3c": "model"}.get(algo)
-    if key is None or not isinstance(state.get("algo"), dict) or key not in state["algo"]:
-        raise CheckpointError(f"the checkpoint holds no dqn or a3c network (algo {algo!r})")
-    return algo, state["algo"][key]
+def network_weights(state: dict) -> tuple[str, dict, dict]:
+    """(algorithm name, network description, state dict of the network actors act with) of a
+    learner checkpoint. The checkpoint names which of its trainer's state dicts that is
+    (`policy_key`), so no reader needs to know the algorithms."""
+    algo, net, key = state.get("algo_name"), state.get("net"), state.get("policy_key")
+    trainer = state.get("algo")
+    if not isinstance(net, dict) or not isinstance(trainer, dict) or not isinstance(key, str) or key not in trainer:
+        raise CheckpointError(f"the checkpoint holds no policy network (algo {algo!r}, policy_key {key!r})")
+    return str(algo), net, trainer[key]
 
 
 def load_file(path: str, sha256: str | None = None) -> dict:

@@ -18,13 +18,17 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 
+EVAL_SEED = 12345  # evaluation games are seeded with run.seed + this (every epoch alike), `watch`/`play` default apart
+EVAL_EPSILON = 0.05  # thesis 5.4: DQN's exploration while it is evaluated
+
+
 class ConfigError(ValueError):
     """A config file or flag that cannot be used; the message says what to change."""
 
 
-def opt(default, help: str, choices=None, min=None, max=None):
+def opt(default, help: str, choices=None, min=None, max=None, required: bool = False):
     kw = {"default_factory": lambda: list(default)} if isinstance(default, list) else {"default": default}
-    return field(metadata={"help": help, "choices": choices, "min": min, "max": max}, **kw)
+    return field(metadata={"help": help, "choices": choices, "min": min, "max": max, "required": required}, **kw)
 
 
 @dataclass
@@ -67,7 +71,7 @@ class DQNConfig:
     epsilon_start: float = opt(1.0, "exploration epsilon before and at the start of annealing (5.4)", min=0.0, max=1.0)
     epsilon_final: float = opt(0.1, "epsilon after annealing (5.4)", min=0.0, max=1.0)
     epsilon_anneal_frames: int = opt(2_000_000, "frames (time steps) over which epsilon anneals (5.4: 2*10^6)", min=0)
-    eval_epsilon: float = opt(0.05, "epsilon during evaluation (5.4)", min=0.0, max=1.0)
+    eval_epsilon: float = opt(EVAL_EPSILON, "epsilon during evaluation (5.4)", min=0.0, max=1.0)
     target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
     replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
@@ -102,10 +106,10 @@ class RunConfig:
     algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), or random: no training, the uniform random policy evaluated each epoch as a baseline", ["dqn", "a3c", "random"])
     seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
-    epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the thesis's: 5*10^4 for DQN, 8*10^5 for A3C (5.4)", min=0)
+    epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the algorithm's (thesis 5.4: 5*10^4 for DQN, 8*10^5 for A3C)", min=0)
     total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations (only whole epochs are evaluated)", min=0)
     evaluate: bool = opt(True, "after each epoch, evaluate its frozen weights in a separate process (5.4)")
-    eval_observations: int = opt(0, "observations per evaluation; 0 = the thesis's: 10^4 for DQN, 10^5 for A3C (5.4)", min=0)
+    eval_observations: int = opt(0, "observations per evaluation; 0 = the algorithm's (thesis 5.4: 10^4 for DQN, 10^5 for A3C)", min=0)
     run_root: str = opt("runs", "folder that holds run directories")
     checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)", min=1.0)
     keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk", min=0)
@@ -115,15 +119,6 @@ class RunConfig:
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
     game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
-
-    def epoch_size(self) -> int:
-        return self.epoch_observations or (800_000 if self.algo == "a3c" else 50_000)
-
-    def eval_size(self) -> int:
-        return self.eval_observations or (100_000 if self.algo == "a3c" else 10_000)
-
-    def budget(self) -> int:
-        return self.total_observations or self.epochs * self.epoch_size()
 
 
 @dataclass
@@ -141,6 +136,19 @@ class ServiceConfig:
 
 
 @dataclass
+class PolicyConfig:
+    """The policy service (beside the learner on port+3, or `doomfleet serve`): dynamic batching
+    and sessions."""
+
+    max_batch: int = opt(64, "observations answered by one forward pass at most", min=1, max=4096)
+    max_wait_ms: float = opt(2.0, "how long the first request of a batch waits for other clients' requests", min=0.0, max=1000.0)
+    batching: bool = opt(True, "dynamic batching; false: one forward pass per request (for comparison)")
+    session_timeout_s: float = opt(300.0, "idle sessions (LSTM state, history stack) are freed after this", min=0.1)
+    max_sessions: int = opt(10_000, "sessions kept at most; the longest idle goes first", min=1)
+    max_message_mb: int = opt(64, "largest request accepted, MiB", min=1, max=1024)
+
+
+@dataclass
 class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     net: NetConfig = field(default_factory=NetConfig)
@@ -148,13 +156,10 @@ class Config:
     a3c: A3CConfig = field(default_factory=A3CConfig)
     run: RunConfig = field(default_factory=RunConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-    def steps_per_chunk(self) -> int:
-        """Agent steps per experience message: A3C's rollout length, or DQN's chunk size."""
-        return self.a3c.rollout_steps if self.run.algo == "a3c" else self.run.chunk_steps
 
     @classmethod
     def from_dict(cls, data: dict) -> "Config":
@@ -201,6 +206,18 @@ def merge(cfg: Config, data: dict, origin: str) -> None:
             setattr(obj, key, _coerce(f"{section}.{key}", fields[key], value))
 
 
+def from_known_fields(cls, data: dict, origin: str):
+    """(an instance of the dataclass `cls` from the fields of `data` it knows, each checked like
+    a config value, names of the fields it does not know). A newer peer's additions are thus
+    ignored rather than fatal; a known field with a bad value is still a ConfigError."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    obj = cls()
+    for key, value in data.items():
+        if key in fields:
+            setattr(obj, key, _coerce(f"{origin}{key}", fields[key], value))
+    return obj, sorted(str(k)[:64] for k in data if k not in fields)
+
+
 def load_toml(path: str) -> dict:
     try:
         with open(path, "rb") as fh:
@@ -221,24 +238,52 @@ def load_json(path: str) -> dict:
         raise ConfigError(f"{path} is not valid JSON: {e}") from None
 
 
+def _add_field(group, flag: str, dest: str, f: dataclasses.Field) -> None:
+    default = f.default if f.default is not dataclasses.MISSING else []
+    help_ = f"{f.metadata['help']}" + ("" if f.metadata.get("required") else f" (default: {default!r})")
+    kw = {"dest": dest, "default": None, "help": help_, "metavar": f.name.upper()}
+    if isinstance(default, bool):  # `--flag` alone means true
+        kw.update(type=_parse_bool, metavar="{true,false}", nargs="?", const=True)
+    elif isinstance(default, list):
+        kw.update(type=str, nargs="*")
+    else:
+        kw.update(type=type(default), choices=f.metadata.get("choices"))
+        if kw["choices"]:
+            kw.pop("metavar")
+    group.add_argument(flag, **kw)
+
+
 def add_flags(parser, sections=tuple(SECTIONS)) -> None:
     """One `--section.field` flag per config field; help from the field's metadata."""
     for section in sections:
         cls = SECTIONS[section]
         group = parser.add_argument_group(f"[{section}]", (cls.__doc__ or "").strip())
         for f in dataclasses.fields(cls):
-            default = f.default if f.default is not dataclasses.MISSING else []
-            help_ = f"{f.metadata['help']} (default: {default!r})"
-            kw = {"dest": f"{section}.{f.name}", "default": None, "help": help_, "metavar": f.name.upper()}
-            if isinstance(default, bool):
-                kw.update(type=_parse_bool, metavar="{true,false}")
-            elif isinstance(default, list):
-                kw.update(type=str, nargs="*")
-            else:
-                kw.update(type=type(default), choices=f.metadata.get("choices"))
-                if kw["choices"]:
-                    kw.pop("metavar")
-            group.add_argument(f"--{section}.{f.name}", **kw)
+            _add_field(group, f"--{section}.{f.name}", f"{section}.{f.name}", f)
+
+
+def add_options(parser, cls, title: str | None = None) -> None:
+    """A command's own options, typed like the config: one `--field-name` flag per field of the
+    dataclass `cls` (help, bounds and choices from its metadata); read them with read_options."""
+    group = parser.add_argument_group(title or "options", (cls.__doc__ or "").strip()) if title else parser
+    for f in dataclasses.fields(cls):
+        _add_field(group, f"--{f.name.replace('_', '-')}", f"{cls.__name__}:{f.name}", f)
+
+
+def read_options(ns, cls, **given):
+    """The dataclass `cls` from parsed flags (add_options), each value checked like a config
+    value; `given` fills fields from elsewhere (a positional argument). ConfigError names the
+    flag to fix."""
+    obj = cls()
+    values = {f.name: vars(ns).get(f"{cls.__name__}:{f.name}") for f in dataclasses.fields(cls)}
+    values.update({k: v for k, v in given.items() if v is not None})
+    for f in dataclasses.fields(cls):
+        flag = f"--{f.name.replace('_', '-')}"
+        if values[f.name] is not None:
+            setattr(obj, f.name, _coerce(flag, f, values[f.name]))
+        elif f.metadata.get("required"):
+            raise ConfigError(f"{flag} is required")
+    return obj
 
 
 def _parse_bool(s: str) -> bool:

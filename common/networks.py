@@ -38,6 +38,8 @@ class ConvTrunk(nn.Module):
 class QNetwork(nn.Module):
     """Q-values for all actions at once, from a state alone (DQN, thesis 4.1)."""
 
+    recurrent = False
+
     def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int):
         super().__init__()
         self.trunk = ConvTrunk(arch, history, height, width)
@@ -50,6 +52,8 @@ class QNetwork(nn.Module):
 class RecurrentActorCritic(nn.Module):
     """LSTM-A3C (thesis 4.2): the DQN's convolutional trunk, one LSTM layer, then a softmax
     policy head and a value head of size one that share everything below them."""
+
+    recurrent = True
 
     def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, lstm_size: int = 256):
         super().__init__()
@@ -82,14 +86,29 @@ class RecurrentActorCritic(nn.Module):
         return torch.stack(logits), torch.stack(values), (h, c)
 
 
-def build_network(algo: str, net: dict) -> nn.Module:
-    """`net` is the description sent in welcome/weights messages."""
-    if algo == "dqn":
-        return QNetwork(net["arch"], net["history"], net["height"], net["width"], net["n_actions"])
-    if algo == "a3c":
-        return RecurrentActorCritic(net["arch"], net["history"], net["height"], net["width"], net["n_actions"],
-                                    net.get("lstm_size", 256))
-    raise ValueError(f"unknown algorithm {algo!r}")
+HEADS = {"q": QNetwork, "lstm_actor_critic": RecurrentActorCritic}  # a network description's "head"
+SIZES = ("history", "height", "width", "n_actions")
+
+
+def check_description(net) -> dict:
+    """A network description from the wire or a checkpoint, checked before anything is built
+    from it: {"arch", "head", "history", "height", "width", "n_actions"} and, for a recurrent
+    head, "lstm_size". Raises ValueError."""
+    if not isinstance(net, dict) or net.get("arch") not in ARCHS or net.get("head") not in HEADS:
+        raise ValueError(f"bad network description {net!r:.300}: arch must be one of {', '.join(ARCHS)}, "
+                         f"head one of {', '.join(HEADS)}")
+    sizes = SIZES + (("lstm_size",) if HEADS[net["head"]].recurrent else ())
+    if not all(type(net.get(k)) is int and 0 < net[k] < 8192 for k in sizes):
+        raise ValueError(f"bad network description {net!r:.300}: {', '.join(sizes)} must be integers in 1..8191")
+    return net
+
+
+def build_network(net: dict) -> nn.Module:
+    """The network a description (sent in welcome, weights and policy_info messages, and kept
+    in checkpoints) names; raises ValueError for one that names none."""
+    check_description(net)
+    extra = {"lstm_size": net["lstm_size"]} if HEADS[net["head"]].recurrent else {}
+    return HEADS[net["head"]](net["arch"], net["history"], net["height"], net["width"], net["n_actions"], **extra)
 
 
 def to_arrays(module: nn.Module) -> dict:

@@ -5,19 +5,26 @@ from __future__ import annotations
 
 import sys
 
+from common.config import EVAL_EPSILON, ConfigError, add_options, read_options
+from common.options import PlayOptions
 from doomfleet_client import PolicyClient, PolicyServerError
 
 
-def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None, timeout_s: float = 5.0,
+def add_args(p) -> None:
+    add_options(p, PlayOptions)
+
+
+def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILON, timeout_s: float = 5.0,
          keys: str | None = None) -> list:
+    """Play `episodes` here through the policy service; `epsilon` is an epsilon-greedy policy's
+    exploration (a sampling policy ignores it)."""
     from actor.env import DoomEnv
-    from common.config import Config
+    from common.config import EnvConfig, from_known_fields
 
     client = PolicyClient(server, timeout_s=timeout_s, keys=keys)
     try:
         info = client.info()
-        env_cfg = Config.from_dict({"env": info["env"]}).env  # the server's preprocessing, checked
-        eps = (0.05 if info["algo"] == "dqn" else 0.0) if epsilon is None else epsilon
+        env_cfg, _ = from_known_fields(EnvConfig, info["env"], "the server's env.")  # its preprocessing, checked
         env = DoomEnv(env_cfg, seed)
         env.keep_screens = True
         out = []
@@ -27,7 +34,7 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None
                 session = client.session()
                 screens, score, steps, versions = env.screens, 0.0, 0, set()
                 while True:
-                    r = session.act(screens, epsilon=eps)
+                    r = session.act(screens, epsilon=epsilon)
                     versions.add(r["version"])
                     step = env.step(r["action"])
                     score += step.reward
@@ -47,8 +54,9 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float | None = None
 
 def run(args) -> int:
     try:
-        eps = play(args.server, args.episodes, args.seed, args.epsilon, args.timeout_s, args.keys)
-    except PolicyServerError as e:
+        o = read_options(args, PlayOptions)
+        eps = play(o.server, o.episodes, o.seed, o.epsilon, o.timeout_s, o.keys or None)
+    except (PolicyServerError, ConfigError) as e:
         print(f"cannot play: {e}", file=sys.stderr)
         return 2
     for i, e in enumerate(eps, 1):

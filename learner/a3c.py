@@ -6,29 +6,42 @@ truncation bootstraps), and applies one RMSProp step that all actors' rollouts s
 `--a3c.batch_rollouts B` applies B rollouts as one step instead (their losses summed, so one
 step of B rollouts moves the weights about as far as B steps of one): the same forward pass
 over a batch of B, for speed.
+
+A3CTrainer is what the learner service drives: each chunk is a rollout, applied as an update
+(A3C-style) as soon as a batch of them is waiting, unless its policy lag is over the limit.
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from common.config import A3CConfig
+from common.config import A3CConfig, Config
 from common.networks import build_network
 from common.schedules import linear
+from learner import optim
 from learner.a3c_losses import a3c_loss, n_step_returns, vtrace
-from learner.dqn import clip_gradients
-from learner.rollouts import Rollout
+from learner.rollouts import Rollout, RolloutAssembler
+from learner.trainer import Ingested, Progress, budget as run_budget
+from protos import Message
+from protos.experience import ObsSpec
+
+HEAD = "lstm_actor_critic"
+EPOCH_OBSERVATIONS = 800_000  # thesis 5.4: an epoch, in observations
+EVAL_OBSERVATIONS = 100_000  # thesis 5.4: one evaluation, in observations
+
+
+def describe(net: dict, cfg: A3CConfig) -> dict:
+    """The network description of an A3C run: the trunk's, with the LSTM head (thesis 4.2)."""
+    return {**net, "head": HEAD, "lstm_size": cfg.lstm_size}
 
 
 class A3C:
     def __init__(self, cfg: A3CConfig, net: dict, budget: int, seed: int = 1):
         self.cfg, self.budget = cfg, budget
         torch.manual_seed(seed)
-        self.model = build_network("a3c", dict(net, lstm_size=cfg.lstm_size))
-        self.optimizer = torch.optim.RMSprop(self.model.parameters(), lr=cfg.lr, alpha=cfg.rmsprop_alpha,
-                                             eps=cfg.rmsprop_eps)
+        self.model = build_network(describe(net, cfg))
+        self.optimizer = optim.rmsprop(self.model.parameters(), cfg.lr, cfg.rmsprop_alpha, cfg.rmsprop_eps)
         self.updates = 0
-        self.dropped_stale = 0
 
     def learning_rate(self, observations: int) -> float:
         return linear(self.cfg.lr, self.cfg.lr_final, self.budget, observations)
@@ -90,12 +103,7 @@ class A3C:
         rollouts = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
         out = self.losses(rollouts)
         lr = self.learning_rate(observations)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
-        self.optimizer.zero_grad(set_to_none=True)
-        out["loss"].backward()
-        clip_gradients(self.model.parameters(), self.cfg.grad_clip)
-        self.optimizer.step()
+        optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip)
         self.updates += 1
         n = float(sum(len(r.actions) for r in rollouts))
         return {"losses/policy_loss": float(out["policy_loss"].detach()) / n,
@@ -109,3 +117,44 @@ class A3C:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+
+
+class A3CTrainer:
+    def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
+        self.cfg = cfg.a3c
+        self.algo = A3C(cfg.a3c, net, run_budget(cfg.run, EPOCH_OBSERVATIONS), cfg.run.seed)
+        self.assembler = RolloutAssembler(spec)
+        self.last_losses: dict = {}
+        self.stale = 0  # rollouts dropped for policy lag
+        self.pending: list = []  # fresh rollouts waiting for a batch of --a3c.batch_rollouts
+
+    model = property(lambda self: self.algo.model)
+    updates = property(lambda self: self.algo.updates)
+
+    def ingest(self, msg: Message, at: Progress) -> Ingested:
+        """Assemble the rollout; one too old is dropped but still counts as collected."""
+        rollout = self.assembler.add(msg)
+        if self.algo.fresh_enough(rollout, at.version):
+            self.pending.append(rollout)
+        else:
+            self.stale += 1
+        return Ingested(len(rollout.actions), self.assembler.drain_episodes())
+
+    def train(self, at: Progress) -> bool:
+        """Apply every full batch of waiting rollouts (one update per rollout by default): the
+        service reads experience only as fast as this applies it."""
+        trained = False
+        while len(self.pending) >= self.cfg.batch_rollouts:
+            batch, self.pending = self.pending[:self.cfg.batch_rollouts], self.pending[self.cfg.batch_rollouts:]
+            self.last_losses = self.algo.update(batch, at.observations)
+            trained = True
+        return trained
+
+    def metrics(self) -> dict:
+        return {"charts/rollouts_dropped_for_lag": self.stale, **self.last_losses}
+
+    def state_dict(self) -> dict:
+        return self.algo.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.algo.load_state_dict(state)

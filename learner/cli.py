@@ -10,9 +10,10 @@ import subprocess
 from common.checkpoint import CheckpointError
 from common.config import Config, ConfigError, add_flags, flags_to_dict, load_toml, merge
 from common.logs import add_log_level, setup_logging
-from common.scenario import ScenarioError, obs_spec, button_names
-from learner import rundir
-from learner.epochs import random_baseline
+from common.scenario import ScenarioError, button_names, obs_spec
+from common.stopping import stop_on_signals
+from learner import algorithms, rundir
+from learner.evaluations import random_baseline
 from learner.service import Learner
 
 log = logging.getLogger("learner")
@@ -41,16 +42,30 @@ def resolve_config(args) -> Config:
     return cfg
 
 
+def policy_hooks(cfg: Config, action_names: list, net: dict) -> tuple:
+    """The policy service beside the learner (port+3), unless --service.policy_service false."""
+    if not cfg.service.policy_service:
+        return ()
+    from serving.hook import PolicyHook
+    from serving.server import PolicyServer
+
+    server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
+    return (PolicyHook(server, cfg.service.port + 3),)
+
+
 def run(args, children=None) -> int:
     """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
     `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done."""
     try:
         cfg = resolve_config(args)
+        algorithm = algorithms.of(cfg)
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         run_dir = args.resume.rstrip("/") if args.resume else rundir.create(cfg)
-        if cfg.run.algo == "random":
-            return _random(cfg, run_dir)
-        learner = Learner(cfg, run_dir, spec, actions, resume=bool(args.resume))
+        if not algorithm.trains:
+            return _baseline(cfg, run_dir)
+        net, _ = algorithm.network(cfg, spec)
+        learner = Learner(cfg, run_dir, spec, actions, resume=bool(args.resume),
+                          hooks=policy_hooks(cfg, actions, net))
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
         return 2
@@ -60,12 +75,7 @@ def run(args, children=None) -> int:
     if args.resume:  # only once the checkpoint is known to fit the (possibly overridden) config
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
-
-    def _stop(signum, frame):
-        learner.stopping = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop_on_signals(lambda: setattr(learner, "stopping", True))
     procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
     try:
         learner.run()
@@ -83,14 +93,12 @@ def run(args, children=None) -> int:
     return 0
 
 
-def _random(cfg: Config, run_dir: str) -> int:
-    """The random-policy baseline: each epoch is an evaluation, nothing trains."""
-    log.info("run directory %s: random-policy baseline, %d epochs of %d evaluation observations", run_dir,
-             cfg.run.epochs, cfg.run.eval_size())
-    stop = []
-    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
-    rc = random_baseline(cfg, run_dir, should_stop=lambda: bool(stop))
+def _baseline(cfg: Config, run_dir: str) -> int:
+    """An algorithm that trains nothing (the random policy): each epoch is an evaluation."""
+    size = algorithms.eval_size(cfg)
+    log.info("run directory %s: %s-policy baseline, %d epochs of %d evaluation observations", run_dir,
+             cfg.run.algo, cfg.run.epochs, size)
+    rc = random_baseline(cfg, run_dir, size, should_stop=stop_on_signals())
     log.info("done: %s", run_dir)
     return rc
 

@@ -1,12 +1,27 @@
-"""DQN (thesis 4.1, 5.3, 5.4): pure loss functions and the learner's update step."""
+"""DQN (thesis 4.1, 5.3, 5.4): pure loss functions, the update step, and the trainer the
+learner service drives (replay memory, replay ratio, epsilon schedule)."""
 from __future__ import annotations
+
+import json
+import logging
 
 import torch
 import torch.nn.functional as F
 
-from common.config import Config
+from common.config import Config, ConfigError
 from common.networks import build_network
 from common.schedules import linear
+from learner import optim
+from learner.ingest import Assembler
+from learner.replay import ReplayMemory
+from learner.trainer import Ingested, Progress, budget
+from protos import Message
+from protos.experience import ObsSpec
+
+log = logging.getLogger("learner")
+
+EPOCH_OBSERVATIONS = 50_000  # thesis 5.4: an epoch, in observations
+EVAL_OBSERVATIONS = 10_000  # thesis 5.4: one evaluation, in observations
 
 
 def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor,
@@ -23,29 +38,22 @@ def dqn_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor, kind
     return 0.5 * F.mse_loss(chosen, targets)
 
 
-def clip_gradients(params, c: float) -> None:
-    """Set each gradient element x to max(-c, min(x, c)) (thesis 5.3)."""
-    if c > 0:
-        for p in params:
-            if p.grad is not None:
-                p.grad.clamp_(-c, c)
-
-
 class DQN:
     def __init__(self, cfg: Config, net: dict):
         self.cfg, self.d = cfg, cfg.dqn
+        self.budget = budget(cfg.run, EPOCH_OBSERVATIONS)
         torch.manual_seed(cfg.run.seed)
-        self.online = build_network("dqn", net)
-        self.target = build_network("dqn", net)
+        net = {"head": "q", **net}
+        self.online = build_network(net)
+        self.target = build_network(net)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
-        self.optimizer = torch.optim.RMSprop(self.online.parameters(), lr=self.d.lr, alpha=self.d.rmsprop_alpha,
-                                             eps=self.d.rmsprop_eps)
+        self.optimizer = optim.rmsprop(self.online.parameters(), self.d.lr, self.d.rmsprop_alpha, self.d.rmsprop_eps)
         self.updates = 0
 
     def learning_rate(self, observations: int) -> float:
         """Decays linearly from lr to lr_final over the run's observation budget (5.3)."""
-        return linear(self.d.lr, self.d.lr_final, self.cfg.run.budget(), observations)
+        return linear(self.d.lr, self.d.lr_final, self.budget, observations)
 
     def epsilon(self, frames_since_learning_start: int | None) -> float:
         """1.0 until learning starts, then annealed over epsilon_anneal_frames (5.4)."""
@@ -65,12 +73,7 @@ class DQN:
         q = self.online(states)
         loss = dqn_loss(q, actions, targets, self.d.loss)
         lr = self.learning_rate(observations)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        clip_gradients(self.online.parameters(), self.d.grad_clip)
-        self.optimizer.step()
+        optim.step(self.optimizer, loss, lr, self.d.grad_clip)
         self.updates += 1
         if self.updates % self.d.target_update_period == 0:
             self.sync_target()
@@ -91,3 +94,91 @@ class DQN:
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+
+
+class DQNTrainer:
+    """Chunks become replay transitions; updates sample the replay at the replay ratio, and
+    exploration follows one epsilon schedule driven by the global frame count."""
+
+    def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
+        self.cfg, self.d = cfg, cfg.dqn
+        self.algo = DQN(cfg, net)
+        try:
+            self.replay = ReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
+                                       spec.frames_per_step, seed=cfg.run.seed)
+        except MemoryError:
+            gib = self.d.replay_capacity * spec.frames_per_step * 1.25 * spec.height * spec.width / 2**30
+            raise ConfigError(f"a replay memory of {self.d.replay_capacity:,} transitions needs about {gib:.1f} GiB "
+                              f"of frames, more than this machine can give; lower --dqn.replay_capacity") from None
+        self.assembler = Assembler(self.replay, spec)
+        self.snapshots = self.d.replay_snapshot  # the replay saved beside each checkpoint
+        self.last_losses: dict = {}
+        self.anneal_start_frames = -1  # the global frame count when annealing began (thesis 5.4)
+        self._learning = None  # unknown until the first call in this process
+        self._obs0 = self._updates0 = 0  # the replay ratio counts from here
+
+    model = property(lambda self: self.algo.online)
+    updates = property(lambda self: self.algo.updates)
+
+    def learning(self, at: Progress) -> bool:
+        """Training starts after learning_starts observations, and once the replay (empty again
+        after a restart without a replay snapshot) holds as many transitions again. The replay
+        ratio is counted from the start of this process, or of learning."""
+        d = self.d
+        now = at.observations >= d.learning_starts and len(self.replay) >= max(1, min(d.learning_starts,
+                                                                                      d.replay_capacity))
+        if self._learning is None or (now and not self._learning):
+            if now and self._learning is not None:
+                log.info("training starts at %d observations", at.observations)
+            self._obs0, self._updates0 = at.observations, self.algo.updates
+            self._learning = now
+        return now
+
+    def epsilon(self, at: Progress) -> float:
+        if self.anneal_start_frames < 0 and at.observations >= self.d.learning_starts:
+            self.anneal_start_frames = at.frames
+        start = self.anneal_start_frames
+        return self.algo.epsilon(None if start < 0 else at.frames - start)
+
+    def ingest(self, msg: Message, at: Progress) -> Ingested:
+        n = self.assembler.add(msg)
+        return Ingested(n, self.assembler.drain_episodes())
+
+    def may_ingest(self, at: Progress, live_actors: int) -> bool:
+        ratio = self.d.replay_ratio
+        if ratio <= 0 or not self.learning(at):
+            return True
+        # Ahead on data by more than a chunk per actor: stop reading; without credits the
+        # actors wait for the learner.
+        slack = self.cfg.run.chunk_steps * max(1, live_actors)
+        return at.observations - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
+
+    def train(self, at: Progress) -> bool:
+        """One update if one is due; returns whether it trained."""
+        ratio = self.d.replay_ratio
+        if not self.learning(at):
+            return False
+        if ratio > 0 and self.algo.updates - self._updates0 >= ratio * (at.observations - self._obs0):
+            return False
+        self.last_losses = self.algo.update(self.replay.sample(self.d.batch_size), at.observations)
+        return True
+
+    def metrics(self) -> dict:
+        return {"charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
+                "charts/replay_valid": self.replay.valid_count(), **self.last_losses}
+
+    def replay_arrays(self) -> dict:
+        return self.replay.snapshot()
+
+    def restore_replay(self, arrays: dict) -> int:
+        self.replay.restore(arrays)
+        return len(self.replay)
+
+    def state_dict(self) -> dict:
+        return {**self.algo.state_dict(), "replay_rng": json.dumps(self.replay.rng.bit_generator.state),
+                "anneal_start_frames": self.anneal_start_frames}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.algo.load_state_dict(state)
+        self.replay.rng.bit_generator.state = json.loads(state["replay_rng"])
+        self.anneal_start_frames = int(state["anneal_start_frames"])

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.ingest import EpisodeStreams
+from learner.streams import EpisodeStreams
 from protos import Message, ProtocolError
 from protos.experience import ObsSpec, check_experience
 

@@ -144,6 +144,10 @@ def _check_meta(spec: KindSpec, meta, limits: Limits) -> dict:
             continue
         _check_meta_value(name, kind_, meta[name], limits)
     unknown = set(meta) - set(spec.meta)
+    if unknown and spec.open:  # fields of a newer peer: still bounded like the rest, then dropped
+        for name in unknown:
+            _check_plain(str(name)[:64], meta[name])
+        return {k: v for k, v in meta.items() if k in spec.meta}
     if unknown:
         raise ProtocolError("unknown_field", ", ".join(sorted(map(str, unknown)))[:200])
     return meta

@@ -44,6 +44,9 @@ class KindSpec:
     arrays: dict = field(default_factory=dict)  # name -> ArraySpec
     # Free-form arrays (weights): any name matching the pattern, this dtype, any shape.
     free_arrays_dtype: str | None = None
+    # Open kinds drop metadata fields they do not know (a newer sender's additions) instead of
+    # rejecting the message; closed kinds, everything a learner or server reads, reject them.
+    open: bool = False
 
 
 R, O = True, False  # required, optional
@@ -53,11 +56,12 @@ KINDS: dict[str, KindSpec] = {
     "hello": KindSpec(meta={
         "actor_id": ("str", R), "host": ("str", R), "pid": ("uint", R), "role": ("str", R),
     }),
-    # learner -> actor: the run's configuration and where to connect.
+    # learner -> actor: what the actor needs to play (protos/settings.py), the network to act
+    # with, and where to connect. Open: an older actor ignores fields a newer learner adds.
     "welcome": KindSpec(meta={
         "actor_id": ("str", R), "run_id": ("str", R), "algo": ("str", R),
-        "config": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
-    }),
+        "settings": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
+    }, open=True),
     # actor -> learner, about once a second: liveness and counters.
     "heartbeat": KindSpec(meta={
         "actor_id": ("str", R), "frames": ("uint", R), "episodes": ("uint", R),

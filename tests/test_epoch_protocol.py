@@ -94,7 +94,7 @@ def test_an_evaluation_interrupted_by_a_stop_runs_again_on_resume(tmp_path, base
     (run_dir,) = glob.glob(str(tmp_path / "basic__dqn__*"))
     assert not os.path.exists(os.path.join(run_dir, "epochs.jsonl"))  # no row without its evaluation
     assert not os.path.exists(os.path.join(run_dir, "epochs", "epoch_0001.eval.json"))
-    left = subprocess.run(["pgrep", "-f", f"actor.evaluate.*{run_dir}"], capture_output=True, text=True).stdout
+    left = subprocess.run(["pgrep", "-f", f"doomfleet evaluate .*{run_dir}"], capture_output=True, text=True).stdout
     assert not left.split()  # the evaluator was stopped with the learner
     r = run_cmd([sys.executable, "-m", "doomfleet.cli", "train", "--resume", run_dir, "--run.eval_observations", "40",
                  "--service.port", str(base_port)], timeout=300)

@@ -3,6 +3,7 @@ subscription and as control replies (random bytes, truncated frames, wrong versi
 dtypes, huge declared sizes, lz4 bombs, weights for another network or holding NaN). The actor
 stays up with flat memory, never acts with any of those weights, counts each rejection in its
 heartbeats, and still takes the next valid weights."""
+import dataclasses
 import subprocess
 import sys
 import time
@@ -31,7 +32,7 @@ class HostileLearner:
         cfg.env.scenario, cfg.env.max_episode_frames = "basic", 0
         spec = obs_spec(cfg.env)
         self.cfg = cfg
-        self.net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+        self.net = {"arch": cfg.net.arch, "head": "q", "history": spec.history, "height": spec.height, "width": spec.width,
                     "n_actions": spec.n_actions}
         self.ctx = zmq.Context()
         self.router = self.ctx.socket(zmq.ROUTER)
@@ -47,7 +48,7 @@ class HostileLearner:
 
     def weights(self, version: int, net: dict | None = None, poison: bool = False) -> list:
         torch.manual_seed(version)
-        arrays = to_arrays(build_network("dqn", net or self.net))
+        arrays = to_arrays(build_network(net or self.net))
         if poison:
             arrays[next(iter(arrays))][...] = np.nan
         return encode("weights", {"version": version, "epsilon": 0.0, "global_frames": 0, "algo": "dqn",
@@ -63,7 +64,9 @@ class HostileLearner:
                     self.ident = ident
                     self.router.send_multipart([ident] + encode("welcome", {
                         "actor_id": msg.meta["actor_id"], "run_id": "hostile", "algo": "dqn",
-                        "config": self.cfg.to_dict(), "net": self.net, "version": 0,
+                        "settings": {"version": 1, "env": dataclasses.asdict(self.cfg.env), "steps_per_message": 8,
+                                     "send_window": 2, "seed": 1, "game_timeout_s": 30.0},
+                        "net": self.net, "version": 0,
                         "ports": {"experience": self.port + 1, "weights": self.port + 2}}))
                 elif msg.kind == "heartbeat":
                     self.beat = msg.meta

@@ -2,7 +2,7 @@
 import numpy as np
 import torch
 
-from actor.policy import EpsilonGreedy, SampledLSTMPolicy, make_policy
+from actor.policy import Policy, make_policy
 from common.networks import to_arrays
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
@@ -14,7 +14,7 @@ def stacks(n, seed=0):
 
 
 def test_lstm_state_lives_for_one_episode_only():
-    p = SampledLSTMPolicy(dict(NET, lstm_size=16), seed=0)
+    p = Policy(dict(NET, head="lstm_actor_critic", lstm_size=16), seed=0)
     for s in stacks(3):
         p.act(s)
     h, _ = p.state_arrays()
@@ -25,8 +25,8 @@ def test_lstm_state_lives_for_one_episode_only():
 
 
 def test_same_episode_replayed_from_its_start_gives_the_same_log_probabilities():
-    p = SampledLSTMPolicy(dict(NET, lstm_size=16), seed=0)
-    q = SampledLSTMPolicy(dict(NET, lstm_size=16), seed=0)
+    p = Policy(dict(NET, head="lstm_actor_critic", lstm_size=16), seed=0)
+    q = Policy(dict(NET, head="lstm_actor_critic", lstm_size=16), seed=0)
     q.load(1, to_arrays(p.model))
     for policy in (p, q):
         policy.begin_episode()
@@ -35,7 +35,7 @@ def test_same_episode_replayed_from_its_start_gives_the_same_log_probabilities()
 
 
 def test_sampled_actions_follow_the_policy_and_log_probs_are_consistent():
-    p = SampledLSTMPolicy(dict(NET, lstm_size=16), seed=3)
+    p = Policy(dict(NET, head="lstm_actor_critic", lstm_size=16), seed=3)
     s = stacks(1)[0]
     for _ in range(5):
         p.begin_episode()
@@ -46,8 +46,8 @@ def test_sampled_actions_follow_the_policy_and_log_probs_are_consistent():
 
 
 def test_epsilon_greedy_is_greedy_at_zero_and_uniform_before_weights():
-    g = make_policy("dqn", NET, seed=0)
-    assert isinstance(g, EpsilonGreedy) and g.state_arrays() is None
+    g = make_policy(dict(NET, head="q"), seed=0)
+    assert not g.recurrent and g.state_arrays() is None
     s = stacks(1)[0]
     before = {g.act(s)[0] for _ in range(60)}
     assert before == {0, 1, 2}  # no weights yet: random

@@ -16,11 +16,11 @@ def run_dir(tmp_path):
     cfg = Config()
     cfg.env = EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4)
     (tmp_path / "config.json").write_text(json.dumps(cfg.to_dict()))
-    net = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+    net = {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
     torch.manual_seed(0)
-    model = build_network("dqn", net)
+    model = build_network(net)
     path = checkpoint.save(str(tmp_path / "checkpoints"), "ckpt_1.pt",
-                           {"algo": {"online": model.state_dict()}, "algo_name": "dqn", "net": net})
+                           {"algo": {"online": model.state_dict()}, "algo_name": "dqn", "net": net, "policy_key": "online"})
     return tmp_path, path
 
 

@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from harness import report  # noqa: E402
 
-NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7}
+NET = {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 7}
 
 
 def make_checkpoint(folder: str) -> str:
@@ -33,9 +33,9 @@ def make_checkpoint(folder: str) -> str:
     with open(os.path.join(folder, "config.json"), "w") as fh:
         json.dump(Config().to_dict(), fh)  # deathmatch, the thesis's preprocessing
     torch.manual_seed(0)
-    model = build_network("dqn", NET)
+    model = build_network(NET)
     return checkpoint.save(os.path.join(folder, "checkpoints"), "ckpt_1.pt",
-                           {"algo": {"online": model.state_dict()}, "algo_name": "dqn", "net": NET})
+                           {"algo": {"online": model.state_dict()}, "algo_name": "dqn", "net": NET, "policy_key": "online"})
 
 
 def bare_forward(seconds: float) -> dict:
@@ -44,7 +44,7 @@ def bare_forward(seconds: float) -> dict:
     from common.networks import build_network
 
     torch.set_num_threads(1)
-    model = build_network("dqn", NET).eval()
+    model = build_network(NET).eval()
     out = {}
     for n in (1, 16):
         x = torch.randint(0, 255, (n, 6, 60, 80), dtype=torch.uint8)
@@ -102,7 +102,7 @@ def throughput(addr: str, clients: int, seconds: float) -> float:
 
 def serve(ckpt: str, port: int, batching: bool) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "doomfleet.cli", "serve", ckpt, "--port", str(port)]
-    p = subprocess.Popen(cmd + ([] if batching else ["--no-batching"]), stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(cmd + ([] if batching else ["--batching", "false"]), stderr=subprocess.PIPE, text=True)
     line = p.stderr.readline()
     if "serving" not in line:
         raise RuntimeError(line + p.stderr.read())

@@ -13,7 +13,7 @@ import time
 def train_then_evaluate(flags: list, root: str, episodes: int) -> dict:
     """`flags` must put the run under `root` (--run.run_root), where it must be the only run."""
     from actor.evaluate import evaluate
-    from common.checkpoint import load_latest
+    from common.checkpoint import load_latest, network_weights
     from common.config import Config
 
     t0 = time.time()
@@ -24,12 +24,10 @@ def train_then_evaluate(flags: list, root: str, episodes: int) -> dict:
     train_s = time.time() - t0
     (run_dir,) = glob.glob(os.path.join(root, "*__*__*"))
     cfg = Config.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
-    algo = cfg.run.algo
-    state = load_latest(os.path.join(run_dir, "checkpoints"))
-    weights = state["algo"]["online" if algo == "dqn" else "model"]
+    _, net, weights = network_weights(load_latest(os.path.join(run_dir, "checkpoints")))
     # DQN plays epsilon-greedily with the thesis's evaluation epsilon; A3C samples its policy.
-    learned = evaluate(cfg.env, state["net"], weights, episodes, cfg.dqn.eval_epsilon, algo=algo)
-    random_ = evaluate(cfg.env, state["net"], None, episodes, 1.0)
+    learned = evaluate(cfg.env, net, weights, episodes, cfg.dqn.eval_epsilon)
+    random_ = evaluate(cfg.env, net, None, episodes, 1.0)
     last = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))][-1]
     return {"observations": last["charts/observations"], "frames": last["charts/frames"],
             "updates": last["charts/updates"], "train_s": train_s,

@@ -242,10 +242,14 @@ def test_pruning_never_deletes_the_file_just_saved(tmp_path):
 def test_network_weights_names_what_a_checkpoint_lacks():
     from common.checkpoint import network_weights
 
-    assert network_weights({"algo_name": "a3c", "algo": {"model": {"w": 1}}}) == ("a3c", {"w": 1})
-    for bad in ({}, {"algo_name": "dqn", "algo": {}}, {"algo_name": "ppo", "algo": {"online": {}}},
-                {"algo_name": "dqn", "algo": "not a map"}):
-        with pytest.raises(CheckpointError, match="no dqn or a3c network"):
+    net = {"arch": "mnih2013", "head": "lstm_actor_critic"}
+    assert network_weights({"algo_name": "a3c", "net": net, "policy_key": "model", "algo": {"model": {"w": 1}}}) == \
+        ("a3c", net, {"w": 1})
+    for bad in ({}, {"algo_name": "dqn", "net": net, "policy_key": "online", "algo": {}},
+                {"algo_name": "ppo", "net": net, "algo": {"online": {}}},
+                {"algo_name": "dqn", "net": net, "policy_key": "online", "algo": "not a map"},
+                {"algo_name": "dqn", "policy_key": "online", "algo": {"online": {}}}):
+        with pytest.raises(CheckpointError, match="no policy network"):
             network_weights(bad)
 
 

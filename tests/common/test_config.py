@@ -56,25 +56,8 @@ def test_defaults_are_the_thesis_values():
     assert c.dqn.eval_epsilon == pytest.approx(0.05)
     assert c.dqn.target_update_period == 1
     assert c.run.epochs == 20
-    assert c.run.epoch_size() == 50_000 and c.run.eval_size() == 10_000  # 5.4, DQN
     assert c.run.evaluate
     assert c.run.algo == "dqn"
-
-
-def test_a3c_epochs_and_evaluations_are_the_thesis_s_longer_ones():
-    c = Config()
-    c.run.algo = "a3c"
-    assert c.run.epoch_size() == 800_000 and c.run.eval_size() == 100_000  # 5.4
-    assert c.run.budget() == 20 * 800_000
-    c.run.epoch_observations, c.run.eval_observations = 300, 60
-    assert c.run.epoch_size() == 300 and c.run.eval_size() == 60
-
-
-def test_default_budget_is_epochs_times_epoch_observations():
-    c = Config()
-    assert c.run.budget() == 20 * 50_000
-    c.run.total_observations = 123
-    assert c.run.budget() == 123
 
 
 def test_list_defaults_are_not_shared_between_instances():
@@ -244,7 +227,7 @@ def test_to_dict_from_dict_round_trip():
     c.run.seed = 99
     c.service.host = "0.0.0.0"
     d = c.to_dict()
-    assert set(d) == {"env", "net", "dqn", "a3c", "run", "service"}
+    assert set(d) == {"env", "net", "dqn", "a3c", "run", "service", "policy"}
     assert d["env"]["history"] == 4
     back = Config.from_dict(d)
     assert back == c
@@ -289,5 +272,3 @@ def test_a3c_defaults_are_the_thesis_values():
     a = Config().a3c
     assert (a.rollout_steps, a.entropy_beta, a.value_coef, a.lr, a.rmsprop_alpha, a.grad_clip) == (5, 0.01, 0.5, 2e-5, 0.99, 10.0)
     assert a.correction == "none"  # plain thesis A3C unless V-trace is asked for
-    c = Config.from_dict({"run": {"algo": "a3c"}})
-    assert c.steps_per_chunk() == 5 and Config().steps_per_chunk() == 8

@@ -56,13 +56,16 @@ def test_mnih2013_trunk_is_the_two_layer_cnn():
 
 
 def test_build_network_for_dqn(arch):
-    net = build_network("dqn", {"arch": arch, "history": HISTORY, "height": HEIGHT, "width": WIDTH,
-                                "n_actions": N_ACTIONS})
+    net = build_network({"arch": arch, "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
+                         "n_actions": N_ACTIONS})
     assert isinstance(net, QNetwork)
     with torch.no_grad():
         assert net(_frames(1)).shape == (1, N_ACTIONS)
-    with pytest.raises(ValueError, match="unknown algorithm"):
-        build_network("ppo", {})
+    with pytest.raises(ValueError, match="head one of q, lstm_actor_critic"):
+        build_network({"arch": arch, "head": "ppo"})
+    with pytest.raises(ValueError, match="lstm_size must be"):  # a recurrent head needs its size
+        build_network({"arch": arch, "head": "lstm_actor_critic", "history": HISTORY, "height": HEIGHT,
+                       "width": WIDTH, "n_actions": N_ACTIONS})
 
 
 def test_to_arrays_gives_float32_numpy_for_every_state_entry(arch):

@@ -3,12 +3,12 @@ import torch
 
 from common.networks import RecurrentActorCritic, build_network
 
-NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7, "lstm_size": 32}
+NET = {"arch": "mnih2013", "head": "lstm_actor_critic", "history": 6, "height": 60, "width": 80, "n_actions": 7, "lstm_size": 32}
 
 
 def net():
     torch.manual_seed(0)
-    return build_network("a3c", NET).eval()
+    return build_network(NET).eval()
 
 
 def frames(t, b, seed=0):

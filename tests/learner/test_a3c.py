@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from actor.env import DoomEnv
-from actor.policy import SampledLSTMPolicy
+from actor.policy import Policy
 from common.config import A3CConfig, EnvConfig
 from common.networks import to_arrays
 from learner.a3c import A3C
@@ -53,7 +53,7 @@ def play(env, policy, steps):
 
 def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learner):
     env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4), seed=3)
-    policy = SampledLSTMPolicy(dict(NET, lstm_size=32), seed=0)
+    policy = Policy(dict(NET, head="lstm_actor_critic", lstm_size=32), seed=0)
     policy.load(1, to_arrays(learner.model))  # the same weights on both sides
     try:
         frames, actions, logps, h, c, last, stacks = play(env, policy, 5)
@@ -168,15 +168,17 @@ def test_a_batch_of_rollouts_is_the_sum_of_its_rollouts(correction):
 
 def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
     from common.config import Config
-    from learner.trainers import A3CTrainer
+    from learner.a3c import A3CTrainer
+    from learner.trainer import Progress
 
     cfg = Config()
     cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=3)
     trainer = A3CTrainer(cfg, NET, learner_spec())
     rng = np.random.default_rng(5)
     z = np.zeros((1, 32), np.float32)
-    counters = {"version": 0, "observations": 0}
+    at = Progress(observations=0, frames=0, version=0)
     for i in range(7):
         frames = rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8)
-        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), counters) == 5
+        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), at).transitions == 5
+        trainer.train(at)
     assert trainer.updates == 2 and len(trainer.pending) == 1

@@ -44,24 +44,25 @@ def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path):
     os.makedirs(run_dir)
     first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
     for i in range(5):
-        first.algo.update(batch(i), observations=12_000 + i)
-    first.c.update(frames=80_000, observations=13_000, episodes=42, version=5, anneal_start_frames=60_000)
-    first._update_epsilon()
+        first.trainer.algo.update(batch(i), observations=12_000 + i)
+    first.c.update(frames=80_000, observations=13_000, episodes=42, version=5)
+    first.trainer.anneal_start_frames = 60_000
+    first.update_epsilon()
     first.save_checkpoint()
 
     second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
     assert second.c == first.c
-    assert second.algo.updates == first.algo.updates == 5
-    assert tensors_equal(second.algo.online.state_dict(), first.algo.online.state_dict())
-    assert tensors_equal(second.algo.target.state_dict(), first.algo.target.state_dict())
-    assert tensors_equal(second.algo.optimizer.state_dict(), first.algo.optimizer.state_dict())
-    second._update_epsilon()
+    assert second.trainer.algo.updates == first.trainer.algo.updates == 5
+    assert tensors_equal(second.trainer.algo.online.state_dict(), first.trainer.algo.online.state_dict())
+    assert tensors_equal(second.trainer.algo.target.state_dict(), first.trainer.algo.target.state_dict())
+    assert tensors_equal(second.trainer.algo.optimizer.state_dict(), first.trainer.algo.optimizer.state_dict())
+    second.update_epsilon()
     assert second.epsilon == first.epsilon == pytest.approx(1.0 - 0.9 * 20_000 / 2_000_000)
     # The next update is the same update in both: same weights, same RMSProp statistics.
     b = batch(99)
-    out1, out2 = first.algo.update(b, 13_000), second.algo.update(b, 13_000)
+    out1, out2 = first.trainer.algo.update(b, 13_000), second.trainer.algo.update(b, 13_000)
     assert out1 == out2
-    assert tensors_equal(second.algo.online.state_dict(), first.algo.online.state_dict())
+    assert tensors_equal(second.trainer.algo.online.state_dict(), first.trainer.algo.online.state_dict())
 
 
 def test_resume_without_checkpoint_says_so(tmp_path):
@@ -86,30 +87,30 @@ def test_a_background_checkpoint_holds_the_state_of_the_moment_it_was_taken(tmp_
     os.makedirs(run_dir)
     first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
     for i in range(3):
-        first.algo.update(batch(i), observations=12_000 + i)
+        first.trainer.algo.update(batch(i), observations=12_000 + i)
     first.c.update(observations=13_000, version=3)
-    taken = {k: v.clone() for k, v in first.algo.online.state_dict().items()}
+    taken = {k: v.clone() for k, v in first.trainer.algo.online.state_dict().items()}
     first.save_checkpoint(background=True)
     for i in range(3, 6):  # meanwhile, on the loop
-        first.algo.update(batch(i), observations=13_000 + i)
+        first.trainer.algo.update(batch(i), observations=13_000 + i)
     first.c.update(observations=14_000)
-    first.writer.wait()
-    assert first.writer.failures == 0
+    first.run_state.writer.wait()
+    assert first.run_state.writer.failures == 0
     second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
-    assert second.c["observations"] == 13_000 and second.algo.updates == 3
-    assert tensors_equal(second.algo.online.state_dict(), taken)
+    assert second.c["observations"] == 13_000 and second.trainer.algo.updates == 3
+    assert tensors_equal(second.trainer.algo.online.state_dict(), taken)
 
 
 def test_a_failed_background_checkpoint_is_counted_and_training_goes_on(tmp_path):
     run_dir = str(tmp_path / "run")
     os.makedirs(run_dir)
     learner = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
-    with open(learner.ckpt_dir, "w"):  # a file where the folder should be: every write fails
+    with open(learner.run_state.ckpt_dir, "w"):  # a file where the folder should be: every write fails
         pass
     learner.save_checkpoint(background=True)
-    learner.writer.wait()
-    os.unlink(learner.ckpt_dir)
-    assert learner.writer.failures == 1
+    learner.run_state.writer.wait()
+    os.unlink(learner.run_state.ckpt_dir)
+    assert learner.run_state.writer.failures == 1
     learner.save_checkpoint(background=True)  # the next one works
-    learner.writer.wait()
-    assert learner.writer.failures == 1 and os.path.exists(os.path.join(learner.ckpt_dir, "latest.json"))
+    learner.run_state.writer.wait()
+    assert learner.run_state.writer.failures == 1 and os.path.exists(os.path.join(learner.run_state.ckpt_dir, "latest.json"))

@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from common.config import Config
-from learner.dqn import DQN, clip_gradients, dqn_loss, td_targets
+from learner.dqn import DQN, dqn_loss, td_targets
+from learner.optim import clip_gradients
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
 

@@ -12,7 +12,7 @@ import torch
 import zmq
 
 from actor.env import DoomEnv
-from actor.policy import EpsilonGreedy, SampledLSTMPolicy
+from actor.policy import Policy
 from common import checkpoint
 from common.config import Config, EnvConfig
 from common.networks import build_network, to_arrays
@@ -21,7 +21,7 @@ from doomfleet_client import PolicyClient, PolicyServerError
 pytestmark = pytest.mark.slow
 
 ENV = EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4)
-NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+NET = {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
 
 
 def make_run(folder, algo):
@@ -30,12 +30,12 @@ def make_run(folder, algo):
     cfg.run.algo = algo
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "config.json").write_text(json.dumps(cfg.to_dict()))
-    net = dict(NET, lstm_size=32) if algo == "a3c" else dict(NET)
+    net = dict(NET, head="lstm_actor_critic", lstm_size=32) if algo == "a3c" else dict(NET)
     torch.manual_seed(3)
-    model = build_network(algo, net)
+    model = build_network(net)
     key = "online" if algo == "dqn" else "model"
     path = checkpoint.save(str(folder / "checkpoints"), "ckpt_1.pt",
-                           {"algo": {key: model.state_dict()}, "algo_name": algo, "net": net,
+                           {"algo": {key: model.state_dict()}, "algo_name": algo, "net": net, "policy_key": key,
                             "counters": {"version": 7}})
     return path, model, net
 
@@ -74,7 +74,7 @@ def a3c_server(tmp_path, base_port):
 
 def test_info_act_and_batches_match_the_actor_policy(dqn_server):
     _, model, net, addr = dqn_server
-    actor = EpsilonGreedy("dqn", net, seed=0)
+    actor = Policy(net, seed=0)
     actor.load(1, to_arrays(model))
     actor.epsilon = 0.0
     with PolicyClient(addr) as c:
@@ -117,7 +117,7 @@ def test_raw_screens_give_the_action_the_actor_takes_on_its_own_stack(dqn_server
 
 def test_sessions_carry_the_lstm_state_and_expire_when_idle(a3c_server):
     _, model, net, addr = a3c_server
-    actor = SampledLSTMPolicy(net, seed=0)
+    actor = Policy(net, seed=0)
     actor.load(1, to_arrays(model))
     rng = np.random.default_rng(1)
     obs = rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8)

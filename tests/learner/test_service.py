@@ -91,8 +91,8 @@ def test_hello_gets_the_run_config_and_a_weights_snapshot_that_fits(learner, ctx
     s = dealer(ctx, base_port)
     w = hello(s)
     assert w.meta["ports"] == {"experience": base_port + 1, "weights": base_port + 2}
-    assert w.meta["net"] == {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
-    assert Config.from_dict(w.meta["config"]).env.scenario == "basic"
+    assert w.meta["net"] == {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+    assert w.meta["settings"]["env"]["scenario"] == "basic"
     snap = ask(s, "weights_request", {"actor_id": "peer-1", "have_version": 0}, "weights")
     assert snap.meta["version"] >= 1
     load_arrays(QNetwork("mnih2013", 6, 60, 80, 3), snap.arrays)
@@ -126,7 +126,7 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
     push.send_multipart(chunk(1, 0, True, 40, rng))
     push.send_multipart(chunk(1, 1, False, 40, rng, truncated=True))
     push.send_multipart([b"not a message"])  # rejected, counted, harmless
-    assert wait_for(lambda: learner.algo.updates > 5)
+    assert wait_for(lambda: learner.trainer.updates > 5)
     assert len(learner.replay) == 80 and learner.c["episodes"] == 1
     assert learner.rejected.total == 1
     credits = 0

@@ -59,8 +59,9 @@ SAMPLES = {
     "hello": ({"actor_id": "a1", "host": "box", "pid": 1234, "role": "actor"}, {}),
     "welcome": ({
         "actor_id": "a1", "run_id": "run-2024", "algo": "dqn",
-        "config": {"env": {"history": 6, "delta_frames": False}, "dqn": {"lr": 2e-5}},
-        "net": {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7},
+        "settings": {"version": 1, "env": {"history": 6, "delta_frames": False}, "steps_per_message": 8,
+                     "send_window": 2, "seed": 1, "game_timeout_s": 30.0},
+        "net": {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 7},
         "ports": {"experience": 5556, "weights": 5557}, "version": 0,
     }, {}),
     "heartbeat": ({"actor_id": "a1", "frames": 10_000, "episodes": 2, "version": 5, "dropped": 0,
@@ -266,7 +267,7 @@ def test_oversized_header_is_rejected():
 
 def test_overlong_containers_in_header_are_rejected():
     meta, _ = _sample("welcome")
-    meta["config"] = {f"k{i}": i for i in range(50)}
+    meta["settings"] = {f"k{i}": i for i in range(50)}
     assert _reason(encode("welcome", meta), limits=Limits(max_container_len=10)) == "bad_header"
 
 
@@ -276,7 +277,7 @@ def test_overlong_containers_in_header_are_rejected():
 
 def test_ext_type_in_meta_is_rejected():
     meta, _ = _sample("welcome")
-    meta["config"] = {"x": msgpack.ExtType(42, b"payload")}
+    meta["settings"] = {"x": msgpack.ExtType(42, b"payload")}
     assert _reason(encode("welcome", meta)) == "bad_header"
 
 
@@ -291,7 +292,7 @@ def test_ext_type_as_whole_header_is_rejected():
 
 def test_timestamp_ext_type_in_meta_is_rejected():
     meta, _ = _sample("welcome")
-    meta["config"] = {"when": msgpack.Timestamp(1, 0)}
+    meta["settings"] = {"when": msgpack.Timestamp(1, 0)}
     assert _reason(encode("welcome", meta)) == "bad_field"
 
 
@@ -343,8 +344,8 @@ def test_meta_that_is_not_a_map_is_rejected():
     ("hello", "actor_id", b"bytes-not-str"),
     ("error", "reason", None),
     # map
-    ("welcome", "config", [1, 2]),
-    ("welcome", "config", "x"),
+    ("welcome", "settings", [1, 2]),
+    ("welcome", "settings", "x"),
     ("welcome", "net", {b"bytes-key": 1}),
 ])
 def test_mistyped_field_is_rejected(kind, field, value):

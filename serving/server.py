@@ -1,7 +1,7 @@
-"""The policy service: answers `act` requests with a policy's actions, on a ROUTER socket.
+"""The policy server: answers `act` requests with a policy's actions, on a ROUTER socket.
 
-It runs inside the learner (port P+3, the latest weights, swapped in at every broadcast) or
-alone from a checkpoint (`doomfleet serve`). Requests that arrive together are answered by one
+It runs beside the learner (port P+3, the latest weights, swapped in at every broadcast; see
+serving/hook.py) or alone from a checkpoint (`doomfleet serve`). Requests that arrive together are answered by one
 forward pass (dynamic batching, as SEED RL and TorchBeast do): the server takes every request
 already queued, then waits for the other clients active in the last second, at most
 `max_wait_ms` after the first request and up to `max_batch` observations. A lone client never
@@ -24,7 +24,8 @@ import numpy as np
 import torch
 import zmq
 
-from common.config import EnvConfig
+from common.acting import acting_for
+from common.config import EnvConfig, PolicyConfig
 from common.logs import Rejections
 from common.networks import build_network
 from common.preprocess import FramePreprocessor
@@ -59,23 +60,23 @@ class Item:
 
 
 class PolicyServer:
-    def __init__(self, env: EnvConfig, algo: str, net: dict, action_names: list, max_batch: int = 64,
-                 max_wait_ms: float = 2.0, session_timeout_s: float = 300.0, max_sessions: int = 10_000,
+    def __init__(self, env: EnvConfig, algo: str, net: dict, action_names: list, cfg: PolicyConfig | None = None,
                  seed: int = 0):
+        cfg = cfg or PolicyConfig()
         self.env, self.algo, self.net, self.action_names = env, algo, dict(net), list(action_names)
         self.spec = obs_spec(env)
-        self.max_batch, self.max_wait = max_batch, max_wait_ms / 1000.0
-        self.session_timeout_s, self.max_sessions = session_timeout_s, max_sessions
+        self.max_batch, self.max_wait = cfg.max_batch, cfg.max_wait_ms / 1000.0
+        self.session_timeout_s, self.max_sessions = cfg.session_timeout_s, cfg.max_sessions
+        self.dynamic_batching = cfg.batching
+        self.acting = acting_for(self.net, seed)  # one rule, one random stream; models swap under it
         self.model = None
         self.version = self._model_version = 0
         self._pending = None
         self.sessions: collections.OrderedDict = collections.OrderedDict()
         self.rejected = Rejections(log, "policy request")
         self.answered = self.batches = 0
-        self._rng = np.random.default_rng(seed)
-        self._gen = torch.Generator().manual_seed(seed)
         self._lock = threading.Lock()
-        self.limits = Limits(max_message_bytes=64 << 20, max_array_bytes=64 << 20)
+        self.limits = Limits(max_message_bytes=cfg.max_message_mb << 20, max_array_bytes=cfg.max_message_mb << 20)
 
     # -- weights --------------------------------------------------------------------------
     def set_weights(self, version: int, state_dict: dict) -> None:
@@ -90,9 +91,10 @@ class PolicyServer:
             pending, version = self._pending, self.version
             self._pending = None
         if pending is not None:
-            model = build_network(self.algo, self.net).eval()
+            model = build_network(self.net).eval()
             model.load_state_dict(pending)
             self.model, self._model_version = model, version
+            self.acting.model = model
         return self.model, self._model_version
 
     # -- requests -------------------------------------------------------------------------
@@ -184,34 +186,25 @@ class PolicyServer:
     # -- the batched forward pass -----------------------------------------------------------
     def forward(self, items: list, now: float) -> list:
         """One forward pass for all items; returns (ident, reply frames) per request."""
-        model, version = self._current()
-        stacks = torch.from_numpy(np.stack([it.stack for it in items]))
-        out = {"actions": np.zeros(len(items), np.int32)}
+        _, version = self._current()
+        stacks = np.stack([it.stack for it in items])
+        state = None
         with torch.inference_mode():
-            if self.algo == "dqn":
-                q = model(stacks).numpy()
-                out["q"] = q.astype(np.float32)
-                out["actions"][:] = q.argmax(1)
-                for i, it in enumerate(items):
-                    if it.epsilon and self._rng.random() < it.epsilon:
-                        out["actions"][i] = self._rng.integers(q.shape[1])
-            else:
-                h0, c0 = model.initial_state(len(items))
+            if self.acting.recurrent:  # each session's LSTM state; a fresh one for the rest
+                state = self.acting.initial_state(len(items))
                 for i, it in enumerate(items):
                     s = self.sessions.get(it.session) if it.session else None
                     if s is not None and s.state is not None:
-                        h0[i], c0[i] = s.state[0][0], s.state[1][0]
-                logits, values, (h, c) = model(stacks[None], (h0, c0))
-                probs = torch.softmax(logits[0], -1)
-                sampled = torch.multinomial(probs, 1, generator=self._gen)[:, 0]
-                greedy = probs.argmax(-1)
+                        state[0][i], state[1][i] = s.state[0][0], s.state[1][0]
+            step = self.acting.step(stacks, state, epsilon=np.array([it.epsilon for it in items]),
+                                    greedy=np.array([it.greedy for it in items]))
+            if step.state is not None:
+                h, c = step.state
                 for i, it in enumerate(items):
-                    out["actions"][i] = int(greedy[i] if it.greedy else sampled[i])
                     s = self.sessions.get(it.session) if it.session else None
                     if s is not None:
                         s.state = (h[i:i + 1].clone(), c[i:i + 1].clone())
-                out["probs"] = probs.numpy().astype(np.float32)
-                out["value"] = values[0].numpy().astype(np.float32)
+        out = {"actions": step.actions.astype(np.int32), **step.outputs}
         self.batches += 1
         self.answered += len(items)
         replies, start = [], 0
@@ -228,7 +221,8 @@ class PolicyServer:
         return replies
 
     # -- the loop -------------------------------------------------------------------------
-    def serve(self, sock: zmq.Socket, should_stop=lambda: False, dynamic_batching: bool = True) -> None:
+    def serve(self, sock: zmq.Socket, should_stop=lambda: False) -> None:
+        dynamic_batching = self.dynamic_batching
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
         last_expiry = time.monotonic()
@@ -275,42 +269,3 @@ def _send(sock: zmq.Socket, ident: bytes, body: list) -> None:
         sock.send_multipart([ident] + body, zmq.NOBLOCK)
     except zmq.ZMQError:
         pass  # the client is gone or its queue is full: it retries
-
-
-class ServiceThread:
-    """The policy service beside the learner's loop: its own socket, thread and model copy."""
-
-    def __init__(self, server: PolicyServer, host: str, port: int, ctx: zmq.Context | None = None, curve=None):
-        self.server, self.host, self.port = server, host, port
-        self._stop = False
-        self._ctx = ctx or zmq.Context.instance()  # the learner's: its authenticator guards this socket too
-        self.sock = bound(self._ctx, zmq.ROUTER, host, port, max_bytes=64 << 20, curve=curve)
-        self.thread = threading.Thread(target=self._run, name="policy-service", daemon=True)
-
-    def _run(self) -> None:
-        try:  # (torch's thread count is the learner's: set_num_threads would change it process-wide)
-            self.server.serve(self.sock, lambda: self._stop)
-        finally:
-            self.sock.close(linger=0)
-
-    def start(self) -> "ServiceThread":
-        self.thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop = True
-        self.thread.join(5)
-
-
-def from_checkpoint(checkpoint: str, config_path: str, **kw) -> PolicyServer:
-    """A server for a learner checkpoint and its run's config.json (`doomfleet serve`)."""
-    from common.checkpoint import load_file, network_weights
-    from common.config import Config, load_json
-    from common.scenario import button_names
-
-    state = load_file(checkpoint)
-    algo, weights = network_weights(state)
-    cfg = Config.from_dict(load_json(config_path))
-    server = PolicyServer(cfg.env, algo, state["net"], button_names(cfg.env), **kw)
-    server.set_weights(int(state.get("counters", {}).get("version", 0)), weights)
-    return server

@@ -1,0 +1,219 @@
+"""An actor's link to its learner (protos/PROTOCOL.md): the handshake and its welcome, the
+control channel (heartbeats, status, weight snapshots), the weights subscription, and sending
+experience under credit-based flow control.
+
+Everything the learner sends is untrusted: a message that does not decode, weights for another
+network or holding NaN are rejected, counted (reported in heartbeats) and never used.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+
+import zmq
+
+from common.config import EnvConfig, from_known_fields
+from common.logs import Rejections
+from common.networks import check_description
+from common.sockets import connected, recv_frames
+from protos import ProtocolError, decode, encode
+from protos.settings import ActorSettings, read_settings
+
+log = logging.getLogger("actor")
+
+HEARTBEAT_S = 1.0
+STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
+# No credit for this long: assume it was lost and send one chunk anyway. A restarted learner
+# re-welcomes us (which resets the window), so this is only a last resort.
+CREDIT_TIMEOUT_S = 30.0
+NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
+
+
+def read_welcome(welcome: dict) -> tuple[EnvConfig, ActorSettings, dict, dict]:
+    """The game settings, actor settings, network description and ports of a welcome, checked
+    before use (ValueError, ConfigError or ProtocolError). Fields this actor does not know are
+    ignored, with a note in its log."""
+    settings, ignored = read_settings(welcome["settings"])
+    env, ignored_env = from_known_fields(EnvConfig, settings.env, "settings.env.")
+    if ignored or ignored_env:
+        log.info("the learner's welcome has settings this actor does not know (ignored): %s",
+                 ", ".join(ignored + [f"env.{k}" for k in ignored_env]))
+    net = check_description(dict(welcome["net"]))
+    ports = {k: welcome["ports"][k] for k in ("experience", "weights")}
+    if not all(type(p) is int and 0 < p < 65536 for p in ports.values()):
+        raise ValueError(f"bad ports {ports}")
+    return env, settings, net, ports
+
+
+class Link:
+    def __init__(self, ctx: zmq.Context, address: str, host: str, actor_id: str, keys=None):
+        self.ctx, self.address, self.host, self.actor_id, self.keys = ctx, address, host, actor_id, keys
+        self.control = connected(ctx, zmq.DEALER, address, identity=actor_id.encode(), sndhwm=16, rcvhwm=64,
+                                 curve=keys)
+        self.weights = self.push = None
+        self.poller = zmq.Poller()
+        self.policy = None
+        self.stopping = False
+        self.abandon_episode = False  # the learner restarted: it never saw this episode's start
+        self.exit_code = 0
+        self.dropped = 0
+        self.blocked_s = 0.0  # time spent waiting for the learner's credit (a slow learner)
+        self.rejected = Rejections(log, "message")
+        self.latest_version = 0
+        self.run_id = self.algo = None
+        self.window = self.credits = 1
+        self._announced_at = None
+        self._last_request = self._last_beat = 0.0
+        self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
+
+    # -- joining ------------------------------------------------------------------------------
+    def _send_control(self, kind: str, meta: dict) -> None:
+        try:
+            self.control.send_multipart(encode(kind, meta), zmq.NOBLOCK)
+        except zmq.Again:
+            self.dropped += 1  # the learner is away; heartbeats are not worth queueing
+
+    def _hello(self) -> None:
+        self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
+                                     "pid": os.getpid(), "role": "actor"})
+
+    def handshake(self) -> dict:
+        """Wait for the learner's welcome (SystemExit if it refuses us, or we are stopped)."""
+        waited, t0 = 0, time.monotonic()
+        while not self.stopping:
+            self._hello()
+            frames = recv_frames(self.control, timeout_ms=2000)
+            if frames is not None:
+                try:
+                    msg = decode(frames, expect=("welcome", "error"))
+                except ProtocolError as e:
+                    self.rejected(e.reason, str(e), "learner")
+                    continue
+                if msg.kind == "error":
+                    raise SystemExit(f"learner refused this actor: {msg.meta['reason']}")
+                return msg.meta
+            waited += 1
+            if waited % 5 == 1:
+                log.info("waiting for the learner at %s (%.0f s) ...", self.address, time.monotonic() - t0)
+        raise SystemExit(0)
+
+    def connect(self, welcome: dict, settings: ActorSettings, ports: dict, policy) -> None:
+        self.algo, self.run_id, self.policy = welcome["algo"], welcome["run_id"], policy
+        self.window = self.credits = max(1, settings.send_window)
+        self.weights = connected(self.ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
+                                 max_bytes=256 << 20, curve=self.keys)
+        self.weights.setsockopt(zmq.SUBSCRIBE, b"")
+        self.push = connected(self.ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2,
+                              curve=self.keys)
+        self.poller.register(self.control, zmq.POLLIN)
+        self.poller.register(self.weights, zmq.POLLIN)
+        self.request_weights()
+
+    # -- what the learner says ----------------------------------------------------------------
+    def _handle(self, frames) -> None:
+        try:
+            msg = decode(frames, expect=("status", "weights", "welcome", "error", "credit"))
+        except ProtocolError as e:
+            self.rejected(e.reason, str(e), "learner")
+            return
+        if msg.kind == "credit":
+            self.credits = min(self.credits + msg.meta["n"], self.window)
+        elif msg.kind == "welcome":
+            self._rejoin(msg.meta)
+        elif msg.kind == "status":
+            m = msg.meta
+            self.policy.epsilon = float(m["epsilon"])
+            if m["stop"]:
+                log.info("learner says the run is over")
+                self.stopping = True
+            if not m["registered"]:
+                self._hello()  # the learner restarted and does not know us: introduce ourselves again
+            if m["version"] > self.latest_version:
+                self.latest_version = m["version"]
+        elif msg.kind == "weights":
+            self._load_weights(msg)
+
+    def _rejoin(self, welcome: dict) -> None:
+        """A welcome after the first: the learner restarted (and we re-registered)."""
+        if welcome["run_id"] != self.run_id:
+            log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
+            self.exit_code, self.stopping = NEW_RUN_EXIT, True
+            return
+        self.credits = self.window  # the learner starts our window afresh
+        self.abandon_episode = True  # it never saw this episode's start: begin a new one
+        if welcome["version"] < self.policy.version:
+            # Resumed from a checkpoint older than the weights we hold: take its weights.
+            log.info("learner resumed at weights v%d (we hold v%d)", welcome["version"], self.policy.version)
+            self.policy.version = -1
+        self.latest_version = welcome["version"]
+        self.request_weights()
+
+    def _load_weights(self, msg) -> None:
+        m = msg.meta
+        if m["net"] != self.policy.net_desc:
+            self.rejected("wrong_network", f"weights for {m['net']}", "learner")
+            return
+        self.policy.epsilon = float(m["epsilon"])
+        self.latest_version = max(self.latest_version, m["version"])
+        if m["version"] <= self.policy.version:
+            return
+        try:
+            self.policy.load(m["version"], msg.arrays)
+        except ValueError as e:
+            self.rejected("bad_weights", str(e), "learner")
+
+    def service(self, timeout_ms: int = 0) -> None:
+        """Drain the control and weights sockets; ask for a snapshot if ours are stale."""
+        events = dict(self.poller.poll(timeout_ms))
+        if self.control in events:
+            while self.control.poll(0, zmq.POLLIN):
+                self._handle(self.control.recv_multipart())
+        if self.weights in events:
+            newest = None
+            while self.weights.poll(0, zmq.POLLIN):
+                newest = self.weights.recv_multipart()  # only the newest broadcast matters
+            if newest is not None:
+                self._handle(newest)
+        now = time.monotonic()
+        if self.latest_version > self.policy.version:
+            self._announced_at = self._announced_at or now
+            if now - self._announced_at > STALE_WEIGHTS_S and now - self._last_request > STALE_WEIGHTS_S:
+                self.request_weights()
+        else:
+            self._announced_at = None
+        if now - self._last_beat > HEARTBEAT_S:
+            self._last_beat = now
+            self._send_control("heartbeat", {
+                "actor_id": self.actor_id, **self.counters(), "version": max(self.policy.version, 0),
+                "dropped": self.dropped, "blocked_s": round(self.blocked_s, 3), "rejected": self.rejected.total})
+
+    def request_weights(self) -> None:
+        self._last_request = time.monotonic()
+        self._send_control("weights_request", {"actor_id": self.actor_id, "have_version": max(self.policy.version, 0)})
+
+    # -- experience -------------------------------------------------------------------------
+    def send(self, frames: list, before_send=None) -> None:
+        """Send one encoded chunk. Wait for credit (the learner acknowledges each chunk it
+        reads), then for room in the socket's queue; meanwhile keep serving the control and
+        weights sockets so heartbeats and new weights still flow. At most `window` chunks are
+        ever queued towards the learner, so the data it reads is fresh."""
+        waited = time.monotonic()
+        while self.credits <= 0 and not self.stopping:
+            self.service(timeout_ms=20)
+            if time.monotonic() - waited > CREDIT_TIMEOUT_S:
+                log.warning("no credit from the learner for %.0f s; sending anyway", CREDIT_TIMEOUT_S)
+                self.credits = 1
+        self.blocked_s += time.monotonic() - waited
+        self.credits -= 1
+        if before_send is not None:
+            before_send()
+        while not self.stopping:
+            try:
+                self.push.send_multipart(frames, zmq.NOBLOCK, copy=False)
+                return
+            except zmq.Again:
+                self.service(timeout_ms=50)
+        self.dropped += 1
+

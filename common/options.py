@@ -1,0 +1,92 @@
+"""The options of the commands other than training, typed like the training config
+(common/config.py): each field is one `--field-name` flag with its help, bounds and choices, and
+is checked the same way. Training's options are the config's sections (`--section.field`); the
+policy service's batching and sessions are the config's [policy] section, shared by the learner's
+policy service and `doomfleet serve`."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.config import EVAL_EPSILON, EVAL_SEED, opt
+
+PIN = ["auto", "none"]
+
+
+@dataclass
+class ActorOptions:
+    """`doomfleet actor`: worker processes that join a learner."""
+
+    learner: str = opt("", "the learner's control address, tcp://HOST:PORT", required=True)
+    workers: int = opt(1, "actor processes to start", min=1, max=4096)
+    seed: int = opt(-1, "base seed; worker i uses seed + 1000*(i+1); -1 = the run's seed")
+    pin_cpus: str = opt("auto", "pin each worker and its game engine to one core, round-robin", PIN)
+    keys: str = opt("", "this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
+                    "started with --service.keys")
+    audit_dir: str = opt("", "append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
+                         "snapshot against (common/audit.py; costs about 0.07 ms a step)")
+
+
+@dataclass
+class TrainOptions:
+    """`doomfleet train`: the actors started beside the learner."""
+
+    workers: int = opt(0, "actor processes to start; 0 = the algorithm's (one per core for dqn, 16 for a3c as in "
+                       "thesis 5.4)", min=0, max=4096)
+    pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
+
+
+@dataclass
+class ServeOptions:
+    """`doomfleet serve`: where the policy service listens and what it serves (batching and
+    sessions: the [policy] flags below)."""
+
+    checkpoint: str = opt("", "a checkpoint file (RUN/checkpoints/*.pt), or give it as the first argument")
+    config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
+    host: str = opt("127.0.0.1", "interface to bind (loopback by default)")
+    port: int = opt(5558, "port to bind", min=1, max=65535)
+    keys: str = opt("", "CURVE: the learner key folder (OUT/learner); only its authorized clients get in")
+    insecure: bool = opt(False, "allow a non-loopback --host without --keys (a trusted network only)")
+    torch_threads: int = opt(1, "torch threads for the forward pass", min=1, max=1024)
+    seed: int = opt(0, "seed of the served policy's sampling and exploration")
+
+
+@dataclass
+class PlayOptions:
+    """`doomfleet play`: a game here, driven by a policy service through the client."""
+
+    server: str = opt("", "tcp://HOST:PORT of a learner's policy port (P+3) or `doomfleet serve`", required=True)
+    episodes: int = opt(3, "episodes to play", min=1)
+    seed: int = opt(7, "seed of the game here")
+    epsilon: float = opt(EVAL_EPSILON, "exploration of an epsilon-greedy policy (thesis 5.4); a sampling policy "
+                         "ignores it", min=0.0, max=1.0)
+    timeout_s: float = opt(5.0, "seconds to wait for each answer before retrying", min=0.01)
+    keys: str = opt("", "this client's CURVE key folder (OUT/client1)")
+
+
+@dataclass
+class WatchOptions:
+    """`doomfleet watch`: record episodes played by a checkpoint."""
+
+    out: str = opt("episode.mp4", "video to write: .mp4 or .gif")
+    episodes: int = opt(1, "episodes to record", min=1)
+    config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
+    seed: int = opt(7, "seed of the game")
+    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the run's --dqn.eval_epsilon", min=-1.0,
+                         max=1.0)
+    scale: int = opt(1, "enlarge each frame this many times (1: the game's resolution)", min=1, max=16)
+
+
+@dataclass
+class EvaluateOptions:
+    """`doomfleet evaluate`: play a checkpoint's frozen weights, or the random policy, and write
+    the scores and behaviour statistics (what the learner runs after each epoch)."""
+
+    config: str = opt("", "the run's config.json (its env settings are used)", required=True)
+    out: str = opt("", "JSON file to write (atomically)", required=True)
+    checkpoint: str = opt("", "a learner checkpoint; without it, or with --random, play uniformly at random")
+    random: bool = opt(False, "the random-policy baseline")
+    observations: int = opt(0, "agent steps to evaluate on (thesis 5.4: 10^4 for DQN); 0 = give --episodes", min=0)
+    episodes: int = opt(0, "or a number of episodes", min=0)
+    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the config's --dqn.eval_epsilon",
+                         min=-1.0, max=1.0)
+    seed: int = opt(EVAL_SEED, "seed of the evaluation games")

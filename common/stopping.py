@@ -1,0 +1,35 @@
+"""Stopping on SIGINT and SIGTERM: every long-running command sets a flag and winds down at its
+own pace (a final checkpoint, engines closed) instead of dying mid-write."""
+from __future__ import annotations
+
+import signal
+from typing import Callable
+
+
+class StopFlag:
+    """False until SIGINT or SIGTERM arrives (or `set()` is called); then true, and the
+    callback, if any, has run. Use it as `while not stop:` or as a `should_stop` callable."""
+
+    def __init__(self, on_stop: Callable[[], None] | None = None):
+        self.is_set = False
+        self.signum: int | None = None
+        self._on_stop = on_stop
+
+    def set(self, signum: int | None = None) -> None:
+        self.is_set, self.signum = True, signum
+        if self._on_stop is not None:
+            self._on_stop()
+
+    def __bool__(self) -> bool:
+        return self.is_set
+
+    def __call__(self) -> bool:
+        return self.is_set
+
+
+def stop_on_signals(on_stop: Callable[[], None] | None = None) -> StopFlag:
+    """A StopFlag set by SIGINT and SIGTERM (call from the main thread)."""
+    flag = StopFlag(on_stop)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda signum, frame: flag.set(signum))
+    return flag

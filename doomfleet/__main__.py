@@ -1,0 +1,5 @@
+import sys
+
+from doomfleet.cli import main
+
+sys.exit(main())

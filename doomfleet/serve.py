@@ -1,0 +1,56 @@
+"""`doomfleet serve CHECKPOINT`: the policy service (serving/) from a checkpoint, without a
+learner. Its options are common.options.ServeOptions and the config's [policy] section."""
+from __future__ import annotations
+
+import sys
+
+from common import security
+from common.config import ConfigError, PolicyConfig, read_options
+from common.options import ServeOptions
+
+
+def run(args) -> int:
+    import torch
+    import zmq
+
+    from actor.watch import run_config_of
+    from common.checkpoint import CheckpointError
+    from common.sockets import bound
+    from common.stopping import stop_on_signals
+    from serving import from_checkpoint
+
+    try:
+        o = read_options(args, ServeOptions, checkpoint=args.checkpoint)
+        policy = read_options(args, PolicyConfig)
+    except ConfigError as e:
+        print(f"doomfleet serve: {e}", file=sys.stderr)
+        return 2
+    if not o.checkpoint:
+        print("doomfleet serve: give a checkpoint (RUN/checkpoints/*.pt)", file=sys.stderr)
+        return 2
+    if not o.keys and not security.is_loopback(o.host) and not o.insecure:
+        print(f"refusing to serve on {o.host} without --keys (see `doomfleet keys`), or pass --insecure",
+              file=sys.stderr)
+        return 2
+    try:
+        server = from_checkpoint(o.checkpoint, o.config or run_config_of(o.checkpoint), policy, seed=o.seed)
+        ctx = zmq.Context.instance()
+        keys = security.server_keys(o.keys) if o.keys else None
+        auth = security.authenticator(ctx, keys) if keys else None
+        sock = bound(ctx, zmq.ROUTER, o.host, o.port, max_bytes=(policy.max_message_mb << 20) + (1 << 20), curve=keys)
+    except (CheckpointError, ValueError, OSError, security.KeysError) as e:
+        print(f"cannot serve: {e}", file=sys.stderr)
+        return 2
+    except zmq.ZMQError as e:
+        print(f"cannot listen on {o.host}:{o.port} ({e}); pick another --port", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    torch.set_num_threads(o.torch_threads)
+    print(f"serving {server.algo} policy v{server.version} of {o.checkpoint} on tcp://{o.host}:{o.port}",
+          file=sys.stderr, flush=True)
+    server.serve(sock, stop)
+    sock.close(linger=0)
+    if auth is not None:
+        auth.stop()
+    print(f"answered {server.answered} observations in {server.batches} forward passes", file=sys.stderr)
+    return 0

@@ -1,0 +1,102 @@
+"""The learner's table of actors: who registered (hello), who is alive (heartbeats and
+experience), what each reported, the credits it was given, and `actors.json` for people and
+tools. With CURVE, an actor id belongs to the key that registered it."""
+from __future__ import annotations
+
+import logging
+import time
+
+from common.files import write_json
+
+log = logging.getLogger("learner")
+
+MAX_ACTORS = 4096  # table entries; the longest-silent one goes first
+FORGET_AFTER = 10  # actor timeouts of silence before an entry is dropped (restarted actors get new ids)
+SHOWN = ("host", "pid", "joined", "frames", "version", "restarts", "blocked_s", "dropped", "rejected", "credits")
+
+
+class ActorTable:
+    def __init__(self, timeout_s: float, bind_keys: bool = False, max_actors: int = MAX_ACTORS):
+        self.timeout_s, self.bind_keys, self.max_actors = timeout_s, bind_keys, max_actors
+        self.actors: dict = {}
+
+    def __contains__(self, actor_id: str) -> bool:
+        return actor_id in self.actors
+
+    def __len__(self) -> int:
+        return len(self.actors)
+
+    def get(self, actor_id: str) -> dict | None:
+        return self.actors.get(actor_id)
+
+    def owns(self, actor_id: str, key: str | None) -> bool:
+        """Whether `key` may speak for this actor: anyone without CURVE; with it, only the key
+        that registered the actor."""
+        a = self.actors.get(actor_id)
+        return a is not None and (not self.bind_keys or a.get("key") == key)
+
+    def hello(self, actor_id: str, host: str, pid: int, key: str | None) -> str | None:
+        """Register (or re-register) an actor; returns a rejection reason, or None."""
+        old = self.actors.get(actor_id)
+        if self.bind_keys and old is not None and old.get("key") != key:
+            return "wrong_peer"
+        if old is None:
+            log.info("actor %s joined from %s (pid %d)", actor_id, host, pid)
+        self.actors[actor_id] = {"seen": time.monotonic(), "host": host, "pid": pid, "frames": 0, "version": 0,
+                                 "joined": time.time(), "key": key, "credits": 0}
+        if len(self.actors) > self.max_actors:
+            del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
+        return None
+
+    def heartbeat(self, actor_id: str, meta: dict, key: str | None) -> bool:
+        """Record a heartbeat; returns whether the actor is registered (to this key)."""
+        if not self.owns(actor_id, key):
+            return False
+        self.actors[actor_id].update(seen=time.monotonic(), frames=meta["frames"], version=meta["version"],
+                                     restarts=meta.get("restarts", 0), dropped=meta["dropped"],
+                                     blocked_s=float(meta.get("blocked_s", 0.0)), rejected=meta.get("rejected", 0))
+        return True
+
+    def credited(self, actor_id: str, alive: bool = True) -> None:
+        """A credit went back for a chunk of this actor's; one it sent validly shows it alive."""
+        a = self.actors.get(actor_id)
+        if a is not None:
+            a["credits"] += 1
+            if alive:
+                a["seen"] = time.monotonic()
+
+    def live(self) -> list:
+        now = time.monotonic()
+        return [a for a in self.actors.values() if now - a["seen"] < self.timeout_s]
+
+    def prune(self) -> int:
+        """Forget actors silent for long; returns how many."""
+        now = time.monotonic()
+        old = [k for k, a in self.actors.items() if now - a["seen"] > FORGET_AFTER * self.timeout_s]
+        for k in old:
+            del self.actors[k]
+        return len(old)
+
+    def figures(self) -> dict:
+        """The live actors' figures for a metrics row."""
+        live = self.live()
+        return {
+            "charts/actors": len(live),
+            "charts/actor_version_min": min((a["version"] for a in live), default=None),
+            "charts/actor_version_max": max((a["version"] for a in live), default=None),
+            "charts/game_restarts": sum(a.get("restarts", 0) for a in live),
+            # a slow learner: what the live actors waited for credit, and what they dropped
+            "actors/blocked_s": round(sum(a.get("blocked_s", 0.0) for a in live), 3),
+            "actors/dropped": sum(a.get("dropped", 0) for a in live),
+            "actors/rejected": sum(a.get("rejected", 0) for a in live),  # bad messages from the learner's side
+        }
+
+    def write(self, path: str, weights_version: int) -> None:
+        """Every actor the table knows, alive or silent, to `path` (replaced atomically)."""
+        now = time.monotonic()
+        table = [{"actor_id": k, "alive": now - a["seen"] < self.timeout_s, "silent_s": round(now - a["seen"], 1),
+                  **{f: a.get(f) for f in SHOWN}} for k, a in sorted(self.actors.items())]
+        try:
+            write_json(path, {"time": time.time(), "weights_version": weights_version, "actors": table}, indent=1)
+        except OSError as e:
+            log.debug("cannot write %s: %s", path, e)

@@ -1,0 +1,87 @@
+"""The algorithms, one record each: the one place that knows them by name.
+
+A record says what the rest of the system needs of an algorithm: the network actors act with
+(its description, whose head fixes the acting rule, common/acting.py), the trainer the learner
+service drives (learner/trainer.py), which of the trainer's state dicts holds the acting
+network in a checkpoint, the thesis's epoch and evaluation sizes, the agent steps per
+experience message, and how many actors `doomfleet train` starts.
+
+Adding an algorithm: its hyperparameters as a section of common/config.py (and its name among
+`--run.algo`'s choices), one module with its trainer, and one entry in ALGORITHMS.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable
+
+from common.config import Config, ConfigError
+from learner import a3c, dqn
+from learner.trainer import Trainer, budget
+from protos.experience import ObsSpec
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    name: str
+    network: Callable[[Config, ObsSpec], tuple]  # -> (network description, experience spec)
+    trainer: Callable[[Config, dict, ObsSpec], Trainer] | None  # None: nothing trains
+    policy_key: str | None  # the trainer state dict that holds the acting network
+    epoch_observations: int  # thesis 5.4
+    eval_observations: int  # thesis 5.4
+    steps_per_message: Callable[[Config], int]
+    actors: int | None = None  # `doomfleet train`'s actor processes; None: one per core
+
+    @property
+    def trains(self) -> bool:
+        return self.trainer is not None
+
+
+def trunk(cfg: Config, spec: ObsSpec) -> dict:
+    """The description of the convolutional trunk over the run's observations (thesis 4.1)."""
+    return {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+            "n_actions": spec.n_actions}
+
+
+def _q_network(cfg: Config, spec: ObsSpec) -> tuple:
+    return {**trunk(cfg, spec), "head": "q"}, spec
+
+
+def _lstm_network(cfg: Config, spec: ObsSpec) -> tuple:
+    # rollouts carry the LSTM state at their start, of this size
+    return a3c.describe(trunk(cfg, spec), cfg.a3c), dataclasses.replace(spec, lstm_layers=1,
+                                                                         lstm_size=cfg.a3c.lstm_size)
+
+
+ALGORITHMS = {
+    "dqn": Algorithm("dqn", _q_network, dqn.DQNTrainer, "online", dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
+                     lambda cfg: cfg.run.chunk_steps),
+    "a3c": Algorithm("a3c", _lstm_network, a3c.A3CTrainer, "model", a3c.EPOCH_OBSERVATIONS, a3c.EVAL_OBSERVATIONS,
+                     lambda cfg: cfg.a3c.rollout_steps, actors=16),  # thesis 5.4: "16 learning threads"
+    # the uniform random policy, evaluated like a learned one each epoch: a baseline
+    "random": Algorithm("random", _q_network, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
+                        lambda cfg: cfg.run.chunk_steps),
+}
+
+
+def get(name: str) -> Algorithm:
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        raise ConfigError(f"unknown algorithm {name!r}; known: {', '.join(ALGORITHMS)}") from None
+
+
+def of(cfg: Config) -> Algorithm:
+    return get(cfg.run.algo)
+
+
+def epoch_size(cfg: Config) -> int:
+    return cfg.run.epoch_observations or of(cfg).epoch_observations
+
+
+def eval_size(cfg: Config) -> int:
+    return cfg.run.eval_observations or of(cfg).eval_observations
+
+
+def run_budget(cfg: Config) -> int:
+    return budget(cfg.run, of(cfg).epoch_observations)

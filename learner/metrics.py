@@ -1,0 +1,67 @@
+"""The learner's running figures (scores of the last 100 episodes, policy lags, the running
+epoch's episodes) and the metrics row built from them: metrics.jsonl, TensorBoard and the
+progress line. Building a row changes nothing."""
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+
+from learner.progress import Rates, lag_percentiles, progress_line, show
+from learner.rundir import MetricsWriter
+
+
+class Stats:
+    def __init__(self):
+        self.scores: collections.deque = collections.deque(maxlen=100)
+        self.raw_scores: collections.deque = collections.deque(maxlen=100)
+        self.lags: collections.deque = collections.deque(maxlen=1000)
+        self.epoch_episodes: list = []  # summaries of the episodes finished in the running epoch
+
+    def chunk(self, lag: int, episodes: list) -> None:
+        """One chunk read: its policy lag (weight versions between acting and learning), and the
+        episodes it finished."""
+        self.lags.append(max(0, lag))
+        for ep in episodes:
+            self.epoch_episodes.append(ep)
+            self.scores.append(ep.get("score", 0.0))
+            self.raw_scores.append(ep.get("raw_score", 0.0))
+
+    def take_epoch(self) -> dict:
+        """The train half of an epoch's row (thesis 5.4), and a fresh epoch."""
+        eps, self.epoch_episodes = self.epoch_episodes, []
+
+        def stat(f, key, default=0.0):
+            return float(f([e.get(key, default) for e in eps])) if eps else None
+
+        return {"train/episodes": len(eps), "train/score_mean": stat(np.mean, "score"),
+                "train/score_std": stat(np.std, "score"), "train/raw_score_mean": stat(np.mean, "raw_score"),
+                "train/length_mean": stat(np.mean, "steps", 0)}
+
+    def figures(self) -> dict:
+        return {"charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
+                "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
+                "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
+                **lag_percentiles(self.lags)}
+
+
+class Reporter:
+    """Where each metrics row goes: metrics.jsonl, TensorBoard (through the epoch log) and the
+    progress line on stderr."""
+
+    def __init__(self, run_dir: str, epoch_log):
+        self.metrics = MetricsWriter(run_dir)
+        self.epoch_log = epoch_log
+        self.rates = Rates()
+
+    def rates_of(self, frames: int, updates: int) -> dict:
+        r = self.rates(frames=frames, updates=updates)
+        return {"charts/frames_per_s": r["frames"], "charts/updates_per_s": r["updates"]}
+
+    def report(self, row: dict, observations: int) -> None:
+        self.metrics.write(row)
+        self.epoch_log.scalars(row, observations)
+        show(progress_line(row))
+
+    def close(self) -> None:
+        self.metrics.close()

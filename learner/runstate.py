@@ -1,0 +1,117 @@
+"""What of a run survives its learner: the counters, the checkpoints (with the replay snapshot
+beside them, for trainers that have one) and the last weights version broadcast.
+
+Checkpoints are unique and sorted oldest first (`ckpt_<observations>_<updates>_<ms>.pt`), so a
+new one never overwrites the one in use; epoch checkpoints (`epoch_0001.pt`) are kept for good.
+Periodic ones are written by a background thread from a copy of the state, so the learner's
+loop goes on serving actors while a large replay snapshot goes to disk.
+"""
+from __future__ import annotations
+
+import copy
+import logging
+import os
+import time
+
+from common import checkpoint
+from common.files import atomic_write
+from learner.background import BackgroundWriter
+from learner.trainer import Progress
+
+log = logging.getLogger("learner")
+
+PUBLISHED_VERSION = "weights_version"  # file in the run directory: the last version broadcast
+COUNTERS = ("frames", "observations", "episodes", "version", "elapsed_s", "wire_bytes", "epoch")
+
+
+class RunState:
+    def __init__(self, run_dir: str, keep_checkpoints: int = 3):
+        self.run_dir = run_dir
+        self.run_id = os.path.basename(run_dir.rstrip("/"))
+        self.ckpt_dir = os.path.join(run_dir, "checkpoints")
+        self.keep = keep_checkpoints
+        self.c = {k: 0 for k in COUNTERS}
+        self.writer = BackgroundWriter()
+        self._since = time.monotonic()  # wall time since then is not yet in c["elapsed_s"]
+
+    # -- counters ---------------------------------------------------------------------------
+    def progress(self) -> Progress:
+        return Progress(self.c["observations"], self.c["frames"], self.c["version"])
+
+    def elapsed_s(self) -> float:
+        return self.c["elapsed_s"] + time.monotonic() - self._since
+
+    def bank_time(self) -> None:
+        """Fold the wall time since the last call into the counters (before a checkpoint)."""
+        now = time.monotonic()
+        self.c["elapsed_s"] += now - self._since
+        self._since = now
+
+    def restore(self, counters: dict) -> None:
+        """Counters of a checkpoint; one added since it was written starts at its default.
+        Versions published after it was written go on counting up."""
+        for k in COUNTERS:
+            self.c[k] = type(self.c[k])(counters.get(k, self.c[k]))
+        self.c["version"] = max(self.c["version"], self.read_published_version())
+        self._since = time.monotonic()
+
+    # -- weights versions -------------------------------------------------------------------
+    def next_version(self, updates: int) -> int:
+        """The version of a new broadcast: above every earlier one, and at least the updates."""
+        self.c["version"] = max(self.c["version"] + 1, updates)
+        self._note_published_version()
+        return self.c["version"]
+
+    def read_published_version(self) -> int:
+        try:
+            with open(os.path.join(self.run_dir, PUBLISHED_VERSION)) as fh:
+                return max(0, int(fh.read().strip() or 0))
+        except (OSError, ValueError):
+            return 0
+
+    def _note_published_version(self) -> None:
+        """A hint for a restarted learner (not fsynced: losing it only means actors see a lower
+        version once, which they handle)."""
+        try:
+            atomic_write(os.path.join(self.run_dir, PUBLISHED_VERSION), str(self.c["version"]))
+        except OSError as e:
+            log.debug("cannot note the published version: %s", e)
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def periodic_name(self, updates: int) -> str:
+        return f"ckpt_{self.c['observations']:012d}_{updates:010d}_{time.time_ns() // 10**6}.pt"
+
+    def save(self, name: str, state: dict, arrays: dict | None = None, final: bool = False,
+             background: bool = False) -> str:
+        """Write a checkpoint, and the replay arrays beside it if given. In the background, the
+        loop only copies them (a fraction of a second for a full replay) and a thread writes
+        them; any earlier write is finished first, so files never interleave."""
+        self.writer.wait()
+        path = os.path.join(self.ckpt_dir, name)
+        if not background:
+            self._write(name, state, arrays, final)
+            return path
+        state = copy.deepcopy(state)  # tensors cloned: training goes on while it is written
+        arrays = None if arrays is None else {k: v.copy() for k, v in arrays.items()}
+        self.writer.submit(f"checkpoint {name}", lambda: self._write(name, state, arrays, final))
+        return path
+
+    def _write(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:
+        snapshot = None
+        if arrays is not None:
+            snapshot = f"replay_{name[:-3]}.npz"  # written first: a checkpoint never names a missing file
+            state["replay_snapshot"] = {"file": snapshot, "sha256": checkpoint.save_arrays(self.ckpt_dir, snapshot, arrays)}
+        path = checkpoint.save(self.ckpt_dir, name, state, keep=self.keep)
+        if snapshot is not None:  # only the latest checkpoint's replay is kept (it is large)
+            for f in os.listdir(self.ckpt_dir):
+                if f.startswith("replay_") and f.endswith(".npz") and f != snapshot:
+                    os.unlink(os.path.join(self.ckpt_dir, f))
+        log.info("%scheckpoint %s%s", "final " if final else "", path,
+                 f" with the replay memory ({int(arrays['counters'][1])} transitions)" if snapshot else "")
+
+    def load_latest(self) -> dict:
+        return checkpoint.load_latest(self.ckpt_dir)
+
+    def replay_snapshot(self, state: dict) -> dict:
+        """The replay arrays a checkpoint names, verified (CheckpointError otherwise)."""
+        return checkpoint.replay_snapshot(self.ckpt_dir, state)

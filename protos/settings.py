@@ -1,0 +1,70 @@
+"""The actor settings a `welcome` carries: exactly what an actor needs to play and stream, and
+nothing of the learner's own configuration.
+
+    {"version": 1,
+     "env": {...},                  # the game and its preprocessing (EnvConfig's fields)
+     "steps_per_message": 8,        # agent steps per experience chunk (A3C: the rollout length)
+     "send_window": 2,              # experience chunks in flight before a credit comes back
+     "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1)
+     "game_timeout_s": 30.0}        # a game step that takes this long is killed and restarted
+
+The welcome's `net` field (beside `settings`) describes the network to act with.
+
+Compatibility: a reader takes the fields it knows and ignores the others, so a learner may
+add a field without stopping older actors; a field whose absence an older actor could not
+honour comes with a new `version`, which such an actor refuses with a clear message (and its
+supervisor does not restart it). The same holds inside `env`: an actor keeps the EnvConfig
+fields it knows and reports the rest.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from protos.codec import ProtocolError
+
+SETTINGS_VERSION = 1
+
+# name -> (python type, lowest, highest)
+FIELDS = {
+    "steps_per_message": (int, 1, 1024),
+    "send_window": (int, 1, 1024),
+    "seed": (int, -(2**62), 2**62),
+    "game_timeout_s": (float, 0.0, 1e6),
+}
+
+
+@dataclass(frozen=True)
+class ActorSettings:
+    env: dict
+    steps_per_message: int
+    send_window: int
+    seed: int
+    game_timeout_s: float
+    version: int = SETTINGS_VERSION
+
+    def to_wire(self) -> dict:
+        return {"version": self.version, "env": dict(self.env), "steps_per_message": self.steps_per_message,
+                "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s)}
+
+
+def read_settings(data) -> tuple[ActorSettings, list]:
+    """(settings, names of the fields ignored) of a welcome's `settings` map; raises
+    ProtocolError("bad_settings") for a map this reader cannot act on."""
+    if not isinstance(data, dict):
+        raise ProtocolError("bad_settings", "settings must be a map")
+    version = data.get("version")
+    if type(version) is not int or version != SETTINGS_VERSION:
+        raise ProtocolError("bad_settings", f"settings version {version!r}; this actor reads version "
+                            f"{SETTINGS_VERSION}: upgrade it to join this learner")
+    if not isinstance(data.get("env"), dict):
+        raise ProtocolError("bad_settings", "settings.env must be a map")
+    values = {}
+    for name, (kind, lo, hi) in FIELDS.items():
+        v = data.get(name)
+        if kind is float and type(v) is int:
+            v = float(v)
+        if type(v) is not kind or not lo <= v <= hi:
+            raise ProtocolError("bad_settings", f"settings.{name} must be a {kind.__name__} in [{lo}, {hi}], got {v!r:.80}")
+        values[name] = v
+    ignored = sorted(str(k)[:64] for k in data if k not in FIELDS and k not in ("version", "env"))
+    return ActorSettings(env=dict(data["env"]), version=version, **values), ignored

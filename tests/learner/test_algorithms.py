@@ -1,0 +1,69 @@
+"""The algorithm registry: the thesis's epoch and evaluation sizes per algorithm, budgets, steps
+per message, network descriptions, and that every trainer has the roles the service uses."""
+import pytest
+
+from common.config import Config, ConfigError
+from learner import algorithms
+from learner.trainer import Explores, Paced, Replays, Trainer
+from protos.experience import ObsSpec
+
+SPEC = ObsSpec(60, 80, 6, 6, 3)
+
+
+def test_dqn_epochs_and_evaluations_are_the_thesis_s():
+    c = Config()
+    assert algorithms.epoch_size(c) == 50_000 and algorithms.eval_size(c) == 10_000  # 5.4, DQN
+
+
+def test_a3c_epochs_and_evaluations_are_the_thesis_s_longer_ones():
+    c = Config()
+    c.run.algo = "a3c"
+    assert algorithms.epoch_size(c) == 800_000 and algorithms.eval_size(c) == 100_000  # 5.4
+    assert algorithms.run_budget(c) == 20 * 800_000
+    c.run.epoch_observations, c.run.eval_observations = 300, 60
+    assert algorithms.epoch_size(c) == 300 and algorithms.eval_size(c) == 60
+
+
+def test_default_budget_is_epochs_times_epoch_observations():
+    c = Config()
+    assert algorithms.run_budget(c) == 20 * 50_000
+    c.run.total_observations = 123
+    assert algorithms.run_budget(c) == 123
+
+
+def test_steps_per_message_are_a3c_rollouts_or_dqn_chunks():
+    c = Config.from_dict({"run": {"algo": "a3c"}})
+    assert algorithms.of(c).steps_per_message(c) == 5
+    assert algorithms.of(Config()).steps_per_message(Config()) == 8
+
+
+def test_an_unknown_algorithm_is_a_clear_error():
+    with pytest.raises(ConfigError, match="unknown algorithm 'ppo'; known: dqn, a3c, random"):
+        algorithms.get("ppo")
+
+
+def test_network_descriptions_name_their_head():
+    c = Config()
+    net, spec = algorithms.of(c).network(c, SPEC)
+    assert net == {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+    assert spec == SPEC
+    c.run.algo, c.a3c.lstm_size = "a3c", 32
+    net, spec = algorithms.of(c).network(c, SPEC)
+    assert net["head"] == "lstm_actor_critic" and net["lstm_size"] == 32
+    assert (spec.lstm_layers, spec.lstm_size) == (1, 32)
+
+
+@pytest.mark.parametrize("name,roles", [("dqn", {Explores, Paced, Replays}), ("a3c", set())])
+def test_each_trainer_has_the_roles_it_claims_and_no_others(name, roles):
+    c = Config()
+    c.run.algo, c.a3c.lstm_size, c.dqn.replay_capacity = name, 16, 100
+    algorithm = algorithms.of(c)
+    net, spec = algorithm.network(c, SPEC)
+    trainer = algorithm.trainer(c, net, spec)
+    assert isinstance(trainer, Trainer)
+    assert {r for r in (Explores, Paced, Replays) if isinstance(trainer, r)} == roles
+    assert algorithm.policy_key in trainer.state_dict()  # checkpoints name the acting network by it
+
+
+def test_the_baseline_trains_nothing():
+    assert not algorithms.get("random").trains and algorithms.get("dqn").trains

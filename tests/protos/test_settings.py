@@ -1,0 +1,57 @@
+"""The actor settings of a welcome: exactly what an actor needs, read by the fields it knows, so
+a newer learner's additions do not stop older actors; and the welcome itself is an open kind."""
+import msgpack
+import pytest
+
+from protos import ProtocolError, decode, encode
+from protos.settings import SETTINGS_VERSION, ActorSettings, read_settings
+
+GOOD = ActorSettings(env={"scenario": "basic", "history": 6}, steps_per_message=8, send_window=2, seed=1,
+                     game_timeout_s=30.0)
+
+
+def welcome(**extra):
+    return {"actor_id": "a1", "run_id": "r", "algo": "dqn", "settings": GOOD.to_wire(),
+            "net": {"arch": "mnih2013", "head": "q"}, "ports": {"experience": 1, "weights": 2}, "version": 0, **extra}
+
+
+def test_settings_round_trip_through_a_welcome():
+    msg = decode(encode("welcome", welcome()), expect="welcome")
+    got, ignored = read_settings(msg.meta["settings"])
+    assert got == GOOD and ignored == []
+
+
+def test_fields_a_reader_does_not_know_are_ignored_and_named():
+    wire = dict(GOOD.to_wire(), frame_budget=7, env=dict(GOOD.env, crop="none"))
+    got, ignored = read_settings(wire)
+    assert got.steps_per_message == 8 and ignored == ["frame_budget"]
+    assert got.env["crop"] == "none"  # env is passed on whole: the actor keeps the EnvConfig fields it knows
+
+
+def test_a_welcome_with_a_new_field_still_decodes_without_it():
+    msg = decode(encode("welcome", welcome(compression="zstd")), expect="welcome")
+    assert "compression" not in msg.meta and msg.meta["run_id"] == "r"
+
+
+def test_an_open_kind_still_refuses_what_no_kind_may_hold():
+    with pytest.raises(ProtocolError, match="bad_field"):
+        decode(encode("welcome", welcome(when=msgpack.Timestamp(1, 0))), expect="welcome")
+
+
+def test_closed_kinds_keep_rejecting_unknown_fields():
+    with pytest.raises(ProtocolError, match="unknown_field"):
+        decode(encode("hello", {"actor_id": "a", "host": "h", "pid": 1, "role": "actor", "x": 1}))
+
+
+@pytest.mark.parametrize("change", [
+    {"version": SETTINGS_VERSION + 1}, {"version": None}, {"env": "basic"}, {"send_window": 0},
+    {"steps_per_message": 2.5}, {"seed": True}, {"game_timeout_s": "30"},
+])
+def test_settings_an_actor_cannot_act_on_are_refused_with_the_reason(change):
+    wire = dict(GOOD.to_wire(), **change)
+    with pytest.raises(ProtocolError, match="bad_settings"):
+        read_settings(wire)
+    missing = GOOD.to_wire()
+    missing.pop("send_window")
+    with pytest.raises(ProtocolError, match="settings.send_window"):
+        read_settings(missing)
