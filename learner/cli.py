@@ -42,15 +42,18 @@ def resolve_config(args) -> Config:
     return cfg
 
 
-def policy_hooks(cfg: Config, action_names: list, net: dict) -> tuple:
-    """The policy service beside the learner (port+3), unless --service.policy_service false."""
-    if not cfg.service.policy_service:
-        return ()
-    from serving.hook import PolicyHook
-    from serving.server import PolicyServer
+def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False) -> Learner:
+    """The learner service with its hooks: the policy service beside it on port+3 (serving/),
+    unless --service.policy_service false."""
+    hooks = ()
+    if cfg.service.policy_service:
+        from serving.hook import PolicyHook
+        from serving.server import PolicyServer
 
-    server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
-    return (PolicyHook(server, cfg.service.port + 3),)
+        net, _ = algorithms.of(cfg).network(cfg, spec)
+        server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
+        hooks = (PolicyHook(server, cfg.service.port + 3),)
+    return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks)
 
 
 def run(args, children=None) -> int:
@@ -63,9 +66,7 @@ def run(args, children=None) -> int:
         run_dir = args.resume.rstrip("/") if args.resume else rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
-        net, _ = algorithm.network(cfg, spec)
-        learner = Learner(cfg, run_dir, spec, actions, resume=bool(args.resume),
-                          hooks=policy_hooks(cfg, actions, net))
+        learner = compose(cfg, run_dir, spec, actions, resume=bool(args.resume))
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
         return 2

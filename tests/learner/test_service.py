@@ -9,7 +9,7 @@ import zmq
 
 from common.config import Config
 from common.networks import QNetwork, load_arrays
-from learner.service import Learner
+from learner.cli import compose
 from protos import decode, encode
 from protos.experience import ObsSpec
 
@@ -29,7 +29,7 @@ def learner(tmp_path, base_port):
     cfg.run.total_observations = 10**9
     run_dir = tmp_path / "run"
     (run_dir / "checkpoints").mkdir(parents=True)
-    ln = Learner(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    ln = compose(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])  # with its policy service
     t = threading.Thread(target=ln.run, daemon=True)
     t.start()
     yield ln

@@ -1,0 +1,61 @@
+"""The one acting step that actors, evaluation and the policy service share: a batch answers as
+each of its stacks would alone, epsilon-greedy explores at its rate, a sampling rule carries
+its recurrent state and reports the log-probabilities of the actions it chose."""
+import numpy as np
+import pytest
+import torch
+
+from common.acting import LSTMActing, QActing, acting_for
+
+Q = {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
+LSTM = dict(Q, head="lstm_actor_critic", lstm_size=16)
+
+
+def stacks(n, seed=0):
+    return np.random.default_rng(seed).integers(0, 255, (n, 6, 60, 80), dtype=np.uint8)
+
+
+def test_the_head_picks_the_rule():
+    torch.manual_seed(0)
+    assert isinstance(acting_for(Q, 0), QActing) and isinstance(acting_for(LSTM, 0), LSTMActing)
+
+
+def test_greedy_q_actions_of_a_batch_are_each_stack_s_own():
+    torch.manual_seed(0)
+    act = acting_for(Q, 0)
+    x = stacks(5)
+    batch = act.step(x, epsilon=0.0)
+    for i in range(5):
+        alone = act.step(x[i:i + 1], epsilon=0.0)
+        assert alone.actions[0] == batch.actions[i]
+        np.testing.assert_allclose(alone.outputs["q"][0], batch.outputs["q"][i], rtol=1e-5, atol=1e-6)
+    assert batch.logp is None and batch.state is None
+
+
+def test_epsilon_explores_at_its_rate_without_a_forward_pass_when_nothing_is_wanted():
+    torch.manual_seed(0)
+    act = acting_for(Q, 0)
+    x = stacks(1)
+    calls = []
+    act.model.register_forward_hook(lambda *a: calls.append(1))
+    seen = {int(act.step(x, epsilon=1.0, outputs=False).actions[0]) for _ in range(60)}
+    assert seen == {0, 1, 2} and not calls
+    greedy = int(act.step(x, epsilon=0.0).actions[0])
+    share = np.mean([act.step(x, epsilon=0.5, outputs=False).actions[0] == greedy for _ in range(600)])
+    assert share == pytest.approx(0.5 + 0.5 / 3, abs=0.07)
+
+
+def test_sampling_carries_the_state_and_reports_the_chosen_actions_log_probabilities():
+    torch.manual_seed(0)
+    act = acting_for(LSTM, 0)
+    x = stacks(4)
+    s1 = act.step(x)
+    s2 = act.step(x, state=s1.state)
+    assert not torch.equal(s1.state[0], s2.state[0])
+    with torch.no_grad():
+        logits, _, _ = act.model(torch.from_numpy(x)[None], act.initial_state(4))
+    expect = torch.log_softmax(logits[0], -1).gather(1, torch.from_numpy(s1.actions)[:, None])[:, 0]
+    assert s1.logp.tolist() == expect.numpy().tolist()
+    np.testing.assert_allclose(s1.outputs["probs"].sum(1), 1.0, rtol=1e-5)
+    greedy = act.step(x, greedy=np.ones(4, bool))
+    assert greedy.actions.tolist() == greedy.outputs["probs"].argmax(1).tolist()

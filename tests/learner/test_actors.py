@@ -1,0 +1,63 @@
+"""The learner's actor table on its own: registration, keys, heartbeats, liveness, credits,
+forgetting the long silent, the metrics figures and actors.json."""
+import json
+import time
+
+from learner.actors import ActorTable
+
+BEAT = {"frames": 120, "version": 3, "restarts": 1, "dropped": 2, "blocked_s": 0.5, "rejected": 4}
+
+
+def test_a_heartbeat_counts_only_for_a_registered_actor():
+    t = ActorTable(timeout_s=10)
+    assert not t.heartbeat("a", BEAT, None)
+    assert t.hello("a", "host", 7, None) is None and "a" in t
+    assert t.heartbeat("a", BEAT, None)
+    assert t.get("a")["frames"] == 120 and t.get("a")["version"] == 3
+
+
+def test_with_keys_an_actor_id_belongs_to_the_key_that_registered_it():
+    t = ActorTable(timeout_s=10, bind_keys=True)
+    assert t.hello("a", "host", 7, "key-1") is None
+    assert t.hello("a", "host", 7, "key-2") == "wrong_peer"
+    assert t.owns("a", "key-1") and not t.owns("a", "key-2") and not t.owns("b", "key-1")
+    assert not t.heartbeat("a", BEAT, "key-2") and t.heartbeat("a", BEAT, "key-1")
+    assert ActorTable(timeout_s=10).hello("a", "h", 1, None) is None  # without keys anyone may re-register
+
+
+def test_liveness_figures_and_forgetting_the_long_silent():
+    t = ActorTable(timeout_s=0.2)
+    t.hello("a", "h", 1, None)
+    t.hello("b", "h", 2, None)
+    t.heartbeat("a", BEAT, None)
+    figs = t.figures()
+    assert figs["charts/actors"] == 2 and figs["charts/game_restarts"] == 1 and figs["actors/dropped"] == 2
+    assert figs["charts/actor_version_min"] == 0 and figs["charts/actor_version_max"] == 3
+    time.sleep(0.3)
+    t.credited("b", alive=True)  # a valid chunk shows b alive
+    t.credited("a", alive=False)  # a rejected one does not
+    assert [a["pid"] for a in t.live()] == [2]
+    assert t.figures()["charts/actors"] == 1
+    assert t.prune() == 0  # silent, not yet for long
+    time.sleep(2.1)
+    assert t.prune() == 2 and len(t) == 0
+
+
+def test_the_table_is_bounded_and_drops_the_longest_silent():
+    t = ActorTable(timeout_s=10, max_actors=3)
+    for i in range(4):
+        t.hello(f"a{i}", "h", i, None)
+        time.sleep(0.01)
+    assert len(t) == 3 and "a0" not in t
+
+
+def test_actors_json_lists_every_known_actor(tmp_path):
+    t = ActorTable(timeout_s=10)
+    t.hello("a", "h", 1, None)
+    t.credited("a")
+    path = str(tmp_path / "actors.json")
+    t.write(path, weights_version=9)
+    data = json.load(open(path))
+    assert data["weights_version"] == 9
+    (row,) = data["actors"]
+    assert row["actor_id"] == "a" and row["alive"] and row["credits"] == 1 and "key" not in row
