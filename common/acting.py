@@ -45,7 +45,10 @@ class QActing:
         """stacks (n, history, h, w) uint8; epsilon a float or (n,) exploration rates; greedy is
         ignored (epsilon 0 is greedy)."""
         n = len(stacks)
-        explore = self._rng.random(n) < np.broadcast_to(np.asarray(epsilon, np.float64), (n,))
+        eps = np.broadcast_to(np.asarray(epsilon, np.float64), (n,))
+        # epsilon 1 explores without a draw to decide it (the random stream of a uniform policy
+        # is then one integer per step, as it always was)
+        explore = np.ones(n, bool) if (eps >= 1.0).all() else self._rng.random(n) < eps
         if explore.all() and not outputs:
             return Step(self._rng.integers(self.n_actions, size=n))
         with torch.inference_mode():

@@ -18,7 +18,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 
-EVAL_SEED = 12345  # evaluation games are seeded with run.seed + this (every epoch alike), `watch`/`play` default apart
+EVAL_SEED = 12345  # evaluation games are seeded with run.seed + this, every epoch alike
 EVAL_EPSILON = 0.05  # thesis 5.4: DQN's exploration while it is evaluated
 
 

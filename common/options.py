@@ -90,3 +90,26 @@ class EvaluateOptions:
     epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the config's --dqn.eval_epsilon",
                          min=-1.0, max=1.0)
     seed: int = opt(EVAL_SEED, "seed of the evaluation games")
+
+
+@dataclass
+class ReportOptions:
+    """`doomfleet report RUN_DIR ...`: where the figure and the table go."""
+
+    out: str = opt("report.png", "the figure to write (PNG)")
+    table: str = opt("", "also write the markdown table here; empty = beside the figure")
+
+
+@dataclass
+class AuditOptions:
+    """`doomfleet audit RUN_DIR AUDIT_DIR`: how to print the counts."""
+
+    json: bool = opt(False, "print the counts as one JSON object")
+
+
+@dataclass
+class KeysOptions:
+    """`doomfleet keys OUT`: how many key pairs to make."""
+
+    actors: int = opt(1, "actor key pairs (one per actor machine)", min=0, max=10_000)
+    clients: int = opt(1, "policy client key pairs", min=0, max=10_000)

@@ -17,6 +17,8 @@ import sys
 
 from common.audit import check_replay, read_audits
 from common.checkpoint import CheckpointError, replay_snapshot
+from common.config import add_options, read_options
+from common.options import AuditOptions
 
 FAILURES = ("corrupted", "foreign", "duplicated", "holes")
 
@@ -24,7 +26,7 @@ FAILURES = ("corrupted", "foreign", "duplicated", "holes")
 def add_args(p) -> None:
     p.add_argument("run_dir", help="the run directory (its checkpoints/ folder holds the snapshot)")
     p.add_argument("audit_dir", help="the folder the actors wrote with --audit-dir")
-    p.add_argument("--json", action="store_true", help="print the counts as one JSON object")
+    add_options(p, AuditOptions)
 
 
 def run(args) -> int:
@@ -37,7 +39,7 @@ def run(args) -> int:
         print(f"error: no audit folder at {args.audit_dir}", file=sys.stderr)
         return 2
     report = check_replay(snap, read_audits(args.audit_dir))
-    if args.json:
+    if read_options(args, AuditOptions).json:
         print(json.dumps(report))
     else:
         for k, v in report.items():

@@ -9,9 +9,9 @@ import sys
 from actor import cli as actor_cli
 from actor import evaluate, watch
 from common import security
-from common.config import PolicyConfig, add_options
+from common.config import PolicyConfig, add_options, read_options
 from common.logs import setup_logging
-from common.options import ServeOptions, TrainOptions
+from common.options import KeysOptions, ServeOptions, TrainOptions
 from doomfleet import audit, play, report, serve
 from learner import algorithms
 from learner import cli as learner_cli
@@ -62,8 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("keys", help="make CURVE key pairs for a learner, its actors and policy clients",
                        description=security.__doc__, formatter_class=raw)
     k.add_argument("out", help="folder to write (OUT/learner, OUT/actor1, ..., OUT/client1, ...)")
-    k.add_argument("--actors", type=int, default=1, help="actor key pairs (one per actor machine; default 1)")
-    k.add_argument("--clients", type=int, default=1, help="policy client key pairs (default 1)")
+    add_options(k, KeysOptions)
     for p in (r, w, s, pl, k, au):  # (evaluate has its own)
         p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
     return top
@@ -90,7 +89,8 @@ def main(argv=None) -> int:
         if os.path.exists(os.path.join(args.out, "learner")):
             print(f"{args.out}/learner exists: keys are not overwritten; pick another folder", file=sys.stderr)
             return 2
-        for folder in security.make_keys(args.out, args.actors, args.clients):
+        o = read_options(args, KeysOptions)
+        for folder in security.make_keys(args.out, o.actors, o.clients):
             print(folder)
         print(f"learner: --service.keys {args.out}/learner; actors: --keys {args.out}/actorN; "
               f"clients: PolicyClient(..., keys='{args.out}/clientN'). Copy each folder to its machine only.",
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
 
 def _train(args) -> int:
     """The learner here, and `python -m actor` pointed at it."""
-    from common.config import ConfigError, read_options
+    from common.config import ConfigError
 
     try:
         o = read_options(args, TrainOptions)

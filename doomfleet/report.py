@@ -7,6 +7,8 @@ import json
 import os
 import sys
 
+from common.config import add_options, read_options
+from common.options import ReportOptions
 from learner.epochs import read_rows
 
 PANELS = [("train/score_mean", "training score (episodes during the epoch)"),
@@ -98,21 +100,21 @@ def table(runs: dict) -> str:
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (runs/...), one line each")
-    p.add_argument("--out", default="report.png", help="the figure to write (PNG; default report.png)")
-    p.add_argument("--table", default=None, help="also write the markdown table here (default: beside the figure)")
+    add_options(p, ReportOptions)
 
 
 def run(args) -> int:
+    o = read_options(args, ReportOptions)
     runs = load_runs(args.run_dirs)
     if not any(runs.values()):
         print("no finished epochs in these runs yet (epochs.jsonl is written after each epoch's evaluation)",
               file=sys.stderr)
         return 1
-    plot(runs, args.out)
+    plot(runs, o.out)
     md = table(runs)
-    table_path = args.table or os.path.splitext(args.out)[0] + ".md"
+    table_path = o.table or os.path.splitext(o.out)[0] + ".md"
     with open(table_path, "w") as fh:
         fh.write(md + "\n")
     print(md)
-    print(f"\nwrote {args.out} and {table_path}", file=sys.stderr)
+    print(f"\nwrote {o.out} and {table_path}", file=sys.stderr)
     return 0

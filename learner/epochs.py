@@ -1,5 +1,5 @@
 """Epochs (thesis 5.4): after each one the learner keeps that epoch's checkpoint and has its
-frozen weights evaluated in a separate process (`python -m actor.evaluate`), which plays its
+frozen weights evaluated in a separate process (`doomfleet evaluate`), which plays its
 own games and talks to no learner, so evaluation never reaches the replay memory or a gradient.
 
 Files in the run directory:

@@ -7,6 +7,7 @@ import os
 import time
 
 from common.config import Config, ConfigError, load_json
+from common.files import write_json
 
 
 def scenario_name(scenario: str) -> str:
@@ -26,10 +27,7 @@ def create(cfg: Config) -> str:
 
 
 def save_config(path: str, cfg: Config) -> None:
-    tmp = os.path.join(path, ".config.json.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(cfg.to_dict(), fh, indent=2)
-    os.replace(tmp, os.path.join(path, "config.json"))
+    write_json(os.path.join(path, "config.json"), cfg.to_dict(), durable=True, indent=2)
 
 
 def load_config(path: str) -> Config:

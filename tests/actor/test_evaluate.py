@@ -66,14 +66,14 @@ def test_the_evaluator_cli_writes_a_result_file_for_the_random_baseline(tmp_path
     cfg.env = EnvConfig(scenario="basic", max_episode_frames=0, frame_skip=4)
     (tmp_path / "config.json").write_text(json.dumps(cfg.to_dict()))
     out = tmp_path / "eval.json"
-    r = subprocess.run([sys.executable, "-m", "actor.evaluate", "--config", str(tmp_path / "config.json"),
+    r = subprocess.run([sys.executable, "-m", "doomfleet", "evaluate", "--config", str(tmp_path / "config.json"),
                         "--random", "--observations", "40", "--out", str(out)], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
     data = json.loads(out.read_text())
     assert data["algo"] == "random" and data["summary"]["eval/observations"] == 40
     assert len(data["episodes"]) == data["summary"]["eval/episodes"] >= 2
-    bad = subprocess.run([sys.executable, "-m", "actor.evaluate", "--config", str(tmp_path / "nope.json"),
+    bad = subprocess.run([sys.executable, "-m", "doomfleet", "evaluate", "--config", str(tmp_path / "nope.json"),
                           "--random", "--observations", "4", "--out", str(out)], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "evaluation failed" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,58 @@
+"""Run one benchmark on a base commit and on the working tree, alternating, in one run: the
+figures of a change beside those of the code before it, under the same machine noise.
+
+    python tests/bench/compare.py --base 4500727 --rounds 1 -- bench_pipeline.py --workers 1 2 --seconds 20
+
+The base is checked out into a temporary git worktree (removed at the end); each round runs the
+benchmark there and here, one after the other, with that tree first on the import path. The
+benchmark's own output is shown as it runs, and its JSON lines are gathered in a summary.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+
+
+def run_in(tree: str, bench: list) -> list:
+    env = dict(os.environ, PYTHONPATH=tree)
+    script = os.path.join(tree, "tests", "bench", bench[0])
+    p = subprocess.run([sys.executable, script, *bench[1:]], cwd=tree, env=env, stdout=subprocess.PIPE, text=True)
+    print(p.stdout, flush=True)
+    if p.returncode != 0:
+        raise SystemExit(f"{bench[0]} failed in {tree} (exit {p.returncode})")
+    return [json.loads(line[5:]) for line in p.stdout.splitlines() if line.startswith("JSON ")]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
+    ap.add_argument("--rounds", type=int, default=1, help="base/working-tree pairs to run")
+    ap.add_argument("bench", nargs=argparse.REMAINDER, help="-- SCRIPT ARGS...: a script in tests/bench and its flags")
+    args = ap.parse_args()
+    bench = args.bench[1:] if args.bench[:1] == ["--"] else args.bench
+    if not bench:
+        ap.error("name the benchmark after --")
+    base = tempfile.mkdtemp(prefix="bench-base-")
+    subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", base, args.base], check=True,
+                   stdout=subprocess.DEVNULL)
+    results = {"base": [], "change": []}
+    try:
+        for r in range(args.rounds):
+            for label, tree in (("base", base), ("change", ROOT)):
+                print(f"### round {r + 1}: {label} ({args.base if label == 'base' else 'working tree'})", flush=True)
+                results[label] += run_in(tree, bench)
+    finally:
+        subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", base], check=False)
+    print("COMPARE " + json.dumps({"base": args.base, "bench": bench, **results}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
