@@ -97,6 +97,7 @@ class RunState:
         return path
 
     def _write(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:
+        os.makedirs(self.ckpt_dir, exist_ok=True)
         snapshot = None
         if arrays is not None:
             snapshot = f"replay_{name[:-3]}.npz"  # written first: a checkpoint never names a missing file
