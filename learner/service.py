@@ -26,9 +26,9 @@ import time
 import torch
 import zmq
 
+from common.checkpoint import CheckpointError
 from common.config import EVAL_SEED, Config
 from common.logs import Rejections
-from common.sockets import recv_with_peer
 from learner import algorithms
 from learner.actors import ActorTable
 from learner.epochs import EpochLog, write_train
@@ -84,8 +84,6 @@ class Learner:
                 "torch_rng": torch.get_rng_state()}
 
     def _restore(self, state: dict) -> None:
-        from common.checkpoint import CheckpointError
-
         if state.get("net") != self.net or state.get("algo_name") != self.algorithm.name:
             raise CheckpointError(
                 f"the checkpoint holds a {state.get('algo_name')} network {state.get('net')}, but this config "
@@ -104,8 +102,6 @@ class Learner:
     def _restore_replay(self, state: dict) -> None:
         """The replay snapshot the checkpoint names, if asked for. One that is missing, corrupt
         or does not fit is reported and ignored: training then refills the replay."""
-        from common.checkpoint import CheckpointError
-
         if self.replays is None:
             return
         try:

@@ -30,7 +30,6 @@ from common.logs import Rejections
 from common.networks import build_network
 from common.preprocess import FramePreprocessor
 from common.scenario import obs_spec
-from common.sockets import bound
 from protos import ProtocolError, decode, encode
 from protos.messages import Limits
 
