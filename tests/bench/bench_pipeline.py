@@ -18,6 +18,7 @@ import glob
 import json
 import multiprocessing as mp
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -70,7 +71,10 @@ def bare_loop(workers: int, seconds: float, pin: bool) -> float:
              for i in range(workers)]
     for p in procs:
         p.start()
-    total = sum(q.get() for _ in procs)
+    try:  # a game that fails to start (ViZDoom can, when several start at once) must not hang the bench
+        total = sum(q.get(timeout=seconds + 120) for _ in procs)
+    except queue.Empty:
+        raise RuntimeError(f"a bare ViZDoom loop gave no result (exit codes {[p.exitcode for p in procs]})") from None
     for p in procs:
         p.join()
     return total

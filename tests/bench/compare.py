@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -20,20 +21,28 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 
 
-def run_in(tree: str, bench: list) -> list:
+def run_in(tree: str, bench: list, timeout_s: float) -> list:
     env = dict(os.environ, PYTHONPATH=tree)
     script = os.path.join(tree, "tests", "bench", bench[0])
-    p = subprocess.run([sys.executable, script, *bench[1:]], cwd=tree, env=env, stdout=subprocess.PIPE, text=True)
-    print(p.stdout, flush=True)
+    os.makedirs(os.path.join(tree, "_vizdoom"), exist_ok=True)  # games starting at once race to make it
+    p = subprocess.Popen([sys.executable, script, *bench[1:]], cwd=tree, env=env, stdout=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        out, _ = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        raise SystemExit(f"{bench[0]} took over {timeout_s:.0f} s in {tree}; stopped") from None
+    print(out, flush=True)
     if p.returncode != 0:
         raise SystemExit(f"{bench[0]} failed in {tree} (exit {p.returncode})")
-    return [json.loads(line[5:]) for line in p.stdout.splitlines() if line.startswith("JSON ")]
+    return [json.loads(line[5:]) for line in out.splitlines() if line.startswith("JSON ")]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
     ap.add_argument("--rounds", type=int, default=1, help="base/working-tree pairs to run")
+    ap.add_argument("--timeout-s", type=float, default=3600, help="stop a benchmark run that takes longer")
     ap.add_argument("bench", nargs=argparse.REMAINDER, help="-- SCRIPT ARGS...: a script in tests/bench and its flags")
     args = ap.parse_args()
     bench = args.bench[1:] if args.bench[:1] == ["--"] else args.bench
@@ -47,7 +56,7 @@ def main() -> int:
         for r in range(args.rounds):
             for label, tree in (("base", base), ("change", ROOT)):
                 print(f"### round {r + 1}: {label} ({args.base if label == 'base' else 'working tree'})", flush=True)
-                results[label] += run_in(tree, bench)
+                results[label] += run_in(tree, bench, args.timeout_s)
     finally:
         subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", base], check=False)
     print("COMPARE " + json.dumps({"base": args.base, "bench": bench, **results}))
