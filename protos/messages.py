@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 PROTOCOL_NAME = "doomfleet"
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: welcome carries the actor settings and a network description with a head
 
 # Types a metadata field may have. "uint" is a non-negative int below 2**63.
 META_TYPES = ("uint", "int", "float", "bool", "str", "map", "list")
