@@ -4,7 +4,7 @@ Actors (one stack at a time), evaluation, `watch` and the policy service (a batc
 stacks) all call the same `step`, so a served action is the action an actor would take.
 Which rule acts follows from the network's head, never from an algorithm's name:
 
-- `q` (DQN): epsilon-greedy over the Q-values (thesis 4.1, 5.4); when every stack of a batch
+- `q` and `dueling` (DQN): epsilon-greedy over the Q-values (thesis 4.1, 5.4); when every stack of a batch
   explores and no outputs are wanted, no forward pass is made (random play is nearly free).
 - `lstm_actor_critic` (A3C): sample the softmax policy (or take its most probable action), and
   carry the LSTM state from step to step (thesis 4.2); the behaviour log-probability of each
@@ -35,7 +35,7 @@ class QActing:
 
     def __init__(self, model: torch.nn.Module, seed: int):
         self.model = model
-        self.n_actions = model.head.out_features
+        self.n_actions = model.n_actions
         self._rng = np.random.default_rng(seed)
 
     def initial_state(self, n: int = 1):
@@ -90,7 +90,7 @@ class LSTMActing:
         return Step(actions.numpy().astype(np.int64), logp.numpy().astype(np.float32), out, new_state)
 
 
-ACTING = {"q": QActing, "lstm_actor_critic": LSTMActing}  # by the network description's head
+ACTING = {"q": QActing, "dueling": QActing, "lstm_actor_critic": LSTMActing}  # by the network description's head
 
 
 def acting_for(net: dict, seed: int, model: torch.nn.Module | None = None):

@@ -75,6 +75,10 @@ class DQNConfig:
     target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
     replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
+    double: bool = opt(False, "double DQN targets: the online network picks the next action, the target network values it (van Hasselt et al. 2016; not in the thesis)")
+    dueling: bool = opt(False, "dueling head: Q = V + A - mean(A) over the same trunk (Wang et al. 2016; not in the thesis)")
+    optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --dqn.rmsprop_*) or adam (Kingma & Ba 2015, --dqn.adam_eps; not in the thesis)", ["rmsprop", "adam"])
+    adam_eps: float = opt(1.5e-4, "Adam's epsilon (Rainbow's 1.5e-4)", min=0.0)
     replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
 
 

@@ -42,11 +42,32 @@ class QNetwork(nn.Module):
 
     def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int):
         super().__init__()
+        self.n_actions = n_actions
         self.trunk = ConvTrunk(arch, history, height, width)
         self.head = nn.Linear(self.trunk.out_dim, n_actions)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         return self.head(self.trunk(frames))
+
+
+class DuelingQNetwork(nn.Module):
+    """Q-values as a state value plus each action's advantage over the mean advantage
+    (Wang et al. 2016), over the same trunk: Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a').
+    Not in the thesis: `--dqn.dueling true`."""
+
+    recurrent = False
+
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int):
+        super().__init__()
+        self.n_actions = n_actions
+        self.trunk = ConvTrunk(arch, history, height, width)
+        self.value = nn.Linear(self.trunk.out_dim, 1)
+        self.advantage = nn.Linear(self.trunk.out_dim, n_actions)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = self.trunk(frames)
+        a = self.advantage(x)
+        return self.value(x) + a - a.mean(dim=1, keepdim=True)
 
 
 class RecurrentActorCritic(nn.Module):
@@ -86,7 +107,7 @@ class RecurrentActorCritic(nn.Module):
         return torch.stack(logits), torch.stack(values), (h, c)
 
 
-HEADS = {"q": QNetwork, "lstm_actor_critic": RecurrentActorCritic}  # a network description's "head"
+HEADS = {"q": QNetwork, "dueling": DuelingQNetwork, "lstm_actor_critic": RecurrentActorCritic}  # a network description's "head"
 SIZES = ("history", "height", "width", "n_actions")
 
 

@@ -44,7 +44,11 @@ def trunk(cfg: Config, spec: ObsSpec) -> dict:
 
 
 def _q_network(cfg: Config, spec: ObsSpec) -> tuple:
-    return {**trunk(cfg, spec), "head": "q"}, spec
+    return {**trunk(cfg, spec), "head": "dueling" if cfg.dqn.dueling else "q"}, spec
+
+
+def _uniform(cfg: Config, spec: ObsSpec) -> tuple:
+    return {**trunk(cfg, spec), "head": "q"}, spec  # never given weights: it plays uniformly
 
 
 def _lstm_network(cfg: Config, spec: ObsSpec) -> tuple:
@@ -59,7 +63,7 @@ ALGORITHMS = {
     "a3c": Algorithm("a3c", _lstm_network, a3c.A3CTrainer, "model", a3c.EPOCH_OBSERVATIONS, a3c.EVAL_OBSERVATIONS,
                      lambda cfg: cfg.a3c.rollout_steps, actors=16),  # thesis 5.4: "16 learning threads"
     # the uniform random policy, evaluated like a learned one each epoch: a baseline
-    "random": Algorithm("random", _q_network, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
+    "random": Algorithm("random", _uniform, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
                         lambda cfg: cfg.run.chunk_steps),
 }
 

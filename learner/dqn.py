@@ -31,6 +31,15 @@ def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: to
     return rewards + gamma * (1.0 - terminals.float()) * next_q_target.max(dim=1).values
 
 
+def double_td_targets(next_q_online: torch.Tensor, next_q_target: torch.Tensor, rewards: torch.Tensor,
+                      terminals: torch.Tensor, gamma: float) -> torch.Tensor:
+    """r + gamma * Q_target(s', argmax_a' Q_online(s', a')): the online network picks the next
+    action and the target network values it (van Hasselt et al. 2016), which curbs the max
+    operator's overestimation."""
+    best = next_q_online.argmax(dim=1, keepdim=True)
+    return rewards + gamma * (1.0 - terminals.float()) * next_q_target.gather(1, best).squeeze(1)
+
+
 def dqn_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor, kind: str = "mse") -> torch.Tensor:
     chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
     if kind == "huber":
@@ -43,12 +52,15 @@ class DQN:
         self.cfg, self.d = cfg, cfg.dqn
         self.budget = budget(cfg.run, EPOCH_OBSERVATIONS)
         torch.manual_seed(cfg.run.seed)
-        net = {"head": "q", **net}
+        net = {"head": "dueling" if self.d.dueling else "q", **net}
         self.online = build_network(net)
         self.target = build_network(net)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
-        self.optimizer = optim.rmsprop(self.online.parameters(), self.d.lr, self.d.rmsprop_alpha, self.d.rmsprop_eps)
+        if self.d.optimizer == "adam":
+            self.optimizer = optim.adam(self.online.parameters(), self.d.lr, self.d.adam_eps)
+        else:
+            self.optimizer = optim.rmsprop(self.online.parameters(), self.d.lr, self.d.rmsprop_alpha, self.d.rmsprop_eps)
         self.updates = 0
 
     def learning_rate(self, observations: int) -> float:
@@ -69,7 +81,11 @@ class DQN:
         rewards = torch.from_numpy(batch["rewards"])
         terminals = torch.from_numpy(batch["terminals"])
         with torch.no_grad():
-            targets = td_targets(self.target(next_states), rewards, terminals, self.d.gamma)
+            next_target = self.target(next_states)
+            if self.d.double:
+                targets = double_td_targets(self.online(next_states), next_target, rewards, terminals, self.d.gamma)
+            else:
+                targets = td_targets(next_target, rewards, terminals, self.d.gamma)
         q = self.online(states)
         loss = dqn_loss(q, actions, targets, self.d.loss)
         lr = self.learning_rate(observations)

@@ -19,6 +19,10 @@ def rmsprop(params, lr: float, alpha: float, eps: float) -> torch.optim.Optimize
     return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps)
 
 
+def adam(params, lr: float, eps: float) -> torch.optim.Optimizer:
+    return torch.optim.Adam(params, lr=lr, eps=eps)
+
+
 def step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, lr: float, clip: float) -> None:
     """One step down `loss` at learning rate `lr`, its gradients clipped element-wise to clip."""
     for group in optimizer.param_groups:

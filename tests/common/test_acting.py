@@ -18,6 +18,8 @@ def stacks(n, seed=0):
 def test_the_head_picks_the_rule():
     torch.manual_seed(0)
     assert isinstance(acting_for(Q, 0), QActing) and isinstance(acting_for(LSTM, 0), LSTMActing)
+    dueling = acting_for(dict(Q, head="dueling"), 0)
+    assert isinstance(dueling, QActing) and dueling.step(stacks(2)).outputs["q"].shape == (2, 3)
 
 
 def test_greedy_q_actions_of_a_batch_are_each_stack_s_own():

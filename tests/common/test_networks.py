@@ -61,7 +61,7 @@ def test_build_network_for_dqn(arch):
     assert isinstance(net, QNetwork)
     with torch.no_grad():
         assert net(_frames(1)).shape == (1, N_ACTIONS)
-    with pytest.raises(ValueError, match="head one of q, lstm_actor_critic"):
+    with pytest.raises(ValueError, match="head one of q, dueling, lstm_actor_critic"):
         build_network({"arch": arch, "head": "ppo"})
     with pytest.raises(ValueError, match="lstm_size must be"):  # a recurrent head needs its size
         build_network({"arch": arch, "head": "lstm_actor_critic", "history": HISTORY, "height": HEIGHT,

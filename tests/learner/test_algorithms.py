@@ -51,6 +51,10 @@ def test_network_descriptions_name_their_head():
     net, spec = algorithms.of(c).network(c, SPEC)
     assert net["head"] == "lstm_actor_critic" and net["lstm_size"] == 32
     assert (spec.lstm_layers, spec.lstm_size) == (1, 32)
+    c.run.algo, c.dqn.dueling = "dqn", True
+    assert algorithms.of(c).network(c, SPEC)[0]["head"] == "dueling"
+    c.run.algo = "random"  # a baseline never has weights: its network is the plain one
+    assert algorithms.of(c).network(c, SPEC)[0]["head"] == "q"
 
 
 @pytest.mark.parametrize("name,roles", [("dqn", {Explores, Paced, Replays}), ("a3c", set())])

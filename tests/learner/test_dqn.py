@@ -87,3 +87,69 @@ def test_target_network_syncs_every_period():
     dqn.update(batch, 0)
     same = all(torch.equal(a, b) for a, b in zip(dqn.online.state_dict().values(), dqn.target.state_dict().values()))
     assert same
+
+
+def test_double_dqn_targets_let_the_online_network_pick_and_the_target_network_value():
+    from learner.dqn import double_td_targets
+
+    online = torch.tensor([[1.0, 3.0, 2.0], [0.5, -1.0, 0.0], [9.0, 0.0, 1.0]])
+    target = torch.tensor([[5.0, 1.0, 4.0], [2.0, 2.0, 2.0], [0.0, 7.0, 8.0]])
+    rewards = torch.tensor([1.0, -1.0, 0.0])
+    terminals = torch.tensor([False, True, False])
+    got = double_td_targets(online, target, rewards, terminals, gamma=0.9)
+    # the online picks 1, -, 0; the target values them 1, -, 0: 1 + 0.9*1 ; -1 ; 0 + 0.9*0
+    assert torch.allclose(got, torch.tensor([1.9, -1.0, 0.0]))
+    assert torch.allclose(td_targets(target, rewards, terminals, 0.9), torch.tensor([5.5, -1.0, 7.2]))  # plain: max
+
+
+def test_a_double_dqn_update_uses_its_targets():
+    cfg = Config()
+    cfg.dqn.gamma, cfg.dqn.grad_clip, cfg.dqn.double = 0.5, 0.0, True
+    dqn = DQN(cfg, NET)
+    rng = np.random.default_rng(0)
+    batch = {"states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+             "actions": np.array([0, 1, 2, 1]), "rewards": np.array([1, 0, -1, 1], np.float32),
+             "terminals": np.array([False, False, True, False])}
+    with torch.no_grad():
+        dqn.target.head.bias.add_(torch.tensor([0.0, 1.0, -1.0]))  # the two networks now disagree
+        nq_t = dqn.target(torch.from_numpy(batch["next_states"])).numpy()
+        nq_o = dqn.online(torch.from_numpy(batch["next_states"])).numpy()
+        q = dqn.online(torch.from_numpy(batch["states"])).numpy()
+    target = batch["rewards"] + 0.5 * (1 - batch["terminals"]) * nq_t[np.arange(4), nq_o.argmax(1)]
+    want_loss = 0.5 * np.mean((q[np.arange(4), batch["actions"]] - target) ** 2)
+    assert dqn.update(batch, observations=0)["losses/td_loss"] == pytest.approx(want_loss, rel=1e-4)
+
+
+def test_the_dueling_head_is_a_value_plus_centred_advantages():
+    from common.networks import DuelingQNetwork, build_network
+
+    cfg = Config()
+    cfg.dqn.dueling = True
+    dqn = DQN(cfg, NET)
+    assert isinstance(dqn.online, DuelingQNetwork) and isinstance(dqn.target, DuelingQNetwork)
+    x = torch.from_numpy(np.random.default_rng(1).integers(0, 255, (3, 6, 60, 80), dtype=np.uint8))
+    with torch.no_grad():
+        feats = dqn.online.trunk(x)
+        v, a = dqn.online.value(feats), dqn.online.advantage(feats)
+        q = dqn.online(x)
+    assert torch.allclose(q, v + a - a.mean(1, keepdim=True), atol=1e-6)
+    assert torch.allclose(q.mean(1, keepdim=True), v, atol=1e-5)  # the advantages are centred
+    assert isinstance(build_network(dict(NET, head="dueling")), DuelingQNetwork)
+
+
+def test_adam_is_an_option_and_resumes_with_its_moments():
+    cfg = Config()
+    cfg.dqn.optimizer, cfg.dqn.lr = "adam", 1e-3
+    dqn = DQN(cfg, NET)
+    assert isinstance(dqn.optimizer, torch.optim.Adam) and dqn.optimizer.defaults["eps"] == pytest.approx(1.5e-4)
+    rng = np.random.default_rng(2)
+    batch = {"states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "actions": rng.integers(0, 3, 8), "rewards": np.ones(8, np.float32), "terminals": np.zeros(8, bool)}
+    before = {k: v.clone() for k, v in dqn.online.state_dict().items()}
+    dqn.update(batch, 0)
+    assert any(not torch.equal(before[k], v) for k, v in dqn.online.state_dict().items())
+    again = DQN(cfg, NET)
+    again.load_state_dict(dqn.state_dict())
+    assert again.optimizer.state_dict()["state"][0]["exp_avg"].equal(dqn.optimizer.state_dict()["state"][0]["exp_avg"])
