@@ -97,6 +97,7 @@ class A3CConfig:
     grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
     lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
     batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
+    exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what the actors computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
     max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)
     correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])
     vtrace_rho_bar: float = opt(1.0, "V-trace truncation of the importance weights rho", min=0.0)

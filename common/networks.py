@@ -88,22 +88,34 @@ class RecurrentActorCritic(nn.Module):
         z = torch.zeros(batch, self.lstm_size)
         return z, z.clone()
 
-    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None):
+    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None,
+                one_pass: bool = False):
         """frames (T, B, history, H, W) uint8; state (h, c) each (B, lstm_size) before the first
         step; starts (T, B) bool: an episode begins at that step, so the state is zeroed first.
-        Returns logits (T, B, A), values (T, B) and the state after the last step. Trunk and LSTM
-        run one time step at a time, as on the actor, so a rollout recomputed here (B = 1) gives
-        bit for bit the numbers the actor computed (a convolution over a larger batch differs
-        in the last bits)."""
+        Returns logits (T, B, A), values (T, B) and the state after the last step.
+
+        By default trunk and heads run one time step at a time, as on the actor, so a rollout
+        recomputed here (B = 1) gives bit for bit the numbers the actor computed. With
+        `one_pass` the trunk sees all T x B frames in one call and the heads all T steps in one
+        (the learner's updates: about 2x faster; a convolution over a larger batch differs in
+        the last bits); only the LSTM cell steps through time either way."""
         h, c = state
-        logits, values = [], []
-        for t in range(frames.shape[0]):
+        t_len, b = frames.shape[:2]
+        feats = self.trunk(frames.reshape(t_len * b, *frames.shape[2:])).reshape(t_len, b, -1) if one_pass else None
+        hs, logits, values = [], [], []
+        for t in range(t_len):
             if starts is not None:
                 keep = (~starts[t]).float().unsqueeze(1)
                 h, c = h * keep, c * keep
-            h, c = self.lstm(self.trunk(frames[t]), (h, c))
-            logits.append(self.policy(h))
-            values.append(self.value(h).squeeze(-1))
+            h, c = self.lstm(feats[t] if one_pass else self.trunk(frames[t]), (h, c))
+            if one_pass:
+                hs.append(h)
+            else:
+                logits.append(self.policy(h))
+                values.append(self.value(h).squeeze(-1))
+        if one_pass:
+            hs = torch.stack(hs)
+            return self.policy(hs), self.value(hs).squeeze(-1), (h, c)
         return torch.stack(logits), torch.stack(values), (h, c)
 
 

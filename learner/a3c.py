@@ -5,7 +5,9 @@ initial LSTM state, bootstraps from the value of the state after it (not after a
 truncation bootstraps), and applies one RMSProp step that all actors' rollouts share.
 `--a3c.batch_rollouts B` applies B rollouts as one step instead (their losses summed, so one
 step of B rollouts moves the weights about as far as B steps of one): the same forward pass
-over a batch of B, for speed.
+over a batch of B, for speed. The trunk sees all of a batch's frames in one pass (the last bits
+then differ from the actor's numbers); `--a3c.exact_recompute` steps it one time step at a time,
+bit for bit the actor's.
 
 A3CTrainer is what the learner service drives: each chunk is a rollout, applied as an update
 (A3C-style) as soon as a batch of them is waiting, unless its policy lag is over the limit.
@@ -65,7 +67,7 @@ class A3C:
             states[:len(r.states), b] = r.states
         h = torch.from_numpy(np.concatenate([r.lstm_h for r in rollouts]))
         c = torch.from_numpy(np.concatenate([r.lstm_c for r in rollouts]))
-        logits, values, _ = self.model(torch.from_numpy(states), (h, c))
+        logits, values, _ = self.model(torch.from_numpy(states), (h, c), one_pass=not self.cfg.exact_recompute)
         return logits, values
 
     def _targets(self, r: Rollout, logits: torch.Tensor, values: torch.Tensor):

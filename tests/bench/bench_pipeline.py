@@ -7,7 +7,8 @@ updates/s beside a bare torch loop.
 
 With --algo a3c: frames/s of LSTM-A3C collection (actors sampling their LSTM policy, the
 learner applying every rollout) with N actors beside the bare loop, and the rollouts/s the
-learner applies, one rollout per update (the thesis) and in batches of --batch-rollouts.
+learner applies, one rollout per update (the thesis) and in batches of --batch-rollouts; then
+the learner's update alone, recomputed step by step (exact) beside one pass over all frames.
 
     python tests/bench/bench_pipeline.py --algo a3c --workers 2 4 8 16 --seconds 20
 """
@@ -184,6 +185,48 @@ def updates_side_by_side(seconds: float, rounds: int = 6) -> tuple[float, float]
     return counts["bare"] / times["bare"], counts["learner"] / times["learner"]
 
 
+def a3c_updates_side_by_side(seconds: float, batch: int, rounds: int = 4) -> list:
+    """The learner's A3C update (5-step rollouts, thesis network, LSTM 256) recomputed one time
+    step at a time (--a3c.exact_recompute true) beside one pass over all frames, for 1 and
+    `batch` rollouts per update, in alternating rounds on 1 torch thread."""
+    import torch
+
+    from common.config import A3CConfig
+    from learner.a3c import A3C
+    from learner.rollouts import RolloutAssembler
+    from protos import decode, encode
+    from protos.experience import ObsSpec
+
+    torch.set_num_threads(1)
+    net = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7}
+    asm = RolloutAssembler(ObsSpec(60, 80, 6, 6, 7, 1, 256))
+    rng = np.random.default_rng(0)
+    rollouts = []
+    for i in range(batch):
+        meta = {"actor_id": f"a{i}", "episode_id": i, "seq": 0, "first": True, "terminal": False,
+                "truncated": False, "n_steps": 5, "policy_version": 0}
+        rollouts.append(asm.add(decode(encode("experience", meta, {
+            "frames": rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8),
+            "actions": rng.integers(0, 7, 5).astype(np.int32), "rewards": np.zeros(5, np.float32),
+            "raw_rewards": np.zeros(5, np.float32), "behaviour_logp": np.full(5, -1.9, np.float32),
+            "lstm_h": np.zeros((1, 256), np.float32), "lstm_c": np.zeros((1, 256), np.float32)}))))
+    learners = {exact: A3C(A3CConfig(exact_recompute=exact), net, budget=10**9) for exact in (True, False)}
+    rows = []
+    for b in (1, batch):
+        counts, times = {e: 0 for e in learners}, {e: 0.0 for e in learners}
+        for _ in range(rounds):
+            for exact, a3c in learners.items():
+                t0 = time.perf_counter()
+                while time.perf_counter() - t0 < seconds / rounds / 2:
+                    a3c.update(rollouts[:b], 0)
+                    counts[exact] += 1
+                times[exact] += time.perf_counter() - t0
+        slow, fast = counts[True] / times[True] * b, counts[False] / times[False] * b
+        rows.append({"rollouts_per_update": b, "exact_rollouts_per_s": slow, "one_pass_rollouts_per_s": fast,
+                     "one_pass/exact": fast / slow})
+    return rows
+
+
 def a3c_collection(workers: list, seconds: float, port: int, batch: int) -> None:
     rows = []
     for n in workers:
@@ -198,6 +241,8 @@ def a3c_collection(workers: list, seconds: float, port: int, batch: int) -> None
         rows.append(row)
     report(f"LSTM-A3C collection frames/s (deathmatch, thesis preprocessing, 5-step rollouts; "
            f"batch 1 vs {batch} rollouts per update)", rows)
+    report("learner A3C updates, one time step at a time (exact) vs one pass (1 torch thread, alternating rounds)",
+           a3c_updates_side_by_side(seconds, batch))
 
 
 def main():

@@ -58,3 +58,20 @@ def test_rollouts_batched_side_by_side_agree_with_one_at_a_time():
         together, _, _ = m(x, m.initial_state(3))
         alone = torch.cat([m(x[:, i:i + 1], m.initial_state(1))[0] for i in range(3)], dim=1)
     assert torch.allclose(together, alone, atol=1e-5)
+
+
+def test_one_pass_gives_the_step_by_step_numbers_but_for_the_last_bits():
+    """The learner's fast path: the trunk over all T x B frames in one call, the heads over all
+    steps in one, the LSTM cell still stepping through time (with episode starts reset)."""
+    m = net()
+    x = frames(6, 3, seed=2)
+    state = (torch.randn(3, 32), torch.randn(3, 32))
+    starts = torch.zeros(6, 3, dtype=torch.bool)
+    starts[3, 1] = True
+    with torch.no_grad():
+        slow = m(x, state, starts)
+        fast = m(x, state, starts, one_pass=True)
+    for a, b in zip(slow[:2], fast[:2]):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(slow[2][0], fast[2][0], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(slow[2][1], fast[2][1], rtol=1e-4, atol=1e-5)

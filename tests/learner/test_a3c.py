@@ -29,7 +29,7 @@ def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=Fals
 
 @pytest.fixture
 def learner():
-    cfg = A3CConfig(lstm_size=32, lr=1e-3)
+    cfg = A3CConfig(lstm_size=32, lr=1e-3, exact_recompute=True)  # the actor's numbers, bit for bit
     return A3C(cfg, NET, budget=10_000)
 
 
@@ -182,3 +182,21 @@ def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
         assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), at).transitions == 5
         trainer.train(at)
     assert trainer.updates == 2 and len(trainer.pending) == 1
+
+
+@pytest.mark.parametrize("correction", ["none", "vtrace"])
+def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(correction):
+    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(6),
+                               [(5, False), (2, True), (5, False)])
+    torch.manual_seed(0)
+    exact = A3C(A3CConfig(lstm_size=32, correction=correction, exact_recompute=True), NET, budget=100)
+    torch.manual_seed(0)
+    fast = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
+    with torch.no_grad():
+        a, b = exact.losses(rollouts), fast.losses(rollouts)
+    for term in ("loss", "policy_loss", "value_loss", "entropy"):
+        torch.testing.assert_close(a[term], b[term], rtol=1e-4, atol=1e-5)
+    exact.update(rollouts, 0)
+    fast.update(rollouts, 0)
+    for (k, p), q in zip(exact.model.state_dict().items(), fast.model.state_dict().values()):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6, msg=k)
