@@ -26,7 +26,7 @@ rendered screen (the thesis's "time step", --env.frame_skip game tics)."""
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [run], [service] tables")
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [a3c], [run], [service], [policy] tables")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
                    "(its saved config is used; flags given here override it)")
     add_log_level(p)
