@@ -246,7 +246,7 @@ def load_json(path: str) -> dict:
 def _add_field(group, flag: str, dest: str, f: dataclasses.Field) -> None:
     default = f.default if f.default is not dataclasses.MISSING else []
     help_ = f"{f.metadata['help']}" + ("" if f.metadata.get("required") else f" (default: {default!r})")
-    kw = {"dest": dest, "default": None, "help": help_, "metavar": f.name.upper()}
+    kw = {"dest": dest, "default": None, "help": help_, "metavar": f.name.upper(), "required": bool(f.metadata.get("required"))}
     if isinstance(default, bool):  # `--flag` alone means true
         kw.update(type=_parse_bool, metavar="{true,false}", nargs="?", const=True)
     elif isinstance(default, list):
