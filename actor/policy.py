@@ -42,6 +42,3 @@ class Policy:
         self.state = step.state
         return int(step.actions[0]), None if step.logp is None else float(step.logp[0])
 
-
-def make_policy(net: dict, seed: int) -> Policy:
-    return Policy(net, seed)

@@ -51,11 +51,14 @@ class Learner:
         if cfg.run.torch_threads:
             torch.set_num_threads(cfg.run.torch_threads)
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
+        # the trainer's optional roles, looked up once (a Protocol check is slow for a hot loop)
+        self.explores = self.trainer if isinstance(self.trainer, Explores) else None
         self.paced = self.trainer if isinstance(self.trainer, Paced) else None
         self.replays = self.trainer if isinstance(self.trainer, Replays) and self.trainer.snapshots else None
         self.run_state = RunState(run_dir, cfg.run.keep_checkpoints)
         self.actors = ActorTable(cfg.service.actor_timeout_s, bind_keys=bool(cfg.service.keys))
         self.stats = Stats()
+        self.live_actors = 0  # as of the last report: the pace's slack (a chunk per actor) need not be exact
         self.rejected = Rejections(log, "message")
         self.epoch_log = EpochLog(run_dir)
         self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), algorithms.eval_size(cfg),
@@ -74,8 +77,8 @@ class Learner:
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory
 
     def update_epsilon(self) -> None:
-        if isinstance(self.trainer, Explores):
-            self.epsilon = self.trainer.epsilon(self.run_state.progress())
+        if self.explores is not None:
+            self.epsilon = self.explores.epsilon(self.run_state.progress())
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -114,7 +117,6 @@ class Learner:
     def save_checkpoint(self, final: bool = False, name: str | None = None, background: bool = False) -> str:
         """A checkpoint (with the replay snapshot, with --dqn.replay_snapshot); periodic ones
         can be written in the background."""
-        self.run_state.writer.wait()  # a new name is taken only after the last write landed
         arrays = self.replays.replay_arrays() if self.replays is not None else None
         return self.run_state.save(name or self.run_state.periodic_name(self.trainer.updates), self.state_dict(), arrays,
                              final, background)
@@ -160,7 +162,7 @@ class Learner:
         return played if played is not None and sent <= played <= most else sent + int(m["terminal"])
 
     def may_ingest(self) -> bool:
-        return self.paced is None or self.paced.may_ingest(self.run_state.progress(), len(self.actors.live()))
+        return self.paced is None or self.paced.may_ingest(self.run_state.progress(), self.live_actors)
 
     # -- metrics ------------------------------------------------------------------------------
     def metrics_row(self, reporter: Reporter) -> dict:
@@ -181,6 +183,7 @@ class Learner:
 
     def report(self, reporter: Reporter) -> dict:
         row = self.metrics_row(reporter)
+        self.live_actors = row["charts/actors"]
         reporter.report(row, self.c["observations"])
         self.actors.prune()
         self.actors.write(os.path.join(self.run_dir, "actors.json"), self.c["version"])

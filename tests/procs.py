@@ -78,3 +78,19 @@ def stop(*procs, timeout: float = 30.0) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
+
+def learner_and_actors_to_the_end(learner_cmd: list, actor_cmd: list, timeout: float = 240) -> tuple:
+    """Start a learner and an actor supervisor, wait for the learner to finish its budget and
+    the actors to leave when told the run is over; ((returncode, output) of each). Whatever is
+    still running at the end is killed."""
+    learner = subprocess.Popen(learner_cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    actors = subprocess.Popen(actor_cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = learner.communicate(timeout=timeout)
+        actor_out, _ = actors.communicate(timeout=30)
+    finally:
+        for p in (learner, actors):
+            if p.poll() is None:
+                p.kill()
+    return (learner.returncode, out), (actors.returncode, actor_out)

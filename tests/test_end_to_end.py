@@ -9,7 +9,7 @@ import time
 
 import pytest
 from conftest import run_cmd
-from procs import metrics_rows
+from procs import learner_and_actors_to_the_end, metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -30,20 +30,12 @@ def only_run(root):
 
 def test_learner_and_two_actor_processes_train_and_spread_weights(tmp_path, base_port):
     root = str(tmp_path)
-    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "1200",
-                                "--run.run_root", root, "--service.port", str(base_port)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                               "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        out, _ = learner.communicate(timeout=240)
-        actor_out, _ = actors.communicate(timeout=30)  # the actors leave when told the run is over
-    finally:
-        for p in (learner, actors):
-            if p.poll() is None:
-                p.kill()
-    assert learner.returncode == 0, out[-3000:]
-    assert actors.returncode == 0, actor_out[-3000:]
+    (rc, out), (actors_rc, actor_out) = learner_and_actors_to_the_end(
+        [sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "1200", "--run.run_root", root,
+         "--service.port", str(base_port)],
+        [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "2"])
+    assert rc == 0, out[-3000:]
+    assert actors_rc == 0, actor_out[-3000:]  # the actors leave when told the run is over
     run_dir = only_run(root)
     last = rows(run_dir)[-1]
     assert last["charts/observations"] >= 1200  # transitions arrived

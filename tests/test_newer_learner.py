@@ -3,12 +3,11 @@ actor setting and a game setting that this actor does not know, and a real actor
 joins it, says what it ignored, streams experience and takes trained weights."""
 import glob
 import os
-import subprocess
 import sys
 import textwrap
 
 import pytest
-from procs import metrics_rows
+from procs import learner_and_actors_to_the_end, metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -35,23 +34,14 @@ NEWER_LEARNER = textwrap.dedent("""
 
 def test_an_actor_joins_a_learner_whose_welcome_has_fields_it_does_not_know(tmp_path, base_port):
     root = str(tmp_path)
-    learner = subprocess.Popen([sys.executable, "-c", NEWER_LEARNER, "--env.scenario", "basic",
-                                "--env.max_episode_frames", "0", "--env.frame_skip", "4", "--dqn.learning_starts", "200",
-                                "--dqn.batch_size", "16", "--dqn.replay_ratio", "0", "--run.total_observations", "800",
-                                "--run.publish_interval_s", "0.2", "--run.progress_interval_s", "0.5",
-                                "--run.run_root", root, "--service.port", str(base_port)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                              "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        out, _ = learner.communicate(timeout=240)
-        actor_out, _ = actor.communicate(timeout=30)  # it leaves when told the run is over
-    finally:
-        for p in (learner, actor):
-            if p.poll() is None:
-                p.kill()
-    assert learner.returncode == 0, out[-3000:]
-    assert actor.returncode == 0, actor_out[-3000:]
+    (rc, out), (actor_rc, actor_out) = learner_and_actors_to_the_end(
+        [sys.executable, "-c", NEWER_LEARNER, "--env.scenario", "basic", "--env.max_episode_frames", "0",
+         "--env.frame_skip", "4", "--dqn.learning_starts", "200", "--dqn.batch_size", "16", "--dqn.replay_ratio", "0",
+         "--run.total_observations", "800", "--run.publish_interval_s", "0.2", "--run.progress_interval_s", "0.5",
+         "--run.run_root", root, "--service.port", str(base_port)],
+        [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "1"])
+    assert rc == 0, out[-3000:]
+    assert actor_rc == 0, actor_out[-3000:]  # it leaves when told the run is over
     assert "does not know (ignored): frame_budget, env.crop_top" in actor_out, actor_out[-3000:]
     (run_dir,) = glob.glob(os.path.join(root, "basic__dqn__*"))
     rows = metrics_rows(run_dir)

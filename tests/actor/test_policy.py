@@ -2,7 +2,7 @@
 import numpy as np
 import torch
 
-from actor.policy import Policy, make_policy
+from actor.policy import Policy
 from common.networks import to_arrays
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
@@ -46,7 +46,7 @@ def test_sampled_actions_follow_the_policy_and_log_probs_are_consistent():
 
 
 def test_epsilon_greedy_is_greedy_at_zero_and_uniform_before_weights():
-    g = make_policy(dict(NET, head="q"), seed=0)
+    g = Policy(dict(NET, head="q"), seed=0)
     assert not g.recurrent and g.state_arrays() is None
     s = stacks(1)[0]
     before = {g.act(s)[0] for _ in range(60)}

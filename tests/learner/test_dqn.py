@@ -29,15 +29,20 @@ def test_mse_loss_is_half_the_mean_squared_td_error_of_the_chosen_actions():
     assert float(dqn_loss(q, actions, targets, "huber")) == pytest.approx(1.5)
 
 
+def hand_batch():
+    """Four transitions, one of them terminal, to compute an update by hand."""
+    rng = np.random.default_rng(0)
+    return {"states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+            "next_states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
+            "actions": np.array([0, 1, 2, 1]), "rewards": np.array([1, 0, -1, 1], np.float32),
+            "terminals": np.array([False, False, True, False])}
+
+
 def test_dqn_update_matches_a_hand_computed_target_and_gradient_step():
     cfg = Config()
     cfg.dqn.gamma, cfg.dqn.grad_clip = 0.5, 0.0
     dqn = DQN(cfg, NET)
-    rng = np.random.default_rng(0)
-    batch = {"states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
-             "next_states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
-             "actions": np.array([0, 1, 2, 1]), "rewards": np.array([1, 0, -1, 1], np.float32),
-             "terminals": np.array([False, False, True, False])}
+    batch = hand_batch()
     with torch.no_grad():
         nq = dqn.target(torch.from_numpy(batch["next_states"])).numpy()
         q = dqn.online(torch.from_numpy(batch["states"])).numpy()
@@ -106,11 +111,7 @@ def test_a_double_dqn_update_uses_its_targets():
     cfg = Config()
     cfg.dqn.gamma, cfg.dqn.grad_clip, cfg.dqn.double = 0.5, 0.0, True
     dqn = DQN(cfg, NET)
-    rng = np.random.default_rng(0)
-    batch = {"states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
-             "next_states": rng.integers(0, 255, (4, 6, 60, 80), dtype=np.uint8),
-             "actions": np.array([0, 1, 2, 1]), "rewards": np.array([1, 0, -1, 1], np.float32),
-             "terminals": np.array([False, False, True, False])}
+    batch = hand_batch()
     with torch.no_grad():
         dqn.target.head.bias.add_(torch.tensor([0.0, 1.0, -1.0]))  # the two networks now disagree
         nq_t = dqn.target(torch.from_numpy(batch["next_states"])).numpy()
