@@ -1,5 +1,6 @@
 """ViZDoom with the thesis's preprocessing (section 5.2): history frames, action repeat, frame
-skip, sign-normalized rewards, a time limit that truncates, a random action for the first stack."""
+skip, sign-normalized rewards, a time limit that truncates, a random action for the first stack
+(or, with `--env.first_stack pad`, the first frame repeated)."""
 from __future__ import annotations
 
 import collections
@@ -93,7 +94,8 @@ class DoomEnv:
         return self.game.make_action(self._buttons[action], self.cfg.frame_skip)
 
     def reset(self) -> np.ndarray:
-        """Start an episode; returns its first stack, collected with one random action (5.2)."""
+        """Start an episode; returns its first stack, collected with one random action (5.2),
+        or the first screen `history` times (first_stack pad: no tic is played)."""
         while True:
             self.game.new_episode()
             self._pre.reset()
@@ -102,6 +104,8 @@ class DoomEnv:
             self.episode_raw_score = 0.0
             action = int(self._rng.integers(self.n_actions))
             screens = [self._screen()]  # the screen at the episode's start
+            if self.cfg.first_stack == "pad":
+                return self._frames(screens * self.cfg.history)
             while len(screens) < self.cfg.history and not self.game.is_episode_finished():
                 self.episode_raw_score += self._act(action)
                 if not self.game.is_episode_finished():
@@ -120,7 +124,7 @@ class DoomEnv:
             screens.append(self._screen())
         self.episode_raw_score += raw
         truncated = not terminal and bool(self.limit_tics) and self._tics >= self.limit_tics
-        reward = float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw
+        reward = (float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw) * self.cfg.reward_scale
         if terminal:  # the game is over: no next state, and the screens of this step don't matter
             out = np.zeros((0, self.height, self.width), np.uint8)
             if self.keep_screens:

@@ -43,8 +43,10 @@ class EnvConfig:
     history: int = opt(6, "frames stacked into one observation (5.4: history 6)", min=1, max=64)
     action_repeat: int = opt(6, "frames the chosen action is repeated while the next stack is collected (5.2)", min=1, max=1000)
     frame_skip: int = opt(1, "game tics per rendered frame (thesis 1; 4 is the other common setting)", min=1, max=1000)
+    first_stack: str = opt("random", "how an episode's first stack is filled: random: played with one random action (5.2); pad: copies of the first frame, so the agent acts from the first tic (as the policy service's sessions do)", ["random", "pad"])
     max_episode_frames: int = opt(10_000, "time limit in frames (thesis: 10^4 time steps); a time-out truncates, it is not terminal; 0 = scenario's own timeout only", min=0)
     reward_clip: str = opt("sign", "reward normalization of each agent step's summed reward: sign(r) (5.2) or none", ["sign", "none"])
+    reward_scale: float = opt(1.0, "factor on each agent step's reward after --env.reward_clip (1 in the thesis; 0.01 with reward_clip none keeps basic's kill, tic and missed-shot costs apart)", min=0.0)
     buttons: list = opt([], "ViZDoom buttons, one action each; empty = thesis's 7 for deathmatch, the .cfg's own otherwise")
 
 
@@ -74,6 +76,7 @@ class DQNConfig:
     eval_epsilon: float = opt(EVAL_EPSILON, "epsilon during evaluation (5.4)", min=0.0, max=1.0)
     target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
     replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
+    n_step: int = opt(1, "n-step returns: rewards of up to n steps of an episode summed before the bootstrap (1: the thesis's one-step Q-learning; Rainbow uses 3); built when sampled, the replay keeps one-step transitions", min=1, max=100)
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
     double: bool = opt(False, "double DQN targets: the online network picks the next action, the target network values it (van Hasselt et al. 2016; not in the thesis)")
     dueling: bool = opt(False, "dueling head: Q = V + A - mean(A) over the same trunk (Wang et al. 2016; not in the thesis)")
@@ -95,6 +98,8 @@ class A3CConfig:
     entropy_beta: float = opt(0.01, "entropy regularization factor beta (5.4)", min=0.0)
     value_coef: float = opt(0.5, "scale of the critic's loss (5.4)", min=0.0)
     grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
+    optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --a3c.rmsprop_*) or adam (--a3c.adam_eps; not in the thesis)", ["rmsprop", "adam"])
+    adam_eps: float = opt(1e-6, "Adam's epsilon", min=0.0)
     lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
     batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
     exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what the actors computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")

@@ -42,7 +42,7 @@ class A3C:
         self.cfg, self.budget = cfg, budget
         torch.manual_seed(seed)
         self.model = build_network(describe(net, cfg))
-        self.optimizer = optim.rmsprop(self.model.parameters(), cfg.lr, cfg.rmsprop_alpha, cfg.rmsprop_eps)
+        self.optimizer = optim.make(self.model.parameters(), cfg)
         self.updates = 0
 
     def learning_rate(self, observations: int) -> float:

@@ -25,14 +25,15 @@ EVAL_OBSERVATIONS = 10_000  # thesis 5.4: one evaluation, in observations
 
 
 def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor,
-               gamma: float) -> torch.Tensor:
+               gamma) -> torch.Tensor:
     """r + gamma * max_a' Q_target(s', a'), without the bootstrap at a terminal state (a
-    truncated state is not terminal and is bootstrapped)."""
+    truncated state is not terminal and is bootstrapped). For n-step returns r is the
+    discounted sum and gamma a tensor of each transition's gamma^k."""
     return rewards + gamma * (1.0 - terminals.float()) * next_q_target.max(dim=1).values
 
 
 def double_td_targets(next_q_online: torch.Tensor, next_q_target: torch.Tensor, rewards: torch.Tensor,
-                      terminals: torch.Tensor, gamma: float) -> torch.Tensor:
+                      terminals: torch.Tensor, gamma) -> torch.Tensor:
     """r + gamma * Q_target(s', argmax_a' Q_online(s', a')): the online network picks the next
     action and the target network values it (van Hasselt et al. 2016), which curbs the max
     operator's overestimation."""
@@ -57,10 +58,7 @@ class DQN:
         self.target = build_network(net)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
-        if self.d.optimizer == "adam":
-            self.optimizer = optim.adam(self.online.parameters(), self.d.lr, self.d.adam_eps)
-        else:
-            self.optimizer = optim.rmsprop(self.online.parameters(), self.d.lr, self.d.rmsprop_alpha, self.d.rmsprop_eps)
+        self.optimizer = optim.make(self.online.parameters(), self.d)
         self.updates = 0
 
     def learning_rate(self, observations: int) -> float:
@@ -80,12 +78,13 @@ class DQN:
         actions = torch.from_numpy(batch["actions"])
         rewards = torch.from_numpy(batch["rewards"])
         terminals = torch.from_numpy(batch["terminals"])
+        gamma = torch.from_numpy(batch["discounts"]) if "discounts" in batch else self.d.gamma  # n-step: gamma^k
         with torch.no_grad():
             next_target = self.target(next_states)
             if self.d.double:
-                targets = double_td_targets(self.online(next_states), next_target, rewards, terminals, self.d.gamma)
+                targets = double_td_targets(self.online(next_states), next_target, rewards, terminals, gamma)
             else:
-                targets = td_targets(next_target, rewards, terminals, self.d.gamma)
+                targets = td_targets(next_target, rewards, terminals, gamma)
         q = self.online(states)
         loss = dqn_loss(q, actions, targets, self.d.loss)
         lr = self.learning_rate(observations)
@@ -176,7 +175,7 @@ class DQNTrainer:
             return False
         if ratio > 0 and self.algo.updates - self._updates0 >= ratio * (at.observations - self._obs0):
             return False
-        self.last_losses = self.algo.update(self.replay.sample(self.d.batch_size), at.observations)
+        self.last_losses = self.algo.update(self.replay.sample(self.d.batch_size, self.d.n_step, self.d.gamma), at.observations)
         return True
 
     def metrics(self) -> dict:

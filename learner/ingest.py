@@ -11,7 +11,9 @@ from protos.experience import ObsSpec, check_experience
 
 
 class Assembler(EpisodeStreams):
-    """DQN: chunks become replay transitions; the tail is the ids of the newest frames."""
+    """DQN: chunks become replay transitions, each linked to the one before it in its episode
+    (n-step returns); the tail is the ids of the newest frames and the last transition's
+    (slot, serial)."""
 
     def __init__(self, replay: ReplayMemory, spec: ObsSpec, max_open: int = 4096):
         super().__init__(max_open)
@@ -24,9 +26,11 @@ class Assembler(EpisodeStreams):
         m, a = msg.meta, msg.arrays
         h, k = self.spec.history, self.spec.frames_per_step
         ids = self.replay.add_frames(a["frames"])
-        pos = 0
+        pos, before = 0, None
         if tail is None:
             tail, pos = ids[:h].copy(), h
+        else:
+            tail, before = tail
         n = m["n_steps"]
         for i in range(n):
             last = i == n - 1
@@ -36,8 +40,10 @@ class Assembler(EpisodeStreams):
             else:
                 nxt = np.concatenate([tail, ids[pos:pos + k]])[-h:]
                 pos += k
-            self.replay.add(tail, int(a["actions"][i]), float(a["rewards"][i]), terminal,
-                            bool(m["truncated"]) and last, nxt, (m["episode_id"], step + i))
-            tail = nxt
-        self.advance(msg, tail, step)
+            added = self.replay.add(tail, int(a["actions"][i]), float(a["rewards"][i]), terminal,
+                                    bool(m["truncated"]) and last, nxt, (m["episode_id"], step + i))
+            if before is not None:
+                self.replay.link(before, added)
+            tail, before = nxt, added
+        self.advance(msg, (tail, before), step)
         return n

@@ -23,6 +23,14 @@ def adam(params, lr: float, eps: float) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=lr, eps=eps)
 
 
+def make(params, cfg) -> torch.optim.Optimizer:
+    """The optimizer an algorithm's config section names: its `optimizer` (rmsprop or adam),
+    `lr`, `rmsprop_alpha`, `rmsprop_eps` and `adam_eps`."""
+    if cfg.optimizer == "adam":
+        return adam(params, cfg.lr, cfg.adam_eps)
+    return rmsprop(params, cfg.lr, cfg.rmsprop_alpha, cfg.rmsprop_eps)
+
+
 def step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, lr: float, clip: float) -> None:
     """One step down `loss` at learning rate `lr`, its gradients clipped element-wise to clip."""
     for group in optimizer.param_groups:

@@ -6,6 +6,13 @@ are still in the ring, so no sampled stack can straddle the write cursor; stacks
 an episode start because an episode's first state is its own first `history` frames. Terminal
 and truncated are kept apart: only a terminal stops the bootstrap.
 
+Transitions of one episode are linked in order (`link`), each to the one after it, so that
+`sample(..., n_step=n)` can build n-step returns at sampling time while the memory keeps the
+one-step transitions the actors sent: r_t + g r_t+1 + ... + g^(k-1) r_t+k-1, bootstrapped from
+the k-th next state with discount g^k, where k <= n stops early at the episode's end or where a
+later transition was overwritten. A link names its successor's serial number (its place in
+the order of insertion), so a slot that was since reused is never followed.
+
 Each transition also keeps its origin, (episode id, step in that episode's stream), so that a
 snapshot can be checked transition by transition against what the actors sent
 (common/audit.py).
@@ -31,6 +38,9 @@ class ReplayMemory:
         self.terminals = np.zeros(capacity, np.bool_)
         self.truncations = np.zeros(capacity, np.bool_)
         self.origins = np.zeros((capacity, 2), np.int64)  # (episode id, step)
+        self.serials = np.zeros(capacity, np.int64)  # the value of `added` when the slot was written
+        self.next_slots = np.full(capacity, -1, np.int64)  # the episode's next transition, -1: none yet
+        self.next_serials = np.full(capacity, -1, np.int64)  # ... and the serial it had
         self.size = self.cursor = 0
         self.added = 0  # transitions ever added
         self.rng = np.random.default_rng(seed)
@@ -47,9 +57,12 @@ class ReplayMemory:
         return ids
 
     def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids,
-            origin: tuple = (0, 0)) -> None:
+            origin: tuple = (0, 0)) -> tuple:
+        """Store one transition; returns its (slot, serial), for `link`."""
         i = self.cursor
         self.origins[i] = origin
+        self.serials[i] = self.added
+        self.next_slots[i] = self.next_serials[i] = -1
         self.state_ids[i] = state_ids
         self.next_ids[i] = next_ids
         self.actions[i], self.rewards[i] = action, reward
@@ -57,6 +70,14 @@ class ReplayMemory:
         self.cursor = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
+        return i, self.added - 1
+
+    def link(self, previous: tuple, following: tuple) -> None:
+        """Record that transition `following` (slot, serial) comes right after `previous` in
+        one episode, if `previous` is still in its slot."""
+        slot, serial = previous
+        if self.serials[slot] == serial:
+            self.next_slots[slot], self.next_serials[slot] = following
 
     def _valid(self, idx: np.ndarray) -> np.ndarray:
         oldest = self.next_frame_id - self.frame_capacity
@@ -89,17 +110,49 @@ class ReplayMemory:
             "next_states": self.frames[self.next_ids[idx] % f],
         }
 
-    def sample(self, batch_size: int) -> dict:
-        return self.gather(self.sample_indices(batch_size))
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict:
+        """A batch of transitions; with n_step > 1, of n-step returns (see the module's doc):
+        "rewards" are then the discounted sums, "next_states" and "terminals" those of the last
+        step followed, and "discounts" g^k for each."""
+        idx = self.sample_indices(batch_size)
+        if n_step <= 1:
+            return self.gather(idx)
+        last, returns, discounts = self.follow(idx, n_step, gamma)
+        batch = self.gather(idx)
+        batch.update(rewards=returns, terminals=self.terminals[last], discounts=discounts,
+                     next_states=self.frames[self.next_ids[last] % self.frame_capacity])
+        return batch
+
+    def follow(self, idx: np.ndarray, n_step: int, gamma: float):
+        """For each transition in idx, follow the links up to n_step - 1 times: returns the last
+        transition reached, the discounted reward sum and gamma^(steps taken)."""
+        last = idx.copy()
+        returns = self.rewards[idx].astype(np.float32)
+        discounts = np.full(len(idx), gamma, np.float32)
+        ended = self.terminals[idx] | self.truncations[idx]
+        for _ in range(n_step - 1):
+            nxt = self.next_slots[last]
+            go = ~ended & (nxt >= 0)
+            go[go] = self.serials[nxt[go]] == self.next_serials[last[go]]
+            go[go] = self._valid(nxt[go])
+            if not go.any():
+                break
+            j = nxt[go]
+            returns[go] += discounts[go] * self.rewards[j]
+            discounts[go] *= gamma
+            last[go] = j
+            ended[go] = self.terminals[j] | self.truncations[j]
+        return last, returns, discounts
 
     # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
     ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
               "terminals": np.bool_, "truncations": np.bool_, "origins": np.int64}
+    LINKS = {"serials": np.int64, "next_slots": np.int64, "next_serials": np.int64}  # absent before n-step
 
     def snapshot(self) -> dict:
         """Plain numpy arrays of the whole memory (frames still in the ring only)."""
         used = min(self.next_frame_id, self.frame_capacity)
-        out = {k: getattr(self, k)[:self.size] for k in self.ARRAYS}
+        out = {k: getattr(self, k)[:self.size] for k in {**self.ARRAYS, **self.LINKS}}
         out["frames"] = self.frames[:used]
         out["counters"] = np.array([self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
                                     self.frame_capacity, self.history], np.int64)
@@ -133,6 +186,16 @@ class ReplayMemory:
             for k in ("state_ids", "next_ids"):
                 if size and (arrays[k].min() < 0 or arrays[k].max() >= next_frame_id):
                     raise ValueError(f"{k} outside the frames written")
+            links = {k: np.asarray(snap[k]) for k in self.LINKS if k in snap}
+            if links:  # a snapshot without links restores without them: n-step starts afresh
+                if set(links) != set(self.LINKS) or any(a.dtype != np.int64 or a.shape != (size,) for a in links.values()):
+                    raise ValueError("the transition links do not fit")
+                if size and (links["next_slots"].min() < -1 or links["next_slots"].max() >= size):
+                    raise ValueError("a transition link outside the memory")
+            else:
+                links = {"serials": np.full(size, -1, np.int64), "next_slots": np.full(size, -1, np.int64),
+                         "next_serials": np.full(size, -1, np.int64)}
+            arrays.update(links)
         except KeyError as e:
             raise ValueError(f"it lacks {e}") from None
         self.frames[:len(frames)] = frames

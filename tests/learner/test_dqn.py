@@ -154,3 +154,40 @@ def test_adam_is_an_option_and_resumes_with_its_moments():
     again = DQN(cfg, NET)
     again.load_state_dict(dqn.state_dict())
     assert again.optimizer.state_dict()["state"][0]["exp_avg"].equal(dqn.optimizer.state_dict()["state"][0]["exp_avg"])
+
+
+def test_an_n_step_batch_bootstraps_with_each_transitions_own_discount():
+    cfg = Config()
+    cfg.dqn.gamma, cfg.dqn.grad_clip, cfg.dqn.n_step = 0.5, 0.0, 3
+    dqn = DQN(cfg, NET)
+    batch = dict(hand_batch(), discounts=np.array([0.125, 0.25, 0.5, 0.125], np.float32))
+    with torch.no_grad():
+        nq = dqn.target(torch.from_numpy(batch["next_states"])).numpy()
+        q = dqn.online(torch.from_numpy(batch["states"])).numpy()
+    target = batch["rewards"] + batch["discounts"] * (1 - batch["terminals"]) * nq.max(1)
+    want_loss = 0.5 * np.mean((q[np.arange(4), batch["actions"]] - target) ** 2)
+    assert dqn.update(batch, observations=0)["losses/td_loss"] == pytest.approx(want_loss, rel=1e-4)
+
+
+def test_the_trainer_trains_on_n_step_returns_when_asked():
+    from learner.dqn import DQNTrainer
+    from learner.trainer import Progress
+    from protos import decode, encode
+    from protos.experience import ObsSpec
+
+    frames = np.random.default_rng(3).integers(0, 255, (8, 60, 80), dtype=np.uint8)
+    meta = {"actor_id": "a", "episode_id": 1, "seq": 0, "first": True, "terminal": False, "truncated": False,
+            "n_steps": 6, "policy_version": 0}
+    rewards = np.array([0, 0, 0, 0, 0, 1], np.float32)
+    msg = decode(encode("experience", meta, {"frames": frames, "actions": np.zeros(6, np.int32),
+                                             "rewards": rewards, "raw_rewards": rewards}))
+    losses = {}
+    for n in (1, 3):
+        cfg = Config()
+        cfg.dqn.n_step, cfg.dqn.learning_starts, cfg.dqn.replay_ratio, cfg.dqn.batch_size = n, 1, 0.0, 16
+        trainer = DQNTrainer(cfg, {**NET, "history": 2}, ObsSpec(60, 80, 2, 1, 3))
+        trainer.ingest(msg, Progress(0, 0, 0))
+        assert trainer.train(Progress(6, 6, 0))
+        losses[n] = trainer.metrics()["losses/td_loss"]
+    # same weights, same draws: only the targets differ (three steps reach the reward from step 3 on)
+    assert losses[1] != pytest.approx(losses[3], rel=1e-3)

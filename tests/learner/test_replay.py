@@ -192,3 +192,73 @@ def test_a_snapshot_that_does_not_fit_is_refused_and_leaves_the_memory_untouched
     with pytest.raises(ValueError):
         fresh.restore(snap)
     assert len(fresh) == 0 and fresh.next_frame_id == 0
+
+
+# -- n-step returns (--dqn.n_step) -----------------------------------------------------------
+def n_step_of(replay, n, gamma=0.5):
+    """Every valid transition's n-step target parts, in insertion order."""
+    idx = np.arange(len(replay))
+    last, returns, discounts = replay.follow(idx, n, gamma)
+    return [labels(s) for s in replay.gather(last)["next_states"]], returns.tolist(), discounts.tolist(), \
+        replay.terminals[last].tolist()
+
+
+def test_n_step_returns_sum_an_episodes_rewards_across_chunks_and_stop_at_its_end():
+    asm, replay = make(history=2, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0, 1], rewards=[1, 2]))
+    asm.add(chunk("b", 9, 0, True, [50, 51, 52], [0], rewards=[100]))  # another actor between
+    asm.add(chunk("a", 1, 1, False, [], [2], rewards=[4], terminal=True))
+    nexts, returns, discounts, terminals = n_step_of(replay, 3)
+    # a's steps: r = 1, 2, 4, the last one terminal; b's one step in slot 2
+    assert returns == [1 + 0.5 * 2 + 0.25 * 4, 2 + 0.5 * 4, 100, 4]
+    assert discounts == [0.125, 0.25, 0.5, 0.5]
+    assert terminals == [True, True, False, True]
+    assert nexts[2] == [51, 52]
+    # n = 2 stops after two steps and bootstraps from the stack two steps on
+    nexts, returns, discounts, terminals = n_step_of(replay, 2)
+    assert returns[0] == 1 + 0.5 * 2 and discounts[0] == 0.25 and nexts[0] == [3, 4] and not terminals[0]
+
+
+def test_n_step_bootstraps_at_a_truncation_and_never_crosses_into_the_next_episode():
+    asm, replay = make(history=2, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0, 1], rewards=[1, 1], truncated=True))
+    asm.add(chunk("a", 2, 0, True, [10, 11, 12], [0], rewards=[7]))
+    nexts, returns, discounts, terminals = n_step_of(replay, 5)
+    assert returns[:2] == [1.5, 1.0] and nexts[:2] == [[3, 4], [3, 4]] and terminals[:2] == [False, False]
+    assert returns[2] == 7
+
+
+def test_n_step_stops_where_the_next_transition_was_overwritten():
+    asm, replay = make(history=1, per_step=1, capacity=3)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3], [0, 0], rewards=[1, 1]))  # slots 0, 1
+    asm.add(chunk("b", 2, 0, True, [20, 21], [0], rewards=[5]))  # slot 2
+    asm.add(chunk("c", 3, 0, True, [30, 31], [0], rewards=[9]))  # slot 0 again: a's step 0 is gone
+    # a's step 1 (slot 1) has no successor; b's has none either; c's slot 0 is not a's anymore
+    assert replay.follow(np.array([1]), 3, 0.5)[1].tolist() == [1.0]
+    # and a link to a slot since reused is never followed: a's old link 0 -> 1 went with slot 0
+    assert replay.follow(np.array([0]), 3, 0.5)[1].tolist() == [9.0]
+
+
+def test_one_step_sampling_is_unchanged_by_the_links():
+    batches = []
+    for n_step in (None, 1):
+        asm, replay = make(history=2, per_step=1)
+        asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0, 1], rewards=[1, 2]))
+        batches.append(replay.sample(8) if n_step is None else replay.sample(8, n_step=n_step))
+    a, b = batches
+    assert "discounts" not in b and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_a_snapshot_keeps_the_links_and_one_without_them_still_restores():
+    asm, replay = make(history=2, per_step=1)
+    asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0, 1], rewards=[1, 2]))
+    snap = replay.snapshot()
+    fresh = ReplayMemory(replay.capacity, 2, (H, W), 1, frame_capacity=replay.frame_capacity)
+    fresh.restore(snap)
+    assert fresh.follow(np.array([0]), 2, 0.5)[1].tolist() == [2.0]
+    older = {k: v for k, v in snap.items() if k not in ReplayMemory.LINKS}
+    fresh.restore(older)
+    assert fresh.follow(np.array([0]), 2, 0.5)[1].tolist() == [1.0]  # one-step until new links
+    bad = dict(snap, next_slots=np.array([5, -1], np.int64))
+    with pytest.raises(ValueError, match="link"):
+        fresh.restore(bad)
