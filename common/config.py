@@ -103,6 +103,7 @@ class A3CConfig:
     lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
     batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
     exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what the actors computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
+    normalize_advantages: bool = opt(False, "scale each update's policy-gradient advantages to mean 0 and standard deviation 1 (PPO and Sample Factory do; not in the thesis): rewards scaled small (basic's 0.01) no longer leave the entropy bonus in charge")
     max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)
     correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])
     vtrace_rho_bar: float = opt(1.0, "V-trace truncation of the importance weights rho", min=0.0)
@@ -128,7 +129,7 @@ class RunConfig:
     chunk_steps: int = opt(8, "DQN: agent steps per experience message an actor sends (A3C sends rollouts of --a3c.rollout_steps)", min=1, max=1024)
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
     game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
-    torch_threads: int = opt(0, "torch threads of the learner; 0 = torch's default", min=0, max=1024)
+    torch_threads: int = opt(0, "torch threads of the learner; 0 = the cores it may use (its CPU affinity and container quota; torch's own default counts the host's cores). Actors and evaluators use 1 each", min=0, max=1024)
 
 
 @dataclass

@@ -98,10 +98,17 @@ class RecurrentActorCritic(nn.Module):
         recomputed here (B = 1) gives bit for bit the numbers the actor computed. With
         `one_pass` the trunk sees all T x B frames in one call and the heads all T steps in one
         (the learner's updates: about 2x faster; a convolution over a larger batch differs in
-        the last bits); only the LSTM cell steps through time either way."""
+        the last bits), and without `starts` (a learner's rollouts never cross an episode
+        start) the LSTM runs over the whole sequence in one call too."""
         h, c = state
         t_len, b = frames.shape[:2]
         feats = self.trunk(frames.reshape(t_len * b, *frames.shape[2:])).reshape(t_len, b, -1) if one_pass else None
+        if one_pass and starts is None:  # the LSTM over the whole sequence in one call, same weights and gates
+            cell = self.lstm
+            hs, h, c = torch.lstm(feats, (h.unsqueeze(0), c.unsqueeze(0)),
+                                  [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
+                                  True, 1, 0.0, self.training, False, False)
+            return self.policy(hs), self.value(hs).squeeze(-1), (h[0], c[0])
         hs, logits, values = [], [], []
         for t in range(t_len):
             if starts is not None:

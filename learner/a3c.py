@@ -37,6 +37,12 @@ def describe(net: dict, cfg: A3CConfig) -> dict:
     return {**net, "head": HEAD, "lstm_size": cfg.lstm_size}
 
 
+def normalized(x: torch.Tensor) -> torch.Tensor:
+    """x at mean 0 and standard deviation 1 (one value: centred only)."""
+    x = x - x.mean()
+    return x / (x.std() + 1e-8) if x.numel() > 1 else x
+
+
 class A3C:
     def __init__(self, cfg: A3CConfig, net: dict, budget: int, seed: int = 1):
         self.cfg, self.budget = cfg, budget
@@ -97,6 +103,10 @@ class A3C:
             parts["returns"].append(returns)
             parts["pg"].append(pg)
         pg_adv = None if self.cfg.correction != "vtrace" else torch.cat(parts["pg"])
+        if self.cfg.normalize_advantages:
+            if pg_adv is None:
+                pg_adv = (torch.cat(parts["returns"]) - torch.cat(parts["values"])).detach()
+            pg_adv = normalized(pg_adv)
         return a3c_loss(torch.cat(parts["logits"]), torch.cat(parts["values"]), torch.cat(parts["actions"]),
                         torch.cat(parts["returns"]), self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
 

@@ -28,6 +28,7 @@ import zmq
 
 from common.checkpoint import CheckpointError
 from common.config import EVAL_SEED, Config
+from common.cores import available_cores
 from common.logs import Rejections
 from learner import algorithms
 from learner.actors import ActorTable
@@ -48,8 +49,7 @@ class Learner:
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
         self.algorithm = algorithms.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
-        if cfg.run.torch_threads:
-            torch.set_num_threads(cfg.run.torch_threads)
+        torch.set_num_threads(cfg.run.torch_threads or available_cores())
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
         # the trainer's optional roles, looked up once (a Protocol check is slow for a hot loop)
         self.explores = self.trainer if isinstance(self.trainer, Explores) else None
@@ -157,9 +157,10 @@ class Learner:
     def _frames_played(self, m: dict, sent: int) -> int:
         """Frames the chunk's actions advanced (the time steps epsilon anneals over)."""
         env = self.cfg.env
-        most = m["n_steps"] * env.action_repeat + env.history * int(m["first"])
+        first = env.history * int(m["first"])  # a first stack is played (history - 1 frames) or padded (none)
+        most = m["n_steps"] * env.action_repeat + first
         played = m.get("frames_played")
-        return played if played is not None and sent <= played <= most else sent + int(m["terminal"])
+        return played if played is not None and sent - first <= played <= most else sent + int(m["terminal"])
 
     def may_ingest(self) -> bool:
         return self.paced is None or self.paced.may_ingest(self.run_state.progress(), self.live_actors)

@@ -1,6 +1,7 @@
 """Both algorithms learn: small runs through the whole system must beat a random policy by a
-wide margin on the same evaluation seeds: DQN on `basic`, LSTM-A3C on `defend_the_center`
-(the full figures: tests/bench/learn_basic.py and tests/bench/learn_a3c.py)."""
+wide margin on the same evaluation seeds: DQN with the `basic` preset (configs/basic.toml) plays
+basic well, LSTM-A3C on `defend_the_center` beats random (the full figures: tests/bench/race.py
+and tests/bench/learn_a3c.py)."""
 import os
 import sys
 
@@ -8,19 +9,25 @@ import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "bench"))
 import learn_a3c  # noqa: E402
-from learn_basic import train_and_evaluate  # noqa: E402
+from learning import train_then_evaluate  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 pytestmark = pytest.mark.slow
 
 
-def test_dqn_on_basic_beats_random_policy(tmp_path, base_port):
-    # batch 32 instead of the thesis's 64: updates bind this run, and they take 40% less time
-    r = train_and_evaluate(observations=6000, port=base_port, episodes=30, root=str(tmp_path), batch_size=32)
-    # Random play wanders until the 300-tic timeout or a lucky shot (raw score about -150);
-    # a policy that learned to aim and shoot ends its episodes in a few steps (raw above 0).
-    assert r["learned_raw"] > r["random_raw"] + 100, r
-    assert r["learned_score"] > r["random_score"], r
-    assert r["learned_steps"] < 0.6 * r["random_steps"], r
+def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
+    """configs/basic.toml as a user runs it (2 actors, its 30,000 decisions), then 50
+    evaluation episodes of the final weights at the preset's evaluation epsilon."""
+    root = str(tmp_path)
+    flags = ["--config", os.path.join(ROOT, "configs", "basic.toml"), "--run.evaluate", "false",
+             "--run.run_root", root, "--service.port", str(base_port), "--workers", "2",
+             "--run.progress_interval_s", "5"]
+    r = train_then_evaluate(flags, root, episodes=50)
+    # Random play wanders until the 300-tic time-out or a lucky shot (raw about -280 here); the
+    # race's runs of this preset evaluated at 77-79 (a kill in about 20 tics, few missed shots).
+    assert r["learned_raw"] >= 70, r
+    assert r["learned_steps"] < 0.2 * r["random_steps"], r
 
 
 def test_a3c_on_defend_the_center_beats_random_policy(tmp_path, base_port):

@@ -113,3 +113,30 @@ def test_engine_grayscale_option_gives_the_same_shapes_and_the_block_average():
         assert np.array_equal(r.frames[-1], want)
     finally:
         env.close()
+
+
+def test_a_padded_first_stack_plays_no_tic_and_repeats_the_first_screen():
+    cfg = EnvConfig(scenario="basic", max_episode_frames=0, first_stack="pad", history=4, action_repeat=1,
+                    frame_skip=4)
+    env = DoomEnv(cfg, seed=3)
+    try:
+        first = env.reset()
+        assert env.frames_played == 0 and env.episode_raw_score == 0.0  # basic charges every tic: none played
+        assert first.shape == (4, 60, 80) and all(np.array_equal(f, first[0]) for f in first)
+        screen = env.game.get_state().screen_buffer
+        assert np.array_equal(first[0], grayscale_downsample(screen.transpose(1, 2, 0), 2))
+        r = env.step(env.action_names.index("MOVE_LEFT"))
+        assert env.frames_played == 1 and r.frames.shape == (1, 60, 80)
+        assert np.array_equal(env.stack[:3], first[1:]) and np.array_equal(env.stack[3], r.frames[0])
+    finally:
+        env.close()
+
+
+def test_reward_scale_applies_after_the_clip():
+    env = DoomEnv(EnvConfig(scenario="basic", max_episode_frames=0, reward_clip="none", reward_scale=0.01), seed=3)
+    try:
+        env.reset()
+        r = env.step(env.action_names.index("MOVE_LEFT"))  # six tics of -1
+        assert r.raw_reward == pytest.approx(-6.0) and r.reward == pytest.approx(-0.06)
+    finally:
+        env.close()

@@ -272,3 +272,36 @@ def test_a3c_defaults_are_the_thesis_values():
     a = Config().a3c
     assert (a.rollout_steps, a.entropy_beta, a.value_coef, a.lr, a.rmsprop_alpha, a.grad_clip) == (5, 0.01, 0.5, 2e-5, 0.99, 10.0)
     assert a.correction == "none"  # plain thesis A3C unless V-trace is asked for
+
+
+# --------------------------------------------------------------------------------------------
+# presets (configs/*.toml)
+# --------------------------------------------------------------------------------------------
+
+PRESETS = sorted((__import__("pathlib").Path(__file__).parents[2] / "configs").glob("*.toml"))
+
+
+def test_the_presets_exist_for_the_race_and_the_thesis_task():
+    assert {p.stem for p in PRESETS} >= {"basic", "defend_the_center", "deathmatch"}
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.stem)
+def test_a_preset_loads_and_names_only_what_it_changes_each_with_its_reason(path):
+    data = load_toml(str(path))
+    cfg = Config()
+    merge(cfg, data, f"{path}: ")  # known sections and keys, right types and ranges
+    defaults = Config().to_dict()
+    for section, values in data.items():
+        for key, value in values.items():
+            assert value != defaults[section][key] or (section, key) in {("run", "algo"), ("env", "scenario")}, \
+                f"{path.name}: [{section}] {key} is the default already"
+    lines = [ln for ln in path.read_text().splitlines() if "=" in ln and not ln.lstrip().startswith("#")]
+    for ln in lines:
+        assert "#" in ln, f"{path.name}: say why: {ln}"
+
+
+def test_options_beyond_the_thesis_default_to_the_thesis():
+    c = Config()
+    assert c.env.first_stack == "random" and c.env.reward_scale == 1.0
+    assert c.dqn.n_step == 1 and not c.dqn.double and not c.dqn.dueling and c.dqn.optimizer == "rmsprop"
+    assert c.dqn.loss == "mse" and c.a3c.optimizer == "rmsprop"

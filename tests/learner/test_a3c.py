@@ -200,3 +200,28 @@ def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(co
     fast.update(rollouts, 0)
     for (k, p), q in zip(exact.model.state_dict().items(), fast.model.state_dict().values()):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6, msg=k)
+
+
+@pytest.mark.parametrize("correction", ["none", "vtrace"])
+def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation_1(correction):
+    from learner.a3c_losses import a3c_loss
+
+    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(7),
+                               [(5, False), (3, True)])
+    torch.manual_seed(0)
+    plain = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
+    torch.manual_seed(0)
+    norm = A3C(A3CConfig(lstm_size=32, correction=correction, normalize_advantages=True), NET, budget=100)
+    with torch.no_grad():
+        logits, values = plain._forward(rollouts)
+        parts = [plain._targets(r, logits[:len(r.actions), b], values[:len(r.states), b]) for b, r in enumerate(rollouts)]
+        lg = torch.cat([logits[:len(r.actions), b] for b, r in enumerate(rollouts)])
+        v = torch.cat([values[:len(r.actions), b] for b, r in enumerate(rollouts)])
+        returns = torch.cat([p[0] for p in parts])
+        adv = returns - v if correction == "none" else torch.cat([p[1] for p in parts])
+        want = a3c_loss(lg, v, torch.cat([torch.from_numpy(r.actions) for r in rollouts]), returns,
+                        pg_advantages=(adv - adv.mean()) / (adv.std() + 1e-8))
+        got, before = norm.losses(rollouts), plain.losses(rollouts)
+    torch.testing.assert_close(got["policy_loss"], want["policy_loss"])
+    torch.testing.assert_close(got["value_loss"], before["value_loss"])  # the critic is untouched
+    assert not torch.allclose(got["policy_loss"], before["policy_loss"])

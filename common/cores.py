@@ -1,0 +1,34 @@
+"""How many cores this process may really use: its CPU affinity, and the container's CPU quota
+(cgroup v2 `cpu.max`, v1 `cpu.cfs_quota_us`) where one is set. torch's own default counts the
+machine's cores, so in a container limited to 2 CPUs of a 64-core host it starts 32 threads
+that take turns on 2 cores."""
+from __future__ import annotations
+
+import math
+import os
+
+
+def _quota(root: str) -> float | None:
+    try:  # cgroup v2: "max 100000" or "200000 100000"
+        quota, period = open(os.path.join(root, "cpu.max")).read().split()[:2]
+        return None if quota == "max" else int(quota) / int(period)
+    except (OSError, ValueError):
+        pass
+    try:  # cgroup v1
+        quota = int(open(os.path.join(root, "cpu", "cpu.cfs_quota_us")).read())
+        period = int(open(os.path.join(root, "cpu", "cpu.cfs_period_us")).read())
+        return None if quota <= 0 else quota / period
+    except (OSError, ValueError):
+        return None
+
+
+def available_cores(cgroup_root: str = "/sys/fs/cgroup") -> int:
+    """The cores this process may run on, at most the CPU quota (rounded up), at least 1."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    quota = _quota(cgroup_root)
+    if quota is not None:
+        cores = min(cores, math.ceil(quota))
+    return max(1, cores)

@@ -1,0 +1,36 @@
+"""The cores a process may use: its affinity, capped by a container's CPU quota."""
+import os
+
+from common.cores import available_cores
+
+
+def test_the_affinity_bounds_the_cores(tmp_path):
+    assert available_cores(str(tmp_path)) == len(os.sched_getaffinity(0))  # no quota files: affinity alone
+
+
+def test_a_cgroup_v2_quota_caps_them_rounded_up(tmp_path):
+    (tmp_path / "cpu.max").write_text("50000 100000\n")  # half a CPU
+    assert available_cores(str(tmp_path)) == 1
+    (tmp_path / "cpu.max").write_text("max 100000\n")  # no limit
+    assert available_cores(str(tmp_path)) == len(os.sched_getaffinity(0))
+
+
+def test_a_cgroup_v1_quota_caps_them_too(tmp_path):
+    (tmp_path / "cpu").mkdir()
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("100000\n")
+    (tmp_path / "cpu" / "cpu.cfs_period_us").write_text("100000\n")
+    assert available_cores(str(tmp_path)) == 1
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("-1\n")
+    assert available_cores(str(tmp_path)) == len(os.sched_getaffinity(0))
+
+
+def test_a_child_pinned_to_one_core_gets_one(tmp_path):
+    import subprocess
+    import sys
+
+    if len(os.sched_getaffinity(0)) < 2:
+        return
+    code = f"import os; os.sched_setaffinity(0, {{0}}); from common.cores import available_cores; print(available_cores({str(tmp_path)!r}))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    assert out.stdout.strip() == "1"
