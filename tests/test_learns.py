@@ -8,7 +8,6 @@ import sys
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "bench"))
-import learn_a3c  # noqa: E402
 from learning import train_then_evaluate  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -30,12 +29,15 @@ def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     assert r["learned_steps"] < 0.2 * r["random_steps"], r
 
 
-def test_a3c_on_defend_the_center_beats_random_policy(tmp_path, base_port):
-    r = learn_a3c.train_and_evaluate(observations=30000, port=base_port, workers=4, episodes=30,
-                                     root=str(tmp_path), lr=1e-3, extra=("--a3c.batch_rollouts", "8"))
-    # Random play kills about 1.9 monsters before it dies (score about 0.45); the benchmark's
-    # run of this size reached 3.9 kills (score 2.4), but a run this short swings: one CI run
-    # of six ended at 2.5 kills. Half a kill and half a point above random over 30 episodes
-    # each is still more than two standard errors beyond what random play reaches.
+def test_a3c_with_the_defend_the_center_preset_beats_random_policy(tmp_path, base_port):
+    """configs/defend_the_center.toml (LSTM-A3C/V-trace) with 4 actors for 30,000 decisions."""
+    root = str(tmp_path)
+    flags = ["--config", os.path.join(ROOT, "configs", "defend_the_center.toml"), "--run.evaluate", "false",
+             "--run.total_observations", "30000", "--run.run_root", root, "--service.port", str(base_port),
+             "--workers", "4", "--run.progress_interval_s", "5"]
+    r = train_then_evaluate(flags, root, episodes=30)
+    # Random play kills about 1.9 monsters before it dies (score about 0.45). Half a kill and
+    # half a point above random over 30 episodes each is more than two standard errors beyond
+    # what random play reaches.
     assert r["learned_kills"] > r["random_kills"] + 0.5, r
     assert r["learned_score"] > r["random_score"] + 0.5, r
