@@ -94,7 +94,9 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights(base_p
         good = fake.weights(1)
         fake.latest = 1
         end = time.monotonic() + 90
-        while fake.beat.get("version") != 1 and time.monotonic() < end:
+        # (a heartbeat can report the weights before the first chunk arrives: a game that starts
+        # slowly, as the first one in a fresh checkout does, plays after the weights came)
+        while (fake.beat.get("version") != 1 or fake.chunks == 0) and time.monotonic() < end:
             fake.pump(0.5, on_request=lambda: good)
             fake.pub.send_multipart(good)
         assert fake.beat.get("version") == 1 and fake.chunks > 0, "the actor never joined and took valid weights"
