@@ -44,7 +44,7 @@ def trunk(cfg: Config, spec: ObsSpec) -> dict:
 
 
 def _q_network(cfg: Config, spec: ObsSpec) -> tuple:
-    return {**trunk(cfg, spec), "head": "dueling" if cfg.dqn.dueling else "q"}, spec
+    return dqn.describe(trunk(cfg, spec), cfg.dqn), spec
 
 
 def _uniform(cfg: Config, spec: ObsSpec) -> tuple:

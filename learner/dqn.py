@@ -8,7 +8,7 @@ import logging
 import torch
 import torch.nn.functional as F
 
-from common.config import Config, ConfigError
+from common.config import Config, ConfigError, DQNConfig
 from common.networks import build_network
 from common.schedules import linear
 from learner import optim
@@ -22,6 +22,11 @@ log = logging.getLogger("learner")
 
 EPOCH_OBSERVATIONS = 50_000  # thesis 5.4: an epoch, in observations
 EVAL_OBSERVATIONS = 10_000  # thesis 5.4: one evaluation, in observations
+
+
+def describe(net: dict, cfg: DQNConfig) -> dict:
+    """The network description of a DQN run: the trunk's, with a Q head or a dueling one."""
+    return {**net, "head": "dueling" if cfg.dueling else "q"}
 
 
 def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor,
@@ -53,7 +58,7 @@ class DQN:
         self.cfg, self.d = cfg, cfg.dqn
         self.budget = budget(cfg.run, EPOCH_OBSERVATIONS)
         torch.manual_seed(cfg.run.seed)
-        net = {"head": "dueling" if self.d.dueling else "q", **net}
+        net = describe(net, self.d)
         self.online = build_network(net)
         self.target = build_network(net)
         self.target.load_state_dict(self.online.state_dict())

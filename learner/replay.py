@@ -100,14 +100,17 @@ class ReplayMemory:
             raise ValueError("no valid transition in the replay memory")
         return self.rng.choice(valid, batch_size)
 
-    def gather(self, idx: np.ndarray) -> dict:
+    def gather(self, idx: np.ndarray, last: np.ndarray | None = None) -> dict:
+        """The transitions idx; with `last` (n-step), the next states and terminals are those
+        of the transitions last instead."""
         f = self.frame_capacity
+        last = idx if last is None else last
         return {
             "states": self.frames[self.state_ids[idx] % f],
             "actions": self.actions[idx],
             "rewards": self.rewards[idx],
-            "terminals": self.terminals[idx],
-            "next_states": self.frames[self.next_ids[idx] % f],
+            "terminals": self.terminals[last],
+            "next_states": self.frames[self.next_ids[last] % f],
         }
 
     def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict:
@@ -118,10 +121,7 @@ class ReplayMemory:
         if n_step <= 1:
             return self.gather(idx)
         last, returns, discounts = self.follow(idx, n_step, gamma)
-        batch = self.gather(idx)
-        batch.update(rewards=returns, terminals=self.terminals[last], discounts=discounts,
-                     next_states=self.frames[self.next_ids[last] % self.frame_capacity])
-        return batch
+        return {**self.gather(idx, last), "rewards": returns, "discounts": discounts}
 
     def follow(self, idx: np.ndarray, n_step: int, gamma: float):
         """For each transition in idx, follow the links up to n_step - 1 times: returns the last
@@ -193,8 +193,7 @@ class ReplayMemory:
                 if size and (links["next_slots"].min() < -1 or links["next_slots"].max() >= size):
                     raise ValueError("a transition link outside the memory")
             else:
-                links = {"serials": np.full(size, -1, np.int64), "next_slots": np.full(size, -1, np.int64),
-                         "next_serials": np.full(size, -1, np.int64)}
+                links = {k: np.full(size, -1, np.int64) for k in self.LINKS}
             arrays.update(links)
         except KeyError as e:
             raise ValueError(f"it lacks {e}") from None

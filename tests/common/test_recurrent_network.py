@@ -75,3 +75,17 @@ def test_one_pass_gives_the_step_by_step_numbers_but_for_the_last_bits():
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(slow[2][0], fast[2][0], rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(slow[2][1], fast[2][1], rtol=1e-4, atol=1e-5)
+
+
+def test_one_pass_without_episode_starts_runs_the_lstm_over_the_sequence_in_one_call_alike():
+    """A learner's rollouts never cross an episode start: then the LSTM itself runs in one call."""
+    m = net()
+    x = frames(6, 3, seed=5)
+    state = (torch.randn(3, 32), torch.randn(3, 32))
+    with torch.no_grad():
+        slow = m(x, state)
+        fast = m(x, state, one_pass=True)
+    for a, b in zip(slow[:2], fast[:2]):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(slow[2][0], fast[2][0], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(slow[2][1], fast[2][1], rtol=1e-4, atol=1e-5)
