@@ -25,9 +25,7 @@ log = logging.getLogger("actor")
 
 HEARTBEAT_S = 1.0
 STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
-# No credit for this long: assume it was lost and send one chunk anyway. A restarted learner
-# re-welcomes us (which resets the window), so this is only a last resort.
-CREDIT_TIMEOUT_S = 30.0
+HELLO_BACKOFF_S = 2.0  # at most one hello this often: each welcome re-grants credit
 NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
 
 
@@ -50,8 +48,10 @@ def read_welcome(welcome: dict) -> tuple[EnvConfig, ActorSettings, dict, dict]:
 class Link:
     def __init__(self, ctx: zmq.Context, address: str, host: str, actor_id: str, keys=None):
         self.ctx, self.address, self.host, self.actor_id, self.keys = ctx, address, host, actor_id, keys
+        # immediate: nothing queues for a learner that is away (heartbeats and hellos would all
+        # arrive at once when it came back)
         self.control = connected(ctx, zmq.DEALER, address, identity=actor_id.encode(), sndhwm=16, rcvhwm=64,
-                                 curve=keys)
+                                 curve=keys, immediate=True)
         self.weights = self.push = None
         self.poller = zmq.Poller()
         self.policy = None
@@ -61,11 +61,13 @@ class Link:
         self.dropped = 0
         self.blocked_s = 0.0  # time spent waiting for the learner's credit (a slow learner)
         self.rejected = Rejections(log, "message")
+        self.refused = Rejections(log, "chunk (the learner's error)")  # what the learner said of our chunks
         self.latest_version = 0
         self.run_id = self.algo = None
-        self.window = self.credits = 1
+        self.next_chunk = 0  # the number of the next experience chunk (0, 1, 2, ... for this process)
+        self.credit_upto = 0  # chunks numbered below this may be sent (the learner's newest grant)
         self._announced_at = None
-        self._last_request = self._last_beat = 0.0
+        self._last_request = self._last_beat = self._last_hello = 0.0
         self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
 
     # -- joining ------------------------------------------------------------------------------
@@ -76,14 +78,16 @@ class Link:
             self.dropped += 1  # the learner is away; heartbeats are not worth queueing
 
     def _hello(self) -> None:
+        self._last_hello = time.monotonic()
         self._send_control("hello", {"actor_id": self.actor_id, "host": socket.gethostname(),
-                                     "pid": os.getpid(), "role": "actor"})
+                                     "pid": os.getpid(), "role": "actor", "next_chunk": self.next_chunk})
 
     def handshake(self) -> dict:
         """Wait for the learner's welcome (SystemExit if it refuses us, or we are stopped)."""
         waited, t0 = 0, time.monotonic()
         while not self.stopping:
-            self._hello()
+            if self.control.poll(2000, zmq.POLLOUT):  # connected (immediate: a hello sent before is dropped)
+                self._hello()
             frames = recv_frames(self.control, timeout_ms=2000)
             if frames is not None:
                 try:
@@ -92,7 +96,7 @@ class Link:
                     self.rejected(e.reason, str(e), "learner")
                     continue
                 if msg.kind == "error":
-                    raise SystemExit(f"learner refused this actor: {msg.meta['reason']}")
+                    raise SystemExit(f"learner refused this actor: {msg.meta['reason']}: {msg.meta['detail']}")
                 return msg.meta
             waited += 1
             if waited % 5 == 1:
@@ -101,12 +105,12 @@ class Link:
 
     def connect(self, welcome: dict, settings: ActorSettings, ports: dict, policy) -> None:
         self.algo, self.run_id, self.policy = welcome["algo"], welcome["run_id"], policy
-        self.window = self.credits = max(1, settings.send_window)
+        self.credit_upto = welcome.get("credit_upto", self.next_chunk + settings.send_window)
         self.weights = connected(self.ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
                                  max_bytes=256 << 20, curve=self.keys)
         self.weights.setsockopt(zmq.SUBSCRIBE, b"")
         self.push = connected(self.ctx, zmq.PUSH, f"tcp://{self.host}:{ports['experience']}", sndhwm=2,
-                              curve=self.keys)
+                              curve=self.keys, immediate=True)
         self.poller.register(self.control, zmq.POLLIN)
         self.poller.register(self.weights, zmq.POLLIN)
         self.request_weights()
@@ -119,7 +123,11 @@ class Link:
             self.rejected(e.reason, str(e), "learner")
             return
         if msg.kind == "credit":
-            self.credits = min(self.credits + msg.meta["n"], self.window)
+            self.credit_upto = msg.meta["upto"]  # absolute: the newest grant stands
+        elif msg.kind == "error":
+            m = msg.meta
+            self.refused(m["reason"], f"{m['detail']} (chunk {m.get('chunk')}, episode {m.get('episode_id')}, "
+                         f"seq {m.get('seq')})", "learner")
         elif msg.kind == "welcome":
             self._rejoin(msg.meta)
         elif msg.kind == "status":
@@ -128,7 +136,9 @@ class Link:
             if m["stop"]:
                 log.info("learner says the run is over")
                 self.stopping = True
-            if not m["registered"]:
+            if m["registered"]:
+                self.credit_upto = m["credit_upto"]  # repairs a credit lost on the way
+            elif time.monotonic() - self._last_hello > HELLO_BACKOFF_S:
                 self._hello()  # the learner restarted and does not know us: introduce ourselves again
             if m["version"] > self.latest_version:
                 self.latest_version = m["version"]
@@ -141,7 +151,7 @@ class Link:
             log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
             self.exit_code, self.stopping = NEW_RUN_EXIT, True
             return
-        self.credits = self.window  # the learner starts our window afresh
+        self.credit_upto = welcome.get("credit_upto", self.credit_upto)  # the learner's grant, afresh
         self.abandon_episode = True  # it never saw this episode's start: begin a new one
         if welcome["version"] < self.policy.version:
             # Resumed from a checkpoint older than the weights we hold: take its weights.
@@ -194,26 +204,27 @@ class Link:
         self._send_control("weights_request", {"actor_id": self.actor_id, "have_version": max(self.policy.version, 0)})
 
     # -- experience -------------------------------------------------------------------------
-    def send(self, frames: list, before_send=None) -> None:
-        """Send one encoded chunk. Wait for credit (the learner acknowledges each chunk it
-        reads), then for room in the socket's queue; meanwhile keep serving the control and
-        weights sockets so heartbeats and new weights still flow. At most `window` chunks are
-        ever queued towards the learner, so the data it reads is fresh."""
+    def send(self, meta: dict, arrays: dict, before_send=None) -> None:
+        """Number and send one chunk. Wait for credit (the learner grants chunks numbered below
+        `credit_upto`, send_window beyond the last it read), then for room in the socket's
+        queue; meanwhile keep serving the control and weights sockets so heartbeats and new
+        weights still flow. At most `send_window` chunks are ever on their way to the learner,
+        so the data it reads is fresh."""
         waited = time.monotonic()
-        while self.credits <= 0 and not self.stopping:
+        while self.next_chunk >= self.credit_upto and not self.stopping:
             self.service(timeout_ms=20)
-            if time.monotonic() - waited > CREDIT_TIMEOUT_S:
-                log.warning("no credit from the learner for %.0f s; sending anyway", CREDIT_TIMEOUT_S)
-                self.credits = 1
         self.blocked_s += time.monotonic() - waited
-        self.credits -= 1
+        if self.stopping:
+            self.dropped += 1
+            return
+        frames = encode("experience", {**meta, "chunk": self.next_chunk}, arrays)
         if before_send is not None:
             before_send()
         while not self.stopping:
             try:
                 self.push.send_multipart(frames, zmq.NOBLOCK, copy=False)
+                self.next_chunk += 1
                 return
-            except zmq.Again:
+            except zmq.Again:  # the learner is away (immediate: nothing queues for it)
                 self.service(timeout_ms=50)
         self.dropped += 1
-

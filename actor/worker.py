@@ -72,12 +72,11 @@ class Actor:
         }
         if lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
             arrays.update(behaviour_logp=np.asarray(logps, np.float32), lstm_h=lstm[0], lstm_c=lstm[1])
-        self.link.send(encode("experience", meta, arrays),
-                       before_send=None if self.audit is None else self.audit.flush)
+        self.link.send(meta, arrays, before_send=None if self.audit is None else self.audit.flush)
 
     def _episode(self, chunk_steps: int) -> None:
         env, policy, link = self.env, self.policy, self.link
-        episode_id = int.from_bytes(os.urandom(8), "little") >> 1
+        episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
         seq, first = 0, True
         with self.watchdog:
             frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []

@@ -37,9 +37,11 @@ def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
 
 def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
               rcvhwm: int = 1000, identity: bytes | None = None,
-              max_bytes: int | None = None, curve: ClientKeys | None = None) -> zmq.Socket:
+              max_bytes: int | None = None, curve: ClientKeys | None = None, immediate: bool = False) -> zmq.Socket:
     """A connecting socket: linger 0 (a dying actor must not hang on unsent data), quick
-    reconnects with back-off, and bounded queues; with `curve`, a CURVE client."""
+    reconnects with back-off, and bounded queues; with `curve`, a CURVE client; `immediate`:
+    messages queue only on a completed connection (ZMQ_IMMEDIATE), so a send while the peer is
+    away fails at once instead of waiting to arrive with everything else on reconnect."""
     s = ctx.socket(kind)
     as_client(s, curve)
     s.setsockopt(zmq.LINGER, 0)
@@ -51,6 +53,8 @@ def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
         s.setsockopt(zmq.MAXMSGSIZE, max_bytes)
     if identity:
         s.setsockopt(zmq.IDENTITY, identity)
+    if immediate:
+        s.setsockopt(zmq.IMMEDIATE, 1)
     s.connect(address)
     return s
 

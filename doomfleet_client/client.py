@@ -15,7 +15,12 @@ from protos.messages import Limits
 
 
 class PolicyServerError(RuntimeError):
-    """The policy service could not answer; the message says what to check."""
+    """The policy service could not answer; the message says what to check. `reason` is the
+    server's tag (protos/PROTOCOL.md, "Reason tags") when it refused the request, else None."""
+
+    def __init__(self, message: str, reason: str | None = None):
+        super().__init__(message)
+        self.reason = reason
 
 
 class PolicyClient:
@@ -71,7 +76,8 @@ class PolicyClient:
                 if msg.meta.get("request_id") not in (rid, None):
                     continue  # a late reply to an earlier, retried request
                 if msg.kind == "error":
-                    raise PolicyServerError(f"{self.address} refused the request: {msg.meta['reason']}")
+                    raise PolicyServerError(f"{self.address} refused the request: {msg.meta['reason']}: "
+                                            f"{msg.meta['detail']}", msg.meta["reason"])
                 return msg
             self.close()  # no reply: a fresh socket for the next try (the server may have restarted)
         raise PolicyServerError(f"no reply from {self.address} after {self.retries + 1} tries of "

@@ -12,7 +12,8 @@ log = logging.getLogger("learner")
 
 MAX_ACTORS = 4096  # table entries; the longest-silent one goes first
 FORGET_AFTER = 10  # actor timeouts of silence before an entry is dropped (restarted actors get new ids)
-SHOWN = ("host", "pid", "joined", "frames", "version", "restarts", "blocked_s", "dropped", "rejected", "credits")
+SHOWN = ("host", "pid", "joined", "frames", "version", "restarts", "blocked_s", "dropped", "rejected", "credits",
+         "credit_upto", "over_window", "protocol")
 
 
 class ActorTable:
@@ -30,23 +31,50 @@ class ActorTable:
         return self.actors.get(actor_id)
 
     def owns(self, actor_id: str, key: str | None) -> bool:
-        """Whether `key` may speak for this actor: anyone without CURVE; with it, only the key
-        that registered the actor."""
+        """Whether `key` may speak for this actor: a registered actor's, by anyone without
+        CURVE; with it, only by the key that registered it."""
         a = self.actors.get(actor_id)
         return a is not None and (not self.bind_keys or a.get("key") == key)
 
-    def hello(self, actor_id: str, host: str, pid: int, key: str | None) -> str | None:
-        """Register (or re-register) an actor; returns a rejection reason, or None."""
+    def hello(self, actor_id: str, host: str, pid: int, key: str | None, next_chunk: int | None = None,
+              window: int = 1, protocol: int = 3) -> str | None:
+        """Register (or re-register) an actor; returns a rejection reason, or None. Its credit
+        grant becomes next_chunk + window, never less than a grant it already had (a hello
+        that waited in a queue says an older next_chunk)."""
         old = self.actors.get(actor_id)
         if self.bind_keys and old is not None and old.get("key") != key:
             return "wrong_peer"
         if old is None:
             log.info("actor %s joined from %s (pid %d)", actor_id, host, pid)
+        upto = None if next_chunk is None else max(next_chunk + window, (old or {}).get("credit_upto") or 0)
         self.actors[actor_id] = {"seen": time.monotonic(), "host": host, "pid": pid, "frames": 0, "version": 0,
-                                 "joined": time.time(), "key": key, "credits": 0}
+                                 "joined": (old or {}).get("joined", time.time()), "key": key, "credits": 0,
+                                 "credit_upto": upto, "window": window, "over_window": 0, "protocol": protocol}
         if len(self.actors) > self.max_actors:
             del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
         return None
+
+    def upto(self, actor_id: str) -> int:
+        """The actor's credit grant: it may send chunks numbered below this (0: none)."""
+        return (self.actors.get(actor_id) or {}).get("credit_upto") or 0
+
+    def in_window(self, actor_id: str, chunk: int | None) -> bool:
+        """Whether a chunk of this (registered) actor is inside its grant; one that is not is
+        counted. A version-2 actor numbers no chunks: its window is not checked."""
+        a = self.actors[actor_id]
+        if chunk is None or a["credit_upto"] is None:
+            return True
+        if chunk < a["credit_upto"]:
+            return True
+        a["over_window"] += 1
+        return False
+
+    def grant(self, actor_id: str, chunk: int | None) -> int:
+        """A chunk in the window was read: the grant moves to chunk + 1 + window."""
+        a = self.actors[actor_id]
+        if chunk is not None and a["credit_upto"] is not None:
+            a["credit_upto"] = max(a["credit_upto"], chunk + 1 + a["window"])
+        return a["credit_upto"] or 0
 
     def heartbeat(self, actor_id: str, meta: dict, key: str | None) -> bool:
         """Record a heartbeat; returns whether the actor is registered (to this key)."""

@@ -37,7 +37,7 @@ class ReplayMemory:
         self.rewards = np.zeros(capacity, np.float32)
         self.terminals = np.zeros(capacity, np.bool_)
         self.truncations = np.zeros(capacity, np.bool_)
-        self.origins = np.zeros((capacity, 2), np.int64)  # (episode id, step)
+        self.origins = np.zeros((capacity, 2), np.uint64)  # (episode id, step): ids are any uint64
         self.serials = np.zeros(capacity, np.int64)  # the value of `added` when the slot was written
         self.next_slots = np.full(capacity, -1, np.int64)  # the episode's next transition, -1: none yet
         self.next_serials = np.full(capacity, -1, np.int64)  # ... and the serial it had
@@ -146,7 +146,7 @@ class ReplayMemory:
 
     # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
     ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
-              "terminals": np.bool_, "truncations": np.bool_, "origins": np.int64}
+              "terminals": np.bool_, "truncations": np.bool_, "origins": np.uint64}
     LINKS = {"serials": np.int64, "next_slots": np.int64, "next_serials": np.int64}  # absent before n-step
 
     def snapshot(self) -> dict:
@@ -179,6 +179,8 @@ class ReplayMemory:
             arrays = {}
             for k, dtype in self.ARRAYS.items():
                 a = np.asarray(snap[k])
+                if k == "origins" and a.dtype == np.int64 and (a >= 0).all():
+                    a = a.astype(np.uint64)  # snapshots before protocol 3 kept them signed
                 want = (size, history) if k.endswith("_ids") else (size, 2) if k == "origins" else (size,)
                 if a.dtype != dtype or a.shape != want:
                     raise ValueError(f"{k} of shape {a.shape} {a.dtype}")

@@ -11,12 +11,13 @@ import dataclasses
 import logging
 import time
 
+import msgpack
 import zmq
 
 from common import security
 from common.networks import to_arrays
 from common.sockets import bound, recv_with_peer
-from protos import ProtocolError, decode, encode
+from protos import PROTOCOL_VERSION, ProtocolError, decode, encode
 from protos.messages import Limits
 from protos.settings import ActorSettings
 
@@ -34,6 +35,7 @@ class Wire:
         self.auth = None  # the CURVE authenticator, with --service.keys
         self.poller = zmq.Poller()
         self._weights_frames = None
+        self._weights_older: dict = {}  # version -> the last broadcast's frames for older peers
         self._published_updates = -1
 
     def settings(self) -> ActorSettings:
@@ -77,16 +79,26 @@ class Wire:
             self.auth.stop()
 
     # -- control ------------------------------------------------------------------------------
-    def _reply(self, ident: bytes, kind: str, meta: dict, arrays=None) -> None:
+    def _reply(self, ident: bytes, kind: str, meta: dict, arrays=None, version: int = PROTOCOL_VERSION) -> None:
         try:
-            self.control.send_multipart([ident] + encode(kind, meta, arrays), zmq.NOBLOCK)
+            self.control.send_multipart([ident] + encode(kind, meta, arrays, version=version), zmq.NOBLOCK)
         except zmq.ZMQError:
             pass  # peer gone or its queue full: it will ask again
 
-    def status(self, registered: bool) -> dict:
+    def _error(self, ident: bytes, e: ProtocolError, version: int, **named) -> None:
+        """An `error` naming what it answers: the rejected message's kind, and whatever else of
+        it could be read (`named`: chunk, episode_id, seq)."""
+        meta = {"reason": e.reason, "detail": (e.detail or e.reason)[:400]}
+        if e.kind is not None:
+            meta["kind"] = e.kind
+        meta.update({k: v for k, v in named.items() if v is not None})
+        self._reply(ident, "error", meta, version=version)
+
+    def status(self, registered: bool, actor_id: str = "") -> dict:
         c = self.ln.c
         return {"registered": registered, "version": c["version"], "epsilon": self.ln.epsilon,
-                "global_frames": c["frames"], "stop": self.ln.finished}
+                "global_frames": c["frames"], "stop": self.ln.finished,
+                "credit_upto": self.ln.actors.upto(actor_id) if registered else 0}
 
     def serve_control(self) -> None:
         while self.control.poll(0, zmq.POLLIN):
@@ -99,33 +111,36 @@ class Wire:
             return
         ident, body = frames[0], frames[1:]
         peer = ident[:64].decode("utf-8", "replace")
+        msg = None
         try:
             msg = decode(body, self.limits, expect=("hello", "heartbeat", "weights_request"))
+            m, version = msg.meta, msg.version
+            if m["actor_id"].encode() != ident:
+                raise ProtocolError("bad_identity", f"actor_id {m['actor_id'][:64]!r} is not the DEALER identity "
+                                    f"{peer!r}: set the socket's identity to the actor id", kind=msg.kind)
+            if msg.kind == "hello":
+                window = self.ln.cfg.run.send_window
+                refused = ln.actors.hello(m["actor_id"], m["host"], m["pid"], peer_key, m.get("next_chunk"), window,
+                                          version)
+                if refused:
+                    raise ProtocolError(refused, "this actor id was registered by another key", kind="hello")
         except ProtocolError as e:
             ln.rejected(e.reason, str(e), peer)
-            self._reply(ident, "error", {"reason": str(e)[:500]})
+            self._error(ident, e, e.version if msg is None else msg.version)
             return
-        m = msg.meta
         if msg.kind == "hello":
-            if m["actor_id"].encode() != ident:
-                ln.rejected("bad_identity", "actor_id differs from the socket identity", peer)
-                self._reply(ident, "error", {"reason": "actor_id must equal the DEALER identity"})
-                return
-            refused = ln.actors.hello(m["actor_id"], m["host"], m["pid"], peer_key)
-            if refused:
-                ln.rejected(refused, "hello for an actor registered with another key", peer)
-                self._reply(ident, "error", {"reason": "wrong_peer: this actor id belongs to another key"})
-                return
             port = ln.cfg.service.port
             self._reply(ident, "welcome", {
                 "actor_id": m["actor_id"], "run_id": ln.run_state.run_id, "algo": ln.algorithm.name,
                 "settings": self.settings().to_wire(), "net": ln.net, "version": ln.c["version"],
-                "ports": {"experience": port + 1, "weights": port + 2}})
+                "ports": {"experience": port + 1, "weights": port + 2}, "credit_upto": ln.actors.upto(m["actor_id"])},
+                version=version)
         elif msg.kind == "heartbeat":
-            self._reply(ident, "status", self.status(ln.actors.heartbeat(m["actor_id"], m, peer_key)))
+            registered = ln.actors.heartbeat(m["actor_id"], m, peer_key)
+            self._reply(ident, "status", self.status(registered, m["actor_id"]), version=version)
         elif msg.kind == "weights_request" and self._weights_frames is not None:
             try:
-                self.control.send_multipart([ident] + self._weights_frames, zmq.NOBLOCK, copy=False)
+                self.control.send_multipart([ident] + self._weights_in(version), zmq.NOBLOCK, copy=False)
             except zmq.ZMQError:
                 pass
 
@@ -139,26 +154,52 @@ class Wire:
         return n
 
     def on_experience(self, frames: list, peer_key: str | None = None) -> None:
+        """Validate and ingest one chunk. Every chunk whose sender can be named (its actor_id
+        readable, registered, and with CURVE registered by this key) is answered on the
+        control socket: a credit, and an `error` if it was rejected."""
         ln = self.ln
         ln.c["wire_bytes"] += sum(len(f) for f in frames)
-        msg = None
+        msg = err = None
         try:
             msg = decode(frames, self.limits, expect="experience")
-            if ln.actors.bind_keys and not ln.actors.owns(msg.meta["actor_id"], peer_key):
-                # only the key an actor registered with may write its episodes
-                raise ProtocolError("wrong_peer", f"chunk for actor {msg.meta['actor_id'][:64]} from a key "
-                                    "that did not register it")
+        except ProtocolError as e:
+            err = e
+        field = (lambda k, kind: msg.meta.get(k)) if msg is not None else err.field
+        actor_id, chunk = field("actor_id", "str"), field("chunk", "uint")
+        named = actor_id is not None and ln.actors.owns(actor_id, peer_key)
+        inside = named and ln.actors.in_window(actor_id, chunk)  # one over the window is counted there
+        if err is None:
+            err = self._ingest(msg, actor_id, chunk, named, inside)
+        version = msg.version if msg is not None else err.version
+        if err is not None:  # the error first, then the credit that answers the same chunk
+            ln.rejected(err.reason, str(err), actor_id or "")
+            if named or (actor_id is not None and not ln.actors.bind_keys):  # with CURVE, only to its owner
+                self._error(actor_id.encode(), err, version, chunk=chunk, episode_id=field("episode_id", "uint"),
+                            seq=field("seq", "uint"))
+        if named:
+            if inside:
+                ln.actors.grant(actor_id, chunk)
+            ln.actors.credited(actor_id, alive=err is None)
+            self._reply(actor_id.encode(), "credit", {"upto": ln.actors.upto(actor_id)}, version=version)
+
+    def _ingest(self, msg, actor_id: str, chunk: int | None, named: bool, inside: bool) -> ProtocolError | None:
+        """Ingest a decoded chunk from its registered owner; the reason it was refused, or None."""
+        ln = self.ln
+        if actor_id not in ln.actors:
+            return ProtocolError("unregistered", f"no hello from actor {actor_id[:64]} since this learner started: "
+                                 "send one and wait for the welcome", kind="experience")
+        if not named:  # only the key an actor registered with may write its episodes
+            return ProtocolError("wrong_peer", f"chunk for actor {actor_id[:64]} from a key that did not register it",
+                                 kind="experience")
+        if not inside:
+            return ProtocolError("over_window", f"chunk {chunk} is at or above the credit granted "
+                                 f"({ln.actors.upto(actor_id)}): wait for a credit", kind="experience")
+        try:
             ln.ingest(msg)
         except ProtocolError as e:
-            ln.rejected(e.reason, str(e))
-            if msg is not None:  # decoded, so we know whose window to reopen
-                self._credit(msg.meta["actor_id"], alive=False)
-            return
-        self._credit(msg.meta["actor_id"], alive=True)
-
-    def _credit(self, actor_id: str, alive: bool) -> None:
-        self.ln.actors.credited(actor_id, alive)
-        self._reply(actor_id.encode(), "credit", {"n": 1})
+            e.kind = "experience"
+            return e
+        return None
 
     # -- weights ------------------------------------------------------------------------------
     def weights_changed(self) -> bool:
@@ -170,10 +211,21 @@ class Wire:
         meta = {"version": version, "epsilon": ln.epsilon, "global_frames": ln.c["frames"],
                 "algo": ln.algorithm.name, "net": ln.net}
         self._weights_frames = encode("weights", meta, to_arrays(ln.trainer.model))
+        self._weights_older = {}
         self._published_updates = ln.trainer.updates
         self.pub.send_multipart(self._weights_frames, copy=False)
         for hook in ln.hooks:
             hook.on_weights(version, ln.trainer.model)
+
+    def _weights_in(self, version: int) -> list:
+        """The last broadcast's frames in `version` (the same array frames under another header)."""
+        if version == PROTOCOL_VERSION:
+            return self._weights_frames
+        if version not in self._weights_older:
+            header = msgpack.unpackb(self._weights_frames[0])
+            header["v"] = version
+            self._weights_older[version] = [msgpack.packb(header, use_bin_type=True)] + self._weights_frames[1:]
+        return self._weights_older[version]
 
     def farewell(self, seconds: float = 1.5) -> None:
         """The run is over: answer heartbeats with stop for a moment so actors leave. (An

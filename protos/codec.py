@@ -15,19 +15,49 @@ import msgpack
 import numpy as np
 
 from protos.messages import (
-    DTYPES, KINDS, PROTOCOL_NAME, PROTOCOL_VERSION, KindSpec, Limits,
+    ACCEPTED_VERSIONS, DTYPES, KINDS_BY_VERSION, PROTOCOL_NAME, PROTOCOL_VERSION, KindSpec, Limits, newer, older,
 )
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")
-_U63 = 2**63
+_U63, _U64 = 2**63, 2**64
 
 
 class ProtocolError(ValueError):
-    """A message that does not follow the protocol. `reason` is a short stable tag."""
+    """A message that does not follow the protocol. `reason` is a short stable tag (REASONS in
+    protos/messages.py), `detail` says more. When the message's header could be read, `header`
+    holds it as sent (unvalidated: use `field`)."""
 
-    def __init__(self, reason: str, detail: str = ""):
-        self.reason = reason
+    def __init__(self, reason: str, detail: str = "", kind: str | None = None):
+        self.reason, self.detail = reason, detail
+        self.header: dict | None = None
+        self._kind = kind
         super().__init__(f"{reason}: {detail}" if detail else reason)
+
+    @property
+    def kind(self) -> str | None:
+        """The rejected message's kind, when known (given, or read from its header)."""
+        if self._kind is None and self.header is not None and type(self.header.get("kind")) is str:
+            return self.header["kind"][:64]
+        return self._kind
+
+    @kind.setter
+    def kind(self, value: str) -> None:
+        self._kind = value
+
+    @property
+    def version(self) -> int:
+        """The version to answer in: the sender's, if it is one this side speaks."""
+        v = (self.header or {}).get("v")
+        return v if type(v) is int and v in ACCEPTED_VERSIONS else PROTOCOL_VERSION
+
+    def field(self, name: str, kind: str):
+        """A field of the rejected message's meta if it was readable and of the type `kind`
+        ("uint" or "str"), else None: what an error reply can say about what it answers."""
+        meta = (self.header or {}).get("meta")
+        value = meta.get(name) if isinstance(meta, dict) else None
+        if kind == "uint":
+            return value if type(value) is int and 0 <= value < _U64 else None
+        return value[:128] if type(value) is str else None
 
 
 @dataclass
@@ -35,11 +65,14 @@ class Message:
     kind: str
     meta: dict
     arrays: dict = field(default_factory=dict)
+    version: int = PROTOCOL_VERSION  # the version it was sent in (its meta is in this version's terms)
 
 
-def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = True) -> list:
-    """Return the multipart frames for one message. The sender is trusted to follow the schema,
-    but the same checks as on receipt run here in debug use (see tests)."""
+def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = True,
+           version: int = PROTOCOL_VERSION) -> list:
+    """Return the multipart frames for one message; `meta` in this version's terms, sent as
+    `version` says them (an older peer is answered in its own version). The sender is trusted
+    to follow the schema, but the same checks as on receipt run here in debug use (see tests)."""
     arrays = arrays or {}
     descs, payloads = [], []
     for name, arr in arrays.items():
@@ -56,7 +89,7 @@ def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = T
             data, codec = raw, "raw"
         descs.append([name, dtype, list(arr.shape), codec])
         payloads.append(data)
-    header = {"p": PROTOCOL_NAME, "v": PROTOCOL_VERSION, "kind": kind, "meta": meta, "arrays": descs}
+    header = {"p": PROTOCOL_NAME, "v": version, "kind": kind, "meta": older(kind, meta, version), "arrays": descs}
     return [msgpack.packb(header, use_bin_type=True)] + payloads
 
 
@@ -113,7 +146,7 @@ def _unpack_header(frame: bytes, limits: Limits) -> dict:
 
 def _check_meta_value(name: str, kind_: str, value, limits: Limits):
     if kind_ == "uint":
-        ok = type(value) is int and 0 <= value < _U63
+        ok = type(value) is int and 0 <= value < _U64
     elif kind_ == "int":
         ok = type(value) is int and -_U63 <= value < _U63
     elif kind_ == "float":
@@ -203,23 +236,34 @@ def _bind_shapes(spec: KindSpec, meta: dict, descs: dict):
 
 
 def decode(frames, limits: Limits = Limits(), expect: str | tuple | None = None) -> Message:
-    """Decode and validate a multipart message. `expect` restricts the accepted kinds."""
+    """Decode and validate a multipart message. `expect` restricts the accepted kinds. A
+    version-2 message comes back with its meta in version 3's terms (Message.version says 2)."""
     if not isinstance(frames, (list, tuple)) or len(frames) < 1:
         raise ProtocolError("empty", "no frames")
     frames = [_as_bytes(f) for f in frames]
     header = _unpack_header(frames[0], limits)
+    try:
+        return _decode(header, frames, limits, expect)
+    except ProtocolError as e:
+        e.header = header
+        raise
+
+
+def _decode(header: dict, frames: list, limits: Limits, expect) -> Message:
     if header.get("p") != PROTOCOL_NAME:
         raise ProtocolError("bad_header", "not a doomfleet message")
     version = header.get("v")
-    if type(version) is not int or version != PROTOCOL_VERSION:
-        raise ProtocolError("wrong_version", f"got {header.get('v')!r}, speak {PROTOCOL_VERSION}")
+    if type(version) is not int or version not in ACCEPTED_VERSIONS:
+        raise ProtocolError("wrong_version", f"got {header.get('v')!r}, speak {PROTOCOL_VERSION} "
+                            f"(and read {', '.join(map(str, ACCEPTED_VERSIONS))})")
+    kinds = KINDS_BY_VERSION[version]
     kind = header.get("kind")
-    if type(kind) is not str or kind not in KINDS:
+    if type(kind) is not str or kind not in kinds:
         raise ProtocolError("unknown_kind", repr(kind)[:64])
     if expect is not None and kind not in ((expect,) if isinstance(expect, str) else expect):
         raise ProtocolError("unexpected_kind", kind)
-    spec = KINDS[kind]
-    meta = _check_meta(spec, header.get("meta"), limits)
+    spec = kinds[kind]
+    meta = newer(kind, _check_meta(spec, header.get("meta"), limits), version)
     raw_descs = header.get("arrays", [])
     if not isinstance(raw_descs, list) or len(raw_descs) > limits.max_arrays:
         raise ProtocolError("bad_array", "arrays must be a short list")
@@ -255,4 +299,4 @@ def decode(frames, limits: Limits = Limits(), expect: str | tuple | None = None)
         if len(data) != nbytes:
             raise ProtocolError("bad_payload", f"{name}: {len(data)} bytes, shape needs {nbytes}")
         arrays[name] = np.frombuffer(data, dtype=dtype).reshape(shape)
-    return Message(kind, meta, arrays)
+    return Message(kind, meta, arrays, version)

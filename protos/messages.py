@@ -10,9 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 PROTOCOL_NAME = "doomfleet"
-PROTOCOL_VERSION = 2  # 2: welcome carries the actor settings and a network description with a head
+PROTOCOL_VERSION = 3  # 3: numbered chunks and absolute credit grants; errors with a tag, a detail and what was rejected
+# 2: welcome carries the actor settings and a network description with a head. Still read, and
+# answered in kind (see older()), for one release.
+ACCEPTED_VERSIONS = (2, 3)
 
-# Types a metadata field may have. "uint" is a non-negative int below 2**63.
+# Types a metadata field may have. "uint" is a non-negative int below 2**64 (msgpack's uint64).
 META_TYPES = ("uint", "int", "float", "bool", "str", "map", "list")
 
 DTYPES = ("uint8", "int32", "int64", "float32")
@@ -55,12 +58,14 @@ KINDS: dict[str, KindSpec] = {
     # actor -> learner (control DEALER -> ROUTER): join the run.
     "hello": KindSpec(meta={
         "actor_id": ("str", R), "host": ("str", R), "pid": ("uint", R), "role": ("str", R),
+        "next_chunk": ("uint", R),  # the number the actor's next experience chunk will carry
     }),
     # learner -> actor: what the actor needs to play (protos/settings.py), the network to act
     # with, and where to connect. Open: an older actor ignores fields a newer learner adds.
     "welcome": KindSpec(meta={
         "actor_id": ("str", R), "run_id": ("str", R), "algo": ("str", R),
         "settings": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
+        "credit_upto": ("uint", O),  # experience chunks numbered below this may be sent
     }, open=True),
     # actor -> learner, about once a second: liveness and counters.
     "heartbeat": KindSpec(meta={
@@ -72,6 +77,7 @@ KINDS: dict[str, KindSpec] = {
     "status": KindSpec(meta={
         "registered": ("bool", R), "version": ("uint", R), "epsilon": ("float", R),
         "global_frames": ("uint", R), "stop": ("bool", R),
+        "credit_upto": ("uint", R),  # the actor's current grant (repairs a lost credit)
     }),
     # actor -> learner: send me the current weights (join, or a missed broadcast).
     "weights_request": KindSpec(meta={"actor_id": ("str", R), "have_version": ("uint", R)}),
@@ -89,6 +95,7 @@ KINDS: dict[str, KindSpec] = {
             "actor_id": ("str", R), "episode_id": ("uint", R), "seq": ("uint", R),
             "first": ("bool", R), "terminal": ("bool", R), "truncated": ("bool", R),
             "n_steps": ("uint", R), "policy_version": ("uint", R),
+            "chunk": ("uint", R),  # 0, 1, 2, ... over the actor's life, for flow control
             "frames_played": ("uint", O),  # game frames this chunk's actions advanced
             "episode": ("map", O),  # summary, on the chunk that ends an episode
         },
@@ -104,10 +111,15 @@ KINDS: dict[str, KindSpec] = {
             "lstm_c": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
         },
     ),
-    # learner -> actor: you may send n more experience chunks (credit-based flow control).
-    "credit": KindSpec(meta={"n": ("uint", R)}),
-    # any -> peer: the request was rejected.
-    "error": KindSpec(meta={"reason": ("str", R), "request_id": ("uint", O)}),
+    # learner -> actor: you may send experience chunks numbered below `upto` (credit-based
+    # flow control; absolute, so a repeated or lost credit does no harm).
+    "credit": KindSpec(meta={"upto": ("uint", R)}),
+    # any -> peer: a message was rejected. `reason` is a tag of REASONS, `detail` says more;
+    # the rest name what was rejected, as far as it could be read.
+    "error": KindSpec(meta={
+        "reason": ("str", R), "detail": ("str", R), "request_id": ("uint", O), "kind": ("str", O),
+        "chunk": ("uint", O), "episode_id": ("uint", O), "seq": ("uint", O),
+    }),
     # -- the policy service (client DEALER -> ROUTER, port P+3 or `doomfleet serve`) --------
     # client -> server: what do you serve?
     "policy_info_request": KindSpec(meta={"request_id": ("uint", R)}),
@@ -144,4 +156,93 @@ KINDS: dict[str, KindSpec] = {
     ),
     # client -> server: forget a session (its next request starts a new episode).
     "session_reset": KindSpec(meta={"request_id": ("uint", R), "session": ("str", R)}),
+}
+
+
+# -- version 2, read and answered for one release ------------------------------------------
+# What version 3 added to each kind; a version-2 message has none of it.
+ADDED_IN_3 = {
+    "hello": ("next_chunk",), "welcome": ("credit_upto",), "status": ("credit_upto",), "experience": ("chunk",),
+    "credit": ("upto",), "error": ("detail", "kind", "chunk", "episode_id", "seq"),
+}
+
+
+def _version2_kinds() -> dict:
+    out = {}
+    for kind, spec in KINDS.items():
+        meta = {k: v for k, v in spec.meta.items() if k not in ADDED_IN_3.get(kind, ())}
+        if kind == "credit":
+            meta = {"n": ("uint", R)}  # version 2: n more chunks may be sent
+        out[kind] = KindSpec(meta, spec.arrays, spec.free_arrays_dtype, spec.open)
+    return out
+
+
+KINDS_BY_VERSION = {3: KINDS, 2: _version2_kinds()}
+
+
+def older(kind: str, meta: dict, version: int) -> dict:
+    """A version-3 message's fields as `version` says them (what a learner or policy service
+    answers a peer that spoke it)."""
+    if version == PROTOCOL_VERSION:
+        return meta
+    out = {k: v for k, v in meta.items() if k not in ADDED_IN_3.get(kind, ())}
+    if kind == "credit":
+        out["n"] = 1  # one credit per chunk read
+    elif kind == "error":
+        out["reason"] = f"{meta['reason']}: {meta.get('detail', '')}"[:500]
+    return out
+
+
+def newer(kind: str, meta: dict, version: int) -> dict:
+    """A version-2 message's fields as version 3 has them (None where 2 had nothing)."""
+    if version == PROTOCOL_VERSION:
+        return meta
+    out = dict(meta)
+    if kind == "error":
+        tag, _, detail = meta["reason"].partition(": ")
+        out.update(reason=tag, detail=detail)
+    return out
+
+
+# -- reason tags -----------------------------------------------------------------------------
+# Every reason a message is rejected for: what causes it, and where the sender hears of it.
+# PROTOCOL.md's table is this one; a test keeps code, table and document in step.
+CONTROL, EXPERIENCE, POLICY, ACTOR = "control", "experience", "policy", "actor"
+REASONS = {
+    # decoding (protos/codec.py): any socket
+    "empty": ("no frames, or a ROUTER message with nothing after the identity", "any"),
+    "bad_frame": ("a frame that is not bytes", "any"),
+    "bad_header": ("frame 0 is not a msgpack map, has an extension type, or is not a doomfleet header", "any"),
+    "oversized": ("the header over 256 KiB, or an array or the message over the socket's byte limit", "any"),
+    "wrong_version": ("`v` is not a version this side reads", "any"),
+    "unknown_kind": ("`kind` is not a kind of that version", "any"),
+    "unexpected_kind": ("a kind this socket does not take", "any"),
+    "missing_field": ("a required field is absent (also: raw screens without a session)", "any"),
+    "unknown_field": ("a field the kind does not have (closed kinds)", "any"),
+    "bad_field": ("a field of the wrong type or range, a map or list nested over 8 deep or with non-string keys, "
+                  "n_steps out of range, terminal and truncated together", "any"),
+    "bad_array": ("an array descriptor that is not [name, dtype, shape, codec], a bad or repeated name, "
+                  "over 128 arrays", "any"),
+    "bad_dtype": ("a dtype not listed, or not the one the kind's array has", "any"),
+    "bad_shape": ("a shape with over 4 dimensions, or that does not fit the kind or the run", "any"),
+    "bad_codec": ("a codec other than raw or lz4, or lz4 on an empty array", "any"),
+    "missing_array": ("a required array is absent (A3C: behaviour_logp, lstm_h, lstm_c)", "any"),
+    "unknown_array": ("an array the kind does not have", "any"),
+    "frame_count": ("a different number of array frames than descriptors", "any"),
+    "bad_payload": ("an lz4 block that does not decompress to the declared size, or a raw frame of the wrong size",
+                    "any"),
+    # the learner (control and experience)
+    "bad_identity": ("a hello whose actor_id is not the DEALER identity", CONTROL),
+    "wrong_peer": ("with CURVE: a hello or chunk for an actor id registered by another key", CONTROL),
+    "unregistered": ("a chunk for an actor id that has not sent a hello to this learner", CONTROL),
+    "over_window": ("a chunk numbered at or above the credit the learner granted", CONTROL),
+    "bad_sequence": ("a chunk that does not continue its actor's open episode (first with seq not 0)", CONTROL),
+    "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "
+                  "an epsilon outside [0, 1]", "any"),
+    # the policy service
+    "no_weights": ("an act request before the service holds any weights", POLICY),
+    # the actor, of what the learner sends (counted, reported in heartbeats as `rejected`)
+    "bad_settings": ("a welcome whose settings this actor cannot act on (the actor exits with code 2)", ACTOR),
+    "wrong_network": ("weights for another network than the welcome's", ACTOR),
+    "bad_weights": ("weights that do not fit the network or hold non-finite values", ACTOR),
 }

@@ -30,7 +30,7 @@ from common.logs import Rejections
 from common.networks import build_network
 from common.preprocess import FramePreprocessor
 from common.scenario import obs_spec
-from protos import ProtocolError, decode, encode
+from protos import PROTOCOL_VERSION, ProtocolError, decode, encode
 from protos.messages import Limits
 
 log = logging.getLogger("policy")
@@ -56,6 +56,7 @@ class Item:
     session: str | None
     greedy: bool  # A3C: the most probable action rather than a sample
     epsilon: float  # DQN: exploration
+    version: int = PROTOCOL_VERSION  # the protocol version the request came in, and its answer goes out in
 
 
 class PolicyServer:
@@ -101,7 +102,8 @@ class PolicyServer:
         s = self.spec
         return {"algo": self.algo, "version": self.version, "net": self.net, "action_names": self.action_names,
                 "spec": {"history": s.history, "height": s.height, "width": s.width,
-                         "frames_per_step": s.frames_per_step, "n_actions": s.n_actions},
+                         "frames_per_step": s.frames_per_step, "n_actions": s.n_actions,
+                         "screen_height": s.height * self.env.downsample, "screen_width": s.width * self.env.downsample},
                 "env": dataclasses.asdict(self.env), "max_batch": self.max_batch}
 
     def _session(self, name: str, now: float) -> Session:
@@ -144,15 +146,14 @@ class PolicyServer:
         try:
             msg = decode(frames, self.limits, expect=REQUESTS)
         except ProtocolError as e:
-            self.rejected(e.reason, str(e), ident[:32].hex())
-            return [], [(ident, encode("error", {"reason": f"{e.reason}: {str(e)[:400]}"}))]
-        m, rid = msg.meta, msg.meta.get("request_id", 0)
+            return [], [(ident, self._refuse(ident, e, e.field("request_id", "uint"), e.version))]
+        m, rid, v = msg.meta, msg.meta.get("request_id", 0), msg.version
         try:
             if msg.kind == "policy_info_request":
-                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid)))]
+                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid), version=v))]
             if msg.kind == "session_reset":
                 self.sessions.pop(m["session"], None)
-                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid)))]
+                return [], [(ident, encode("policy_info", dict(self.info(), request_id=rid), version=v))]
             if self.model is None and self._pending is None:
                 raise ProtocolError("no_weights", "the server has no weights yet; try again shortly")
             session = self._session(m["session"], now) if m.get("session") else None
@@ -167,7 +168,7 @@ class PolicyServer:
                 if "obs" in msg.arrays or not 1 <= len(msg.arrays["screens"]) <= 64:
                     raise ProtocolError("bad_shape", "send 1 to 64 raw screens, and no obs beside them")
                 stack = self._raw_stack(session, msg.arrays["screens"])
-                return [Item(ident, rid, stack, m["session"], greedy, eps)], []
+                return [Item(ident, rid, stack, m["session"], greedy, eps, v)], []
             obs = msg.arrays.get("obs")
             s = self.spec
             if obs is None or tuple(obs.shape[1:]) != (s.history, s.height, s.width):
@@ -177,10 +178,21 @@ class PolicyServer:
                 raise ProtocolError("bad_shape", f"a request holds 1 to {self.max_batch} observations")
             if session is not None and len(obs) != 1:
                 raise ProtocolError("bad_shape", "a session's request holds one observation")
-            return [Item(ident, rid, o, m.get("session"), greedy, eps) for o in obs], []
+            return [Item(ident, rid, o, m.get("session"), greedy, eps, v) for o in obs], []
         except ProtocolError as e:
-            self.rejected(e.reason, str(e), ident[:32].hex())
-            return [], [(ident, encode("error", {"reason": f"{e.reason}: {str(e)[:400]}", "request_id": rid}))]
+            e.kind = msg.kind
+            return [], [(ident, self._refuse(ident, e, rid, v))]
+
+    def _refuse(self, ident: bytes, e: ProtocolError, request_id: int | None, version: int) -> list:
+        """Count a rejected request; the `error` that answers it, naming its request_id and kind
+        when they could be read."""
+        self.rejected(e.reason, str(e), ident[:32].hex())
+        meta = {"reason": e.reason, "detail": (e.detail or e.reason)[:400]}
+        if request_id is not None:
+            meta["request_id"] = request_id
+        if e.kind is not None:
+            meta["kind"] = e.kind
+        return encode("error", meta, version=version)
 
     # -- the batched forward pass -----------------------------------------------------------
     def forward(self, items: list, now: float) -> list:
@@ -215,7 +227,7 @@ class PolicyServer:
             arrays = {k: v[start:end] for k, v in out.items()}
             replies.append((items[start].ident, encode("act_result", {
                 "request_id": items[start].request_id, "version": version, "algo": self.algo,
-                "batch": len(items)}, arrays, compress=False)))  # a few floats: lz4 costs more than it saves
+                "batch": len(items)}, arrays, compress=False, version=items[start].version)))  # lz4 costs more than it saves here
             start = end
         return replies
 

@@ -19,13 +19,13 @@ NEWER_LEARNER = textwrap.dedent("""
 
     on_control = wire.Wire._reply
 
-    def newer_reply(self, ident, kind, meta, arrays=None):
+    def newer_reply(self, ident, kind, meta, arrays=None, **kw):
         if kind == "welcome":
             meta = dict(meta, compression="zstd")  # a new top-level field
             s = dict(meta["settings"], frame_budget=7)  # a new actor setting
             s["env"] = dict(s["env"], crop_top=12)  # a new game setting
             meta["settings"] = s
-        return on_control(self, ident, kind, meta, arrays)
+        return on_control(self, ident, kind, meta, arrays, **kw)
 
     wire.Wire._reply = newer_reply
     sys.exit(main(sys.argv[1:]))

@@ -45,7 +45,7 @@ def impersonate(port, keys_dir, victim):
     spec = obs_spec(cfg.env)
     frames = np.zeros((spec.history + spec.frames_per_step, spec.height, spec.width), np.uint8)
     chunk = encode("experience", {"actor_id": victim, "episode_id": 7, "seq": 0, "first": True, "terminal": False,
-                                  "truncated": False, "n_steps": 1, "policy_version": 0},
+                                  "truncated": False, "n_steps": 1, "policy_version": 0, "chunk": 0},
                    {"frames": frames, "actions": np.zeros(1, np.int32), "rewards": np.zeros(1, np.float32),
                     "raw_rewards": np.zeros(1, np.float32)})
     ctx = zmq.Context()
@@ -54,7 +54,7 @@ def impersonate(port, keys_dir, victim):
         push = connected(ctx, zmq.PUSH, f"tcp://127.0.0.1:{port + 1}", curve=keys)
         push.send_multipart(chunk)  # 1: from a key that registered no one
         control = connected(ctx, zmq.DEALER, f"tcp://127.0.0.1:{port}", identity=b"impostor", curve=keys)
-        control.send_multipart(encode("hello", {"actor_id": "impostor", "host": "h", "pid": 1, "role": "actor"}))
+        control.send_multipart(encode("hello", {"actor_id": "impostor", "host": "h", "pid": 1, "role": "actor", "next_chunk": 0}))
         assert control.poll(5000)  # its own id registers: the key is listed
         push.send_multipart(chunk)  # 2: from a key that registered another actor
         time.sleep(1)

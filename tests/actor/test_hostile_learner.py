@@ -71,14 +71,15 @@ class HostileLearner:
                 elif msg.kind == "heartbeat":
                     self.beat = msg.meta
                     self.router.send_multipart([ident] + encode("status", {
-                        "registered": True, "version": self.latest, "epsilon": 0.0, "global_frames": 0, "stop": False}))
+                        "registered": True, "version": self.latest, "epsilon": 0.0, "global_frames": 0, "stop": False,
+                        "credit_upto": self.chunks + 2}))
                 elif msg.kind == "weights_request" and on_request:
                     self.router.send_multipart([ident] + on_request())
             while self.pull.poll(0):
                 try:
                     m = decode(self.pull.recv_multipart())
                     self.chunks += 1
-                    self.router.send_multipart([m.meta["actor_id"].encode()] + encode("credit", {"n": 1}))
+                    self.router.send_multipart([m.meta["actor_id"].encode()] + encode("credit", {"upto": self.chunks + 2}))
                 except ProtocolError:
                     pass
 

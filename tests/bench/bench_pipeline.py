@@ -160,7 +160,7 @@ def _learner_step():
     for e in range(20):
         n = 100
         meta = {"actor_id": "a", "episode_id": e, "seq": 0, "first": True, "terminal": False, "truncated": True,
-                "n_steps": n, "policy_version": 0}
+                "n_steps": n, "policy_version": 0, "chunk": e}
         asm.add(decode(encode("experience", meta, {
             "frames": rng.integers(0, 255, (6 + 6 * n, 60, 80), dtype=np.uint8),
             "actions": rng.integers(0, 7, n).astype(np.int32),
@@ -204,7 +204,7 @@ def a3c_updates_side_by_side(seconds: float, batch: int, rounds: int = 4) -> lis
     rollouts = []
     for i in range(batch):
         meta = {"actor_id": f"a{i}", "episode_id": i, "seq": 0, "first": True, "terminal": False,
-                "truncated": False, "n_steps": 5, "policy_version": 0}
+                "truncated": False, "n_steps": 5, "policy_version": 0, "chunk": i}
         rollouts.append(asm.add(decode(encode("experience", meta, {
             "frames": rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8),
             "actions": rng.integers(0, 7, 5).astype(np.int32), "rewards": np.zeros(5, np.float32),

@@ -57,10 +57,10 @@ def hostile_messages(scenario: str, rng) -> dict:
     spec = obs_spec(cfg.env)
     frames = rng.integers(0, 255, (spec.history + spec.frames_per_step * 3, spec.height, spec.width), dtype=np.uint8)
     meta = {"actor_id": "fuzzer", "episode_id": 1, "seq": 0, "first": True, "terminal": False, "truncated": False,
-            "n_steps": 3, "policy_version": 0}
+            "n_steps": 3, "policy_version": 0, "chunk": 0}
     chunk = encode("experience", meta, {"frames": frames, "actions": np.zeros(3, np.int32),
                                         "rewards": np.zeros(3, np.float32), "raw_rewards": np.zeros(3, np.float32)})
-    hello = encode("hello", {"actor_id": "x", "host": "h", "pid": 1, "role": "actor"})
+    hello = encode("hello", {"actor_id": "x", "host": "h", "pid": 1, "role": "actor", "next_chunk": 0})
     act = encode("act", {"request_id": 1}, {"obs": np.zeros((1, spec.history, spec.height, spec.width), np.uint8)})
     return {"experience": [f for _, f in variants(chunk)],
             "control": [f for _, f in variants(hello)] + [f for _, f in variants(chunk, "weights")],

@@ -33,7 +33,7 @@ def play(audit, rng, actor_id, episode, steps, chunk_steps=3, terminal=True):
         rews.append(r)
         if last or len(acts) == chunk_steps:
             meta = {"actor_id": actor_id, "episode_id": episode, "seq": seq, "first": seq == 0, "terminal": term,
-                    "truncated": (not terminal) and last, "n_steps": len(acts), "policy_version": 0}
+                    "truncated": (not terminal) and last, "n_steps": len(acts), "policy_version": 0, "chunk": seq}
             audit.flush()
             out.append(encode("experience", meta, {
                 "frames": np.concatenate(frames) if frames else np.zeros((0, SPEC.height, SPEC.width), np.uint8),

@@ -20,7 +20,7 @@ NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions":
 def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=False, truncated=False, version=0):
     n = len(actions)
     meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
-            "truncated": truncated, "n_steps": n, "policy_version": version}
+            "truncated": truncated, "n_steps": n, "policy_version": version, "chunk": seq}
     arrays = {"frames": frames, "actions": np.asarray(actions, np.int32), "rewards": -np.ones(n, np.float32),
               "raw_rewards": -np.ones(n, np.float32), "behaviour_logp": np.asarray(logp, np.float32),
               "lstm_h": h, "lstm_c": c}

@@ -177,7 +177,7 @@ def test_the_trainer_trains_on_n_step_returns_when_asked():
 
     frames = np.random.default_rng(3).integers(0, 255, (8, 60, 80), dtype=np.uint8)
     meta = {"actor_id": "a", "episode_id": 1, "seq": 0, "first": True, "terminal": False, "truncated": False,
-            "n_steps": 6, "policy_version": 0}
+            "n_steps": 6, "policy_version": 0, "chunk": 0}
     rewards = np.array([0, 0, 0, 0, 0, 1], np.float32)
     msg = decode(encode("experience", meta, {"frames": frames, "actions": np.zeros(6, np.int32),
                                              "rewards": rewards, "raw_rewards": rewards}))

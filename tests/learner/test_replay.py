@@ -19,7 +19,7 @@ def chunk(actor, episode, seq, first, values, actions, terminal=False, truncated
     n = len(actions)
     rewards = np.zeros(n, np.float32) if rewards is None else np.asarray(rewards, np.float32)
     meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
-            "truncated": truncated, "n_steps": n, "policy_version": 0}
+            "truncated": truncated, "n_steps": n, "policy_version": 0, "chunk": seq}
     return decode(encode("experience", meta, {"frames": frames_of(values), "actions": np.asarray(actions, np.int32),
                                                "rewards": rewards, "raw_rewards": rewards}))
 

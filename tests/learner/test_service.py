@@ -65,13 +65,14 @@ def ask(sock, kind, meta, expect):
 
 
 def hello(sock, actor_id="peer-1"):
-    return ask(sock, "hello", {"actor_id": actor_id, "host": "test", "pid": 1, "role": "actor"}, "welcome")
+    return ask(sock, "hello", {"actor_id": actor_id, "host": "test", "pid": 1, "role": "actor", "next_chunk": 0},
+               "welcome")
 
 
-def chunk(episode, seq, first, n, rng, actor_id="peer-1", truncated=False):
+def chunk(episode, seq, first, n, rng, actor_id="peer-1", truncated=False, number=None):
     frames = rng.integers(0, 255, (6 * first + 6 * n, 60, 80), dtype=np.uint8)
     meta = {"actor_id": actor_id, "episode_id": episode, "seq": seq, "first": first, "terminal": False,
-            "truncated": truncated, "n_steps": n, "policy_version": 0}
+            "truncated": truncated, "n_steps": n, "policy_version": 0, "chunk": seq if number is None else number}
     if truncated:
         meta["episode"] = {"score": -3.0, "raw_score": -40.0, "steps": 20, "frames": 120, "kills": 0}
     return encode("experience", meta, {"frames": frames, "actions": rng.integers(0, 3, n).astype(np.int32),
@@ -111,7 +112,7 @@ def test_malformed_control_message_gets_an_error_and_the_learner_carries_on(lear
     s.send_multipart([b"\xc1garbage"])
     assert s.poll(5000)
     err = decode(s.recv_multipart(), expect="error")
-    assert "bad_header" in err.meta["reason"]
+    assert err.meta["reason"] == "bad_header"
     assert learner.rejected.counts["bad_header"] == 1
     hello(s)  # still serving
 
@@ -129,10 +130,10 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
     assert wait_for(lambda: learner.trainer.updates > 5)
     assert len(learner.replay) == 80 and learner.c["episodes"] == 1
     assert learner.rejected.total == 1
-    credits = 0
-    while s.poll(200):  # one credit back for each chunk read
-        credits += decode(s.recv_multipart(), expect="credit").meta["n"]
-    assert credits == 2
+    grants = []
+    while s.poll(200):  # a credit back for each chunk read: send_window (2) beyond it
+        grants.append(decode(s.recv_multipart(), expect="credit").meta["upto"])
+    assert grants == [3, 4]
     # a subscriber that joins late sees a current broadcast within a second
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.SUBSCRIBE, b"")
@@ -147,8 +148,9 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
 
 def test_hello_whose_actor_id_is_not_the_socket_identity_is_refused(learner, ctx, base_port):
     s = dealer(ctx, base_port, b"someone-else")
-    err = ask(s, "hello", {"actor_id": "peer-1", "host": "test", "pid": 1, "role": "actor"}, "error")
-    assert "identity" in err.meta["reason"]
+    err = ask(s, "hello", {"actor_id": "peer-1", "host": "test", "pid": 1, "role": "actor", "next_chunk": 0}, "error")
+    assert err.meta["reason"] == "bad_identity" and err.meta["kind"] == "hello"
+    assert "identity" in err.meta["detail"]
     assert learner.rejected.counts["bad_identity"] == 1
     assert "peer-1" not in learner.actors
 
@@ -163,3 +165,37 @@ def test_frames_played_is_what_the_actor_says_within_what_its_chunk_allows(learn
     assert learner._frames_played({**first, "frames_played": 6 * n - 1}, sent) == sent
     later = {"n_steps": n, "first": False, "terminal": False}
     assert learner._frames_played({**later, "frames_played": 6 * n - 1}, 6 * n) == 6 * n
+
+
+def test_credits_are_grants_a_repeated_hello_cannot_inflate_and_unregistered_ids_are_refused(learner, ctx,
+                                                                                             base_port):
+    s = dealer(ctx, base_port)
+    assert hello(s).meta["credit_upto"] == 2  # next_chunk 0 + send_window 2
+    push = ctx.socket(zmq.PUSH)
+    push.setsockopt(zmq.LINGER, 0)
+    push.connect(f"tcp://127.0.0.1:{base_port + 1}")
+    rng = np.random.default_rng(1)
+    push.send_multipart(chunk(1, 0, True, 4, rng, number=0))
+    assert decode(s.recv_multipart(), expect="credit").meta["upto"] == 3
+    # hellos that waited in a queue (an older next_chunk) leave the grant where it is
+    for _ in range(3):
+        assert hello(s).meta["credit_upto"] == 3
+    # a chunk beyond the grant is dropped, answered, counted, and moves nothing
+    push.send_multipart(chunk(1, 1, False, 4, rng, number=9))
+    err = decode(s.recv_multipart(), expect="error").meta
+    assert (err["reason"], err["chunk"], err["seq"], err["kind"]) == ("over_window", 9, 1, "experience")
+    assert decode(s.recv_multipart(), expect="credit").meta["upto"] == 3
+    assert learner.actors.get("peer-1")["over_window"] == 1
+    # the same step, inside the grant, is taken: the open episode was left as it was
+    push.send_multipart(chunk(1, 1, False, 4, rng, number=1))
+    assert decode(s.recv_multipart(), expect="credit").meta["upto"] == 4
+    assert wait_for(lambda: len(learner.replay) == 8)
+    # an actor id that never said hello: refused, told so, not trained on
+    ghost = dealer(ctx, base_port, b"ghost")
+    ghost.send_multipart(encode("heartbeat", {"actor_id": "ghost", "frames": 0, "episodes": 0, "version": 0,
+                                              "dropped": 0}))
+    assert decode(ghost.recv_multipart(), expect="status").meta["registered"] is False
+    push.send_multipart(chunk(2, 0, True, 4, rng, actor_id="ghost", number=0))
+    assert ghost.poll(5000)
+    assert decode(ghost.recv_multipart(), expect="error").meta["reason"] == "unregistered"
+    assert learner.rejected.counts["unregistered"] == 1 and len(learner.replay) == 8

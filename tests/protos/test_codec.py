@@ -40,7 +40,7 @@ def _experience_arrays(n_steps=N_STEPS, n_frames=6 + 6 * N_STEPS, recurrent=Fals
 def _experience_meta(n_steps=N_STEPS, **over):
     meta = {
         "actor_id": "actor-0", "episode_id": 3, "seq": 0, "first": True, "terminal": False,
-        "truncated": False, "n_steps": n_steps, "policy_version": 7,
+        "truncated": False, "n_steps": n_steps, "policy_version": 7, "chunk": 0,
     }
     meta.update(over)
     return meta
@@ -56,7 +56,7 @@ def _weights_arrays():
 
 
 SAMPLES = {
-    "hello": ({"actor_id": "a1", "host": "box", "pid": 1234, "role": "actor"}, {}),
+    "hello": ({"actor_id": "a1", "host": "box", "pid": 1234, "role": "actor", "next_chunk": 0}, {}),
     "welcome": ({
         "actor_id": "a1", "run_id": "run-2024", "algo": "dqn",
         "settings": {"version": 1, "env": {"history": 6, "delta_frames": False}, "steps_per_message": 8,
@@ -67,14 +67,14 @@ SAMPLES = {
     "heartbeat": ({"actor_id": "a1", "frames": 10_000, "episodes": 2, "version": 5, "dropped": 0,
                    "restarts": 1}, {}),
     "status": ({"registered": True, "version": 5, "epsilon": 0.5, "global_frames": 123,
-                "stop": False}, {}),
+                "stop": False, "credit_upto": 4}, {}),
     "weights_request": ({"actor_id": "a1", "have_version": 4}, {}),
     "weights": ({"version": 9, "epsilon": 0.1, "global_frames": 10, "algo": "dqn",
                  "net": {"arch": "nature"}}, _weights_arrays()),
     "experience": (_experience_meta(episode={"reward": 3.0, "frames": 100}),
                    _experience_arrays(recurrent=True)),
-    "error": ({"reason": "unknown actor"}, {}),
-    "credit": ({"n": 1}, {}),
+    "error": ({"reason": "unregistered", "detail": "no hello from actor a1"}, {}),
+    "credit": ({"upto": 3}, {}),
     "policy_info_request": ({"request_id": 1}, {}),
     "policy_info": ({"request_id": 1, "algo": "dqn", "version": 3, "net": {"arch": "mnih2013"},
                      "action_names": ["ATTACK", "TURN_LEFT"], "spec": {"history": 6}, "env": {"screen": "RES_160X120"},
@@ -199,7 +199,7 @@ def test_decode_accepts_memoryview_and_bytearray_frames():
 
 
 def test_expect_accepts_listed_kinds():
-    frames = encode("error", {"reason": "x"})
+    frames = encode("error", {"reason": "x", "detail": "d"})
     assert decode(frames, expect="error").kind == "error"
     assert decode(frames, expect=("hello", "error")).kind == "error"
 
@@ -230,38 +230,38 @@ def test_header_that_is_not_a_map_is_rejected():
 
 
 def test_header_of_another_protocol_is_rejected():
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(p="other"))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(p="other"))
     assert _reason(frames) == "bad_header"
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.pop("p"))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.pop("p"))
     assert _reason(frames) == "bad_header"
 
 
 @pytest.mark.parametrize("version", [PROTOCOL_VERSION + 1, 0, -1, "1", None])
 def test_wrong_protocol_version_is_rejected(version):
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(v=version))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(v=version))
     assert _reason(frames) == "wrong_version"
 
 
 @pytest.mark.parametrize("version", [True, float(PROTOCOL_VERSION)])
 def test_version_of_another_type_equal_to_current_is_rejected(version):
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(v=version))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(v=version))
     assert _reason(frames) == "wrong_version"
 
 
 @pytest.mark.parametrize("kind", ["bogus", "", 3, None, ["hello"]])
 def test_unknown_kind_is_rejected(kind):
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(kind=kind))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(kind=kind))
     assert _reason(frames) == "unknown_kind"
 
 
 def test_unexpected_kind_is_rejected_via_expect():
-    frames = encode("error", {"reason": "x"})
+    frames = encode("error", {"reason": "x", "detail": "d"})
     assert _reason(frames, expect="hello") == "unexpected_kind"
     assert _reason(frames, expect=("hello", "heartbeat")) == "unexpected_kind"
 
 
 def test_oversized_header_is_rejected():
-    frames = encode("error", {"reason": "x" * 2000})
+    frames = encode("error", {"reason": "x" * 2000, "detail": "d"})
     assert _reason(frames, limits=Limits(max_header_bytes=1000)) == "oversized"
 
 
@@ -282,7 +282,7 @@ def test_ext_type_in_meta_is_rejected():
 
 
 def test_ext_type_as_header_value_is_rejected():
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(kind=msgpack.ExtType(1, b"")))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(kind=msgpack.ExtType(1, b"")))
     assert _reason(frames) == "bad_header"
 
 
@@ -318,7 +318,7 @@ def test_unknown_field_is_rejected():
 
 
 def test_meta_that_is_not_a_map_is_rejected():
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(meta=["reason", "x"]))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(meta=["reason", "x"]))
     assert _reason(frames) == "bad_header"
 
 
@@ -330,7 +330,6 @@ def test_meta_that_is_not_a_map_is_rejected():
     ("status", "stop", 0),
     # uint range
     ("hello", "pid", -1),
-    ("hello", "pid", 2**63),
     ("heartbeat", "frames", 1.0),
     ("heartbeat", "frames", "10"),
     ("heartbeat", "restarts", None),
@@ -362,8 +361,8 @@ def test_int_is_accepted_where_float_is_expected():
 
 def test_largest_uint_is_accepted():
     meta, _ = _sample("hello")
-    meta["pid"] = 2**63 - 1
-    assert decode(encode("hello", meta)).meta["pid"] == 2**63 - 1
+    meta["pid"] = 2**64 - 1  # msgpack's uint64: a random 64-bit episode id fits
+    assert decode(encode("hello", meta)).meta["pid"] == 2**64 - 1
 
 
 def test_overlong_str_field_is_rejected():
@@ -533,7 +532,7 @@ def test_malformed_descriptor_is_rejected(desc):
 
 
 def test_arrays_field_that_is_not_a_list_is_rejected():
-    frames = _repack(encode("error", {"reason": "x"}), lambda h: h.update(arrays={"a": 1}))
+    frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(arrays={"a": 1}))
     assert _reason(frames) == "bad_array"
 
 

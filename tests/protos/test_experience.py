@@ -25,7 +25,7 @@ def chunk(n_steps=3, first=False, terminal=False, truncated=False, spec=SPEC, n_
     a.update(arrays)
     meta = {
         "actor_id": "a", "episode_id": 1, "seq": 0, "first": first, "terminal": terminal,
-        "truncated": truncated, "n_steps": n_steps, "policy_version": 0,
+        "truncated": truncated, "n_steps": n_steps, "policy_version": 0, "chunk": 0,
     }
     return Message("experience", meta, a)
 

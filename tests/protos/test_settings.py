@@ -40,7 +40,7 @@ def test_an_open_kind_still_refuses_what_no_kind_may_hold():
 
 def test_closed_kinds_keep_rejecting_unknown_fields():
     with pytest.raises(ProtocolError, match="unknown_field"):
-        decode(encode("hello", {"actor_id": "a", "host": "h", "pid": 1, "role": "actor", "x": 1}))
+        decode(encode("hello", {"actor_id": "a", "host": "h", "pid": 1, "role": "actor", "next_chunk": 0, "x": 1}))
 
 
 @pytest.mark.parametrize("change", [

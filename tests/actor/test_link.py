@@ -1,0 +1,61 @@
+"""The actor's link while its learner is away and when it comes back: nothing queues for an
+absent learner (ZMQ_IMMEDIATE), a burst of `registered: false` replies brings one hello per
+back-off, and credits are absolute grants that a repeated or stale message cannot inflate."""
+import time
+import types
+
+import zmq
+
+from actor.link import Link
+from protos import decode, encode
+
+
+def status(registered: bool, upto: int = 0) -> list:
+    return encode("status", {"registered": registered, "version": 0, "epsilon": 1.0, "global_frames": 0,
+                             "stop": False, "credit_upto": upto})
+
+
+def drain(sock, ms: int = 300) -> list:
+    out = []
+    while sock.poll(ms):
+        out.append(decode(sock.recv_multipart()[1:]))
+    return out
+
+
+def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_port):
+    ctx = zmq.Context()
+    try:
+        link = Link(ctx, f"tcp://127.0.0.1:{base_port}", "127.0.0.1", "actor-x")
+        link.policy = types.SimpleNamespace(epsilon=1.0, version=-1, net_desc={})
+        link.counters = lambda: {"frames": 0, "episodes": 0}
+        link.poller.register(link.control, zmq.POLLIN)  # as connect() does after the handshake
+        for _ in range(5):  # heartbeats while nothing listens: dropped, not queued
+            link._last_beat = 0.0
+            link.service()
+        assert link.dropped == 5
+        router = ctx.socket(zmq.ROUTER)
+        router.setsockopt(zmq.LINGER, 0)
+        router.bind(f"tcp://127.0.0.1:{base_port}")
+        end = time.time() + 10
+        while not link.control.poll(0, zmq.POLLOUT) and time.time() < end:
+            time.sleep(0.02)
+        assert drain(router) == [], "heartbeats of the learner's absence arrived on reconnect"
+        link._last_hello = 0.0
+        for _ in range(11):  # a burst of `registered: false`
+            router.send_multipart([b"actor-x"] + status(False))
+        end = time.time() + 1.0
+        while time.time() < end:
+            link.service(timeout_ms=20)
+        hellos = [m for m in drain(router) if m.kind == "hello"]
+        assert len(hellos) == 1 and hellos[0].meta["next_chunk"] == 0
+        # grants are absolute: the newest stands, repeated or not
+        router.send_multipart([b"actor-x"] + encode("credit", {"upto": 4}))
+        router.send_multipart([b"actor-x"] + encode("credit", {"upto": 4}))
+        router.send_multipart([b"actor-x"] + status(True, 5))
+        end = time.time() + 1.0
+        while link.credit_upto != 5 and time.time() < end:
+            link.service(timeout_ms=20)
+        assert link.credit_upto == 5
+    finally:
+        ctx.destroy(linger=0)
+
