@@ -11,13 +11,13 @@ import dataclasses
 import logging
 import time
 
-import msgpack
 import zmq
 
 from common import security
 from common.networks import to_arrays
 from common.sockets import bound, recv_with_peer
 from protos import PROTOCOL_VERSION, ProtocolError, decode, encode
+from protos.codec import in_version
 from protos.messages import Limits
 from protos.settings import ActorSettings
 
@@ -222,9 +222,7 @@ class Wire:
         if version == PROTOCOL_VERSION:
             return self._weights_frames
         if version not in self._weights_older:
-            header = msgpack.unpackb(self._weights_frames[0])
-            header["v"] = version
-            self._weights_older[version] = [msgpack.packb(header, use_bin_type=True)] + self._weights_frames[1:]
+            self._weights_older[version] = in_version(self._weights_frames, version)
         return self._weights_older[version]
 
     def farewell(self, seconds: float = 1.5) -> None:

@@ -93,6 +93,16 @@ def encode(kind: str, meta: dict, arrays: dict | None = None, compress: bool = T
     return [msgpack.packb(header, use_bin_type=True)] + payloads
 
 
+def in_version(frames: list, version: int) -> list:
+    """An encoded message's frames sent as `version` (the same array frames under another
+    header), for a kind whose fields that version shares (a weights broadcast)."""
+    header = msgpack.unpackb(_as_bytes(frames[0]), raw=False)
+    if header["v"] == version:
+        return frames
+    header.update(v=version, meta=older(header["kind"], header["meta"], version))
+    return [msgpack.packb(header, use_bin_type=True)] + list(frames[1:])
+
+
 def _as_bytes(frame) -> bytes:
     if isinstance(frame, bytes):
         return frame

@@ -290,24 +290,46 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
 
         # every invalid chunk is answered: a credit, and an error naming the chunk
         base = episode(spec, rng, 2, terminal=False)
-        cases = {
-            "wrong_version": lambda m, a: (m, a, {"version": 99}),
-            "bad_dtype": lambda m, a: (m, {**a, "actions": a["actions"].astype(np.int64)}, {}),
-            "bad_shape": lambda m, a: (m, {**a, "actions": a["actions"][:1]}, {}),
-            "bad_field": lambda m, a: ({**m, "first": 1}, a, {}),
-            "unknown_field": lambda m, a: ({**m, "colour": "red"}, a, {}),
-            "missing_field": lambda m, a: ({k: v for k, v in m.items() if k != "seq"}, a, {}),
-            "unknown_array": lambda m, a: (m, {**a, "extra": np.zeros(2, np.float32)}, {}),
-            "bad_value": lambda m, a: (m, {**a, "actions": np.full(2, 99, np.int32)}, {}),
-        }
-        for reason, make in cases.items():
-            m, a, how = make(*base)
-            c = actor.chunk(m, a, version=how.get("version", V))
+        nan = np.array([np.nan, 0], np.float32)
+        cases = [  # (the reason the document gives, how the chunk is spoiled)
+            ("wrong_version", lambda m, a: (m, a, 99)),
+            ("bad_dtype", lambda m, a: (m, {**a, "actions": a["actions"].astype(np.int64)}, V)),
+            ("bad_shape", lambda m, a: (m, {**a, "actions": a["actions"][:1]}, V)),
+            ("bad_shape", lambda m, a: (m, {**a, "frames": a["frames"][:-1]}, V)),
+            ("bad_field", lambda m, a: ({**m, "first": 1}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "terminal": True, "truncated": True}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "n_steps": 0}, {**a, "actions": a["actions"][:0],
+                                                           "rewards": a["rewards"][:0],
+                                                           "raw_rewards": a["raw_rewards"][:0]}, V)),
+            ("unknown_field", lambda m, a: ({**m, "colour": "red"}, a, V)),
+            ("missing_field", lambda m, a: ({k: v for k, v in m.items() if k != "seq"}, a, V)),
+            ("missing_array", lambda m, a: (m, {k: v for k, v in a.items() if k != "raw_rewards"}, V)),
+            ("unknown_array", lambda m, a: (m, {**a, "extra": np.zeros(2, np.float32)}, V)),
+            ("bad_value", lambda m, a: (m, {**a, "actions": np.full(2, 99, np.int32)}, V)),
+            ("bad_value", lambda m, a: (m, {**a, "rewards": nan}, V)),
+            ("bad_value", lambda m, a: (m, {**a, "behaviour_logp": np.full(2, 0.5, np.float32)}, V)),
+        ]
+        for reason, make in cases:
+            m, a, version = make(*base)
+            c = actor.chunk(m, a, version=version)
             credit, error = actor.answer()
-            assert error is not None, f"no error for a chunk with {reason}"
-            assert error["reason"] == reason and reason in REASONS, error
+            assert error is not None, f"no error for a chunk that should be refused with {reason}"
+            assert error["reason"] == reason and reason in REASONS, (reason, error)
             assert error["kind"] == "experience" and error["chunk"] == c and error["detail"]
             assert credit["upto"] == c + 1 + window
+        # frames the descriptors do not match; lz4 on an empty array (a terminal one-step chunk)
+        frames = pack("experience", {"actor_id": actor.id, **base[0], "chunk": actor.next_chunk}, base[1])
+        spoiled = {"frame_count": frames + [b""]}
+        m, a = episode(spec, rng, 1, first=False, terminal=True, seq=1)
+        empty = pack("experience", {"actor_id": actor.id, **m, "chunk": actor.next_chunk + 1}, a)
+        header = msgpack.unpackb(empty[0], raw=False)
+        header["arrays"][0][3] = "lz4"
+        spoiled["bad_codec"] = [msgpack.packb(header, use_bin_type=True), b"\x00"] + empty[2:]
+        for reason, frames in spoiled.items():
+            actor.next_chunk += 1
+            actor.pending += 1
+            actor.push.send_multipart(frames)
+            assert actor.answer()[1]["reason"] == reason
         # a chunk that lz4 does not decompress, one that does not continue the episode
         frames = pack("experience", {"actor_id": actor.id, **base[0], "chunk": actor.next_chunk}, base[1])
         frames[1] = b"\x00" * 9
