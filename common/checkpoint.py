@@ -98,8 +98,16 @@ def load_file(path: str, sha256: str | None = None) -> dict:
     return state
 
 
-def load_latest(folder: str) -> dict:
-    """The checkpoint named by folder/latest.json, verified against its checksum."""
+def latest_file(path: str) -> str:
+    """The checkpoint file a run directory or its checkpoints folder names in latest.json (a
+    file is returned as it is)."""
+    if not os.path.isdir(path):
+        return path
+    folder = os.path.join(path, "checkpoints") if os.path.isdir(os.path.join(path, "checkpoints")) else path
+    return os.path.join(folder, _manifest(folder)[0])
+
+
+def _manifest(folder: str) -> tuple:
     mpath = os.path.join(folder, MANIFEST)
     try:
         with open(mpath) as fh:
@@ -113,6 +121,12 @@ def load_latest(folder: str) -> dict:
         raise CheckpointError(f"cannot read {mpath}: {e.strerror}") from None
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"{mpath} is corrupt: {e}") from None
+    return name, digest
+
+
+def load_latest(folder: str) -> dict:
+    """The checkpoint named by folder/latest.json, verified against its checksum."""
+    name, digest = _manifest(folder)
     return load_file(os.path.join(folder, name), digest)
 
 

@@ -144,6 +144,7 @@ class ServiceConfig:
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)
     keys: str = opt("", "folder of the learner's CURVE keys (OUT/learner from `doomfleet keys OUT`): every socket authenticated and encrypted; only listed actors and clients get in")
     insecure: bool = opt(False, "allow binding beyond loopback without --service.keys (a trusted network only)")
+    metrics_port: int = opt(0, "HTTP port for Prometheus metrics (/metrics) and health (/healthz: the loop turns; /readyz: actors can join), on --service.host; 0 = none", min=0, max=65535)
 
 
 @dataclass

@@ -40,7 +40,7 @@ class ServeOptions:
     """`doomfleet serve`: where the policy service listens and what it serves (batching and
     sessions: the [policy] flags below)."""
 
-    checkpoint: str = opt("", "a checkpoint file (RUN/checkpoints/*.pt), or give it as the first argument")
+    checkpoint: str = opt("", "a checkpoint file (RUN/checkpoints/*.pt), or a run directory (its latest checkpoint); or give it as the first argument")
     config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
     host: str = opt("127.0.0.1", "interface to bind (loopback by default)")
     port: int = opt(5558, "port to bind", min=1, max=65535)

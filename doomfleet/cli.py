@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="the policy service from a checkpoint, without a learner",
                        description="Answer PolicyClient requests (doomfleet_client) with a checkpoint's policy: "
                        "dynamic batching, sessions for recurrent policies and raw screens.")
-    s.add_argument("checkpoint", nargs="?", help="a checkpoint file (RUN/checkpoints/*.pt)")
+    s.add_argument("checkpoint", nargs="?", help="a checkpoint file (RUN/checkpoints/*.pt), or a run directory: its latest checkpoint")
     add_options(s, ServeOptions, "serve")
     add_options(s, PolicyConfig, "[policy]")
     pl = sub.add_parser("play", help="play ViZDoom here, driven by a policy service through the client",

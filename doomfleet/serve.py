@@ -14,7 +14,7 @@ def run(args) -> int:
     import zmq
 
     from actor.watch import run_config_of
-    from common.checkpoint import CheckpointError
+    from common.checkpoint import CheckpointError, latest_file
     from common.sockets import bound
     from common.stopping import stop_on_signals
     from serving import from_checkpoint
@@ -26,14 +26,16 @@ def run(args) -> int:
         print(f"doomfleet serve: {e}", file=sys.stderr)
         return 2
     if not o.checkpoint:
-        print("doomfleet serve: give a checkpoint (RUN/checkpoints/*.pt)", file=sys.stderr)
+        print("doomfleet serve: give a checkpoint (RUN/checkpoints/*.pt), or a run directory for its latest",
+              file=sys.stderr)
         return 2
     if not o.keys and not security.is_loopback(o.host) and not o.insecure:
         print(f"refusing to serve on {o.host} without --keys (see `doomfleet keys`), or pass --insecure",
               file=sys.stderr)
         return 2
     try:
-        server = from_checkpoint(o.checkpoint, o.config or run_config_of(o.checkpoint), policy, seed=o.seed)
+        ckpt = latest_file(o.checkpoint)  # a run directory or checkpoints folder: its latest checkpoint
+        server = from_checkpoint(ckpt, o.config or run_config_of(ckpt), policy, seed=o.seed)
         ctx = zmq.Context.instance()
         keys = security.server_keys(o.keys) if o.keys else None
         auth = security.authenticator(ctx, keys) if keys else None

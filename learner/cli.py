@@ -27,14 +27,20 @@ rendered screen (the thesis's "time step", --env.frame_skip game tics)."""
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [a3c], [run], [service], [policy] tables")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
-                   "(its saved config is used; flags given here override it)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
+                       "(its saved config is used; flags given here override it)")
+    where.add_argument("--run-dir", metavar="RUN_DIR", help="the run in RUN_DIR: resumed from its last checkpoint if it "
+                       "holds one (as --resume), else started there; for a learner that may be rescheduled onto "
+                       "the same volume (a Kubernetes StatefulSet, a systemd unit)")
     add_log_level(p)
     add_flags(p)
 
 
 def resolve_config(args) -> Config:
     """Defaults < TOML < flags; with --resume, the run's saved config < TOML < flags."""
+    if getattr(args, "run_dir", None) and rundir.has_checkpoint(args.run_dir):
+        args.resume = args.run_dir  # --run-dir on a run that has a checkpoint: carry it on
     cfg = rundir.load_config(args.resume) if args.resume else Config()
     if args.config:
         merge(cfg, load_toml(args.config), f"{args.config}: ")
@@ -63,7 +69,12 @@ def run(args, children=None) -> int:
         cfg = resolve_config(args)
         algorithm = algorithms.of(cfg)
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
-        run_dir = args.resume.rstrip("/") if args.resume else rundir.create(cfg)
+        if args.resume:
+            run_dir = args.resume.rstrip("/")
+        elif getattr(args, "run_dir", None):
+            run_dir = rundir.create_at(args.run_dir.rstrip("/"), cfg)
+        else:
+            run_dir = rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
         learner = compose(cfg, run_dir, spec, actions, resume=bool(args.resume))

@@ -26,6 +26,20 @@ def create(cfg: Config) -> str:
     return path
 
 
+def create_at(path: str, cfg: Config) -> str:
+    """A run started in `path` (an empty or missing folder, or one whose run never reached
+    its first checkpoint)."""
+    os.makedirs(os.path.join(path, "checkpoints"), exist_ok=True)
+    save_config(path, cfg)
+    return path
+
+
+def has_checkpoint(path: str) -> bool:
+    """Whether `path` holds a run with a checkpoint to resume."""
+    return os.path.isfile(os.path.join(path, "config.json")) and \
+        os.path.isfile(os.path.join(path, "checkpoints", "latest.json"))
+
+
 def save_config(path: str, cfg: Config) -> None:
     write_json(os.path.join(path, "config.json"), cfg.to_dict(), durable=True, indent=2)
 

@@ -36,6 +36,7 @@ from learner.epochs import EpochLog, write_train
 from learner.evaluations import Evaluations
 from learner.metrics import Reporter, Stats
 from learner.runstate import RunState
+from learner.telemetry import Telemetry
 from learner.trainer import Explores, Paced, Replays
 from learner.wire import Wire
 from protos.experience import ObsSpec
@@ -65,6 +66,8 @@ class Learner:
                                  cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate)
         self.hooks = list(hooks)
         self.wire = Wire(self)
+        s = cfg.service
+        self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
         self.epsilon = 0.0
@@ -184,6 +187,8 @@ class Learner:
 
     def report(self, reporter: Reporter) -> dict:
         row = self.metrics_row(reporter)
+        if self.telemetry is not None:
+            self.telemetry.publish(row)
         self.live_actors = row["charts/actors"]
         reporter.report(row, self.c["observations"])
         self.actors.prune()
@@ -198,6 +203,10 @@ class Learner:
         wire.publish()
         for hook in self.hooks:
             hook.start()
+        telemetry = self.telemetry
+        if telemetry is not None:
+            telemetry.start()
+            telemetry.ready = True  # bound, and the first weights are out
         reporter = Reporter(self.run_dir, self.epoch_log)
         started = last_pub = last_progress = last_ckpt = time.monotonic()
         budget, r = algorithms.run_budget(self.cfg), self.cfg.run
@@ -207,6 +216,8 @@ class Learner:
         try:
             while not self.stopping and self.c["observations"] < budget:
                 now = time.monotonic()
+                if telemetry is not None:
+                    telemetry.last_beat = now
                 if max_seconds is not None and now - started > max_seconds:
                     break
                 wire.serve_control()
@@ -229,6 +240,8 @@ class Learner:
                 if not trained and not ingested:
                     wire.wait(5)
         finally:
+            if telemetry is not None:
+                telemetry.ready = False  # stopping: no new actors
             self.finished = self.c["observations"] >= budget
             self.run_state.bank_time()
             try:
@@ -240,6 +253,8 @@ class Learner:
                     wire.farewell()
                 for hook in self.hooks:
                     hook.stop()
+                if telemetry is not None:
+                    telemetry.stop()
                 wire.close()
                 ctx.destroy(linger=0)
             self._finish_evaluations()

@@ -1,0 +1,65 @@
+"""The learner's Prometheus metrics and health endpoints, on a real learner over HTTP."""
+import threading
+import urllib.error
+import urllib.request
+
+import pytest
+from conftest import wait_until
+
+from common.config import Config
+from learner.cli import compose
+from learner.telemetry import families
+from protos.experience import ObsSpec
+
+
+def get(url: str) -> tuple:
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            return r.status, r.read().decode()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read().decode()
+    except urllib.error.URLError:  # not listening (yet)
+        return 0, ""
+
+
+def test_rows_become_typed_families_with_units():
+    row = {"charts/frames": 120, "charts/actors": 2, "actors/blocked_s": 1.5, "charts/policy_lag_p90": 1.0,
+           "rejected/bad_shape": 3, "losses/td_loss": 0.25, "charts/score_mean": None}
+    by_name = {f.name: f for f in families(row)}
+    assert by_name["doomfleet_frames"].type == "counter"  # exposed as doomfleet_frames_total
+    assert by_name["doomfleet_actors"].type == "gauge"
+    assert by_name["doomfleet_actors_blocked_seconds"].type == "counter"
+    assert by_name["doomfleet_policy_lag_p90"].type == "gauge"
+    assert [(s.labels, s.value) for s in by_name["doomfleet_rejected_by_reason"].samples] == [({"reason": "bad_shape"}, 3)]
+    assert by_name["doomfleet_loss"].samples[0].labels == {"term": "td_loss"}
+    assert "doomfleet_score_mean" not in by_name  # no value yet: left out, not 0
+
+
+@pytest.fixture
+def learner(tmp_path, base_port):
+    cfg = Config()
+    cfg.env.scenario = "basic"
+    cfg.service.port, cfg.service.metrics_port = base_port, base_port + 4
+    cfg.service.policy_service = False
+    cfg.run.progress_interval_s = 0.2
+    cfg.run.total_observations = 10**9
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    ln = compose(cfg, str(run_dir), ObsSpec(60, 80, 6, 6, 3), ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    t = threading.Thread(target=ln.run, daemon=True)
+    t.start()
+    yield ln, f"http://127.0.0.1:{base_port + 4}"
+    ln.stopping = True
+    t.join(15)
+
+
+def test_metrics_health_and_readiness_mean_something(learner):
+    ln, url = learner
+    wait_until(lambda: get(url + "/readyz")[0] == 200, 20, "the learner to be ready")
+    assert get(url + "/healthz") == (200, "ok\n")
+    wait_until(lambda: "doomfleet_frames_total" in get(url + "/metrics")[1], 10, "a metrics row")
+    text = get(url + "/metrics")[1]
+    assert "# TYPE doomfleet_frames_total counter" in text and "# TYPE doomfleet_actors gauge" in text
+    assert get(url + "/anything")[0] == 404  # not prometheus_client's 200 on every path
+    ln.telemetry.last_beat -= 3600  # a loop that stopped turning
+    assert get(url + "/healthz")[0] == 503 and get(url + "/readyz")[0] == 503
