@@ -1,0 +1,52 @@
+# One image for every role: `doomfleet learner`, `doomfleet actor`, `doomfleet serve`, ...
+#
+#   podman build -f deploy/Dockerfile -t doomfleet .        (or docker build; from the checkout's root)
+#
+# What a build needs from the machine it runs on is passed in here, never committed:
+#   --build-arg BASE=...              a slim Python 3.11 image (default python:3.11-slim-bookworm)
+#   --build-arg PIP_INDEX_URL=...     a package index (a mirror), PIP_TRUSTED_HOST for a plain-HTTP one
+#   deploy/wheels/*.whl               local wheels (torch's CPU build, say), found before the index
+#   --build-arg PIP_CERT=/wheels/ca.pem  a CA certificate for the index, put in deploy/wheels/
+ARG BASE=python:3.11-slim-bookworm
+FROM ${BASE}
+
+ARG TORCH=torch==2.13.0
+ARG PIP_INDEX_URL=https://pypi.org/simple
+ARG PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu
+ARG PIP_TRUSTED_HOST
+ARG PIP_CERT
+
+# One torch (OpenMP) thread per process unless told otherwise (the learner: --run.torch_threads).
+ENV PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    OMP_NUM_THREADS=1 \
+    MKL_NUM_THREADS=1
+
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin doomfleet
+
+WORKDIR /opt/doomfleet
+COPY deploy/wheels/ /wheels/
+COPY pyproject.toml README.md ./
+COPY protos/ protos/
+COPY common/ common/
+COPY actor/ actor/
+COPY learner/ learner/
+COPY serving/ serving/
+COPY doomfleet/ doomfleet/
+COPY doomfleet_client/ doomfleet_client/
+COPY configs/ configs/
+# Pinned where it matters: torch by the TORCH argument, the rest by pyproject.toml's ranges.
+# hadolint ignore=DL3013
+RUN pip install --no-cache-dir --find-links /wheels "${TORCH}" \
+    && pip install --no-cache-dir --find-links /wheels . \
+    && rm -rf /wheels
+
+USER 10001
+# ViZDoom writes _vizdoom.ini and _vizdoom/ into its working directory and crashes when it cannot:
+# this one stays writable (mount a volume or emptyDir here under a read-only root filesystem).
+WORKDIR /home/doomfleet/work
+VOLUME ["/runs", "/keys"]
+EXPOSE 5555 5556 5557 5558 9100
+ENTRYPOINT ["doomfleet"]
+CMD ["--help"]

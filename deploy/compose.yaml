@@ -1,0 +1,81 @@
+# A learner, N actors, a policy service and TensorBoard on one machine (or a swarm):
+#
+#   docker compose -f deploy/compose.yaml run --rm keys      # once: CURVE keys into the keys volume
+#   docker compose -f deploy/compose.yaml up -d --scale actor=4
+#
+# The learner keeps its run in the runs volume (/runs/main): restarted, it carries the run on.
+# The policy service answers PolicyClient requests on port 5558 with the learner's latest
+# weights; `serve` answers on 5560 from the newest checkpoint on the volume.
+name: doomfleet
+
+x-image: &image
+  image: ${DOOMFLEET_IMAGE:-doomfleet:latest}
+  build:
+    context: ..
+    dockerfile: deploy/Dockerfile
+
+services:
+  keys:
+    <<: *image
+    profiles: ["setup"]
+    command: ["keys", "/keys", "--actors", "1", "--clients", "1"]
+    volumes:
+      - keys:/keys
+
+  learner:
+    <<: *image
+    command: ["learner", "--run-dir", "/runs/main", "--config", "/opt/doomfleet/configs/deathmatch.toml",
+              "--service.host", "0.0.0.0", "--service.keys", "/keys/learner", "--service.metrics_port", "9100",
+              "--run.torch_threads", "2"]
+    volumes:
+      - runs:/runs
+      - keys:/keys:ro
+    ports:
+      - "5558:5558"
+      - "9100:9100"
+    shm_size: "1gb"
+    stop_grace_period: 3m
+    restart: unless-stopped
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:9100/readyz')"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 60s
+
+  actor:
+    <<: *image
+    command: ["actor", "--learner", "tcp://learner:5555", "--workers", "1", "--keys", "/keys/actor1"]
+    volumes:
+      - keys:/keys:ro
+    depends_on:
+      learner:
+        condition: service_healthy
+    restart: unless-stopped
+
+  serve:
+    <<: *image
+    command: ["serve", "/runs/main", "--host", "0.0.0.0", "--port", "5560", "--keys", "/keys/learner"]
+    volumes:
+      - runs:/runs:ro
+      - keys:/keys:ro
+    ports:
+      - "5560:5560"
+    depends_on:
+      learner:
+        condition: service_healthy
+    restart: unless-stopped
+
+  tensorboard:
+    <<: *image
+    entrypoint: ["tensorboard"]
+    command: ["--logdir", "/runs", "--host", "0.0.0.0", "--port", "6006"]
+    volumes:
+      - runs:/runs:ro
+    ports:
+      - "6006:6006"
+    restart: unless-stopped
+
+volumes:
+  runs:
+  keys:
