@@ -61,5 +61,10 @@ def test_metrics_health_and_readiness_mean_something(learner):
     text = get(url + "/metrics")[1]
     assert "# TYPE doomfleet_frames_total counter" in text and "# TYPE doomfleet_actors gauge" in text
     assert get(url + "/anything")[0] == 404  # not prometheus_client's 200 on every path
-    ln.telemetry.last_beat -= 3600  # a loop that stopped turning
-    assert get(url + "/healthz")[0] == 503 and get(url + "/readyz")[0] == 503
+    # a loop that stops turning (a step that hangs) turns both probes red
+    ln.telemetry.stall_s = 0.5
+    hang = threading.Event()
+    ln.trainer.train = lambda at: hang.wait(10) and False
+    wait_until(lambda: get(url + "/healthz")[0] == 503, 5, "the liveness probe to fail")
+    assert get(url + "/readyz")[0] == 503
+    hang.set()
