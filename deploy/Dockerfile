@@ -28,7 +28,9 @@ ENV PYTHONUNBUFFERED=1 \
     OMP_NUM_THREADS=1 \
     MKL_NUM_THREADS=1
 
-RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin doomfleet
+# /runs and /keys owned by that user, so a new named volume there (compose) is writable by it
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin doomfleet \
+    && mkdir -p /runs /keys && chown 10001:10001 /runs /keys
 
 WORKDIR /opt/doomfleet
 COPY deploy/wheels/ /wheels/
