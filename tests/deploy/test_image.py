@@ -9,7 +9,6 @@ checkout. Podman's storage and settings are this test's own (CONTAINERS_STORAGE_
 CONTAINERS_CONF), under a cache folder that later runs on the machine reuse (layers, base).
 """
 import glob
-import json
 import os
 import shutil
 import subprocess
@@ -111,8 +110,6 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
         wait_until(lambda: last().get("charts/actors") == 2 and last().get("charts/updates", 0) > 200, 240,
                    "two actor containers streaming to the learner container")
         wait_until(lambda: os.path.isfile(runs / "main" / "checkpoints" / "latest.json"), 30, "a periodic checkpoint")
-        with open(runs / "main" / "checkpoints" / "latest.json") as fh:
-            saved = json.load(fh)["file"]
         podman("kill", NAMES[0])  # SIGKILL: no final checkpoint, as a node that dies
         podman("rm", "-f", NAMES[0])
         before = last()["charts/observations"]
@@ -121,7 +118,6 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
                    "the new learner container to resume the run on its volume")
         wait_until(lambda: last().get("charts/actors") == 2 and last().get("charts/observations", 0) > before, 120,
                    "the actors to rejoin and experience to flow again")
-        assert saved  # the run was resumed from this periodic checkpoint's counters, not started again
         assert os.listdir(runs) == ["main"]  # the same run, carried on
     finally:
         for name in NAMES:
