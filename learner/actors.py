@@ -69,12 +69,11 @@ class ActorTable:
         a["over_window"] += 1
         return False
 
-    def grant(self, actor_id: str, chunk: int | None) -> int:
+    def grant(self, actor_id: str, chunk: int | None) -> None:
         """A chunk in the window was read: the grant moves to chunk + 1 + window."""
         a = self.actors[actor_id]
         if chunk is not None and a["credit_upto"] is not None:
             a["credit_upto"] = max(a["credit_upto"], chunk + 1 + a["window"])
-        return a["credit_upto"] or 0
 
     def heartbeat(self, actor_id: str, meta: dict, key: str | None) -> bool:
         """Record a heartbeat; returns whether the actor is registered (to this key)."""

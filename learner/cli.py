@@ -37,11 +37,18 @@ def add_args(p: argparse.ArgumentParser) -> None:
     add_flags(p)
 
 
+def resumed_run(args) -> str | None:
+    """The run directory to resume: --resume's, or --run-dir's once it holds a checkpoint."""
+    run_dir = getattr(args, "run_dir", None)
+    if args.resume:
+        return args.resume.rstrip("/")
+    return run_dir.rstrip("/") if run_dir and rundir.has_checkpoint(run_dir) else None
+
+
 def resolve_config(args) -> Config:
-    """Defaults < TOML < flags; with --resume, the run's saved config < TOML < flags."""
-    if getattr(args, "run_dir", None) and rundir.has_checkpoint(args.run_dir):
-        args.resume = args.run_dir  # --run-dir on a run that has a checkpoint: carry it on
-    cfg = rundir.load_config(args.resume) if args.resume else Config()
+    """Defaults < TOML < flags; resuming, the run's saved config < TOML < flags."""
+    resume = resumed_run(args)
+    cfg = rundir.load_config(resume) if resume else Config()
     if args.config:
         merge(cfg, load_toml(args.config), f"{args.config}: ")
     merge(cfg, flags_to_dict(args), "flag ")
@@ -69,22 +76,23 @@ def run(args, children=None) -> int:
         cfg = resolve_config(args)
         algorithm = algorithms.of(cfg)
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
-        if args.resume:
-            run_dir = args.resume.rstrip("/")
+        resume = resumed_run(args)
+        if resume:
+            run_dir = resume
         elif getattr(args, "run_dir", None):
             run_dir = rundir.create_at(args.run_dir.rstrip("/"), cfg)
         else:
             run_dir = rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
-        learner = compose(cfg, run_dir, spec, actions, resume=bool(args.resume))
+        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume))
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
         return 2
     except CheckpointError as e:
         log.error("cannot resume: %s", e)
         return 2
-    if args.resume:  # only once the checkpoint is known to fit the (possibly overridden) config
+    if resume:  # only once the checkpoint is known to fit the (possibly overridden) config
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
     stop_on_signals(lambda: setattr(learner, "stopping", True))

@@ -85,15 +85,6 @@ class Wire:
         except zmq.ZMQError:
             pass  # peer gone or its queue full: it will ask again
 
-    def _error(self, ident: bytes, e: ProtocolError, version: int, **named) -> None:
-        """An `error` naming what it answers: the rejected message's kind, and whatever else of
-        it could be read (`named`: chunk, episode_id, seq)."""
-        meta = {"reason": e.reason, "detail": (e.detail or e.reason)[:400]}
-        if e.kind is not None:
-            meta["kind"] = e.kind
-        meta.update({k: v for k, v in named.items() if v is not None})
-        self._reply(ident, "error", meta, version=version)
-
     def status(self, registered: bool, actor_id: str = "") -> dict:
         c = self.ln.c
         return {"registered": registered, "version": c["version"], "epsilon": self.ln.epsilon,
@@ -126,7 +117,7 @@ class Wire:
                     raise ProtocolError(refused, "this actor id was registered by another key", kind="hello")
         except ProtocolError as e:
             ln.rejected(e.reason, str(e), peer)
-            self._error(ident, e, e.version if msg is None else msg.version)
+            self._reply(ident, "error", e.answer(), version=e.version if msg is None else msg.version)
             return
         if msg.kind == "hello":
             port = ln.cfg.service.port
@@ -174,8 +165,8 @@ class Wire:
         if err is not None:  # the error first, then the credit that answers the same chunk
             ln.rejected(err.reason, str(err), actor_id or "")
             if named or (actor_id is not None and not ln.actors.bind_keys):  # with CURVE, only to its owner
-                self._error(actor_id.encode(), err, version, chunk=chunk, episode_id=field("episode_id", "uint"),
-                            seq=field("seq", "uint"))
+                self._reply(actor_id.encode(), "error", err.answer(chunk=chunk, episode_id=field("episode_id", "uint"),
+                                                                   seq=field("seq", "uint")), version=version)
         if named:
             if inside:
                 ln.actors.grant(actor_id, chunk)

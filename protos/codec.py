@@ -50,6 +50,15 @@ class ProtocolError(ValueError):
         v = (self.header or {}).get("v")
         return v if type(v) is int and v in ACCEPTED_VERSIONS else PROTOCOL_VERSION
 
+    def answer(self, **named) -> dict:
+        """The fields of the `error` that answers the rejected message: the tag, the detail, its
+        kind when known, and `named` (request_id, chunk, episode_id, seq) where not None."""
+        meta = {"reason": self.reason, "detail": (self.detail or self.reason)[:400]}
+        if self.kind is not None:
+            meta["kind"] = self.kind
+        meta.update({k: v for k, v in named.items() if v is not None})
+        return meta
+
     def field(self, name: str, kind: str):
         """A field of the rejected message's meta if it was readable and of the type `kind`
         ("uint" or "str"), else None: what an error reply can say about what it answers."""

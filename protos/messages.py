@@ -207,38 +207,38 @@ def newer(kind: str, meta: dict, version: int) -> dict:
 # -- reason tags -----------------------------------------------------------------------------
 # Every reason a message is rejected for: what causes it, and where the sender hears of it.
 # PROTOCOL.md's table is this one; a test keeps code, table and document in step.
-CONTROL, EXPERIENCE, POLICY, ACTOR = "control", "experience", "policy", "actor"
+ANY, CONTROL, POLICY, ACTOR = "any", "control", "policy", "actor"
 REASONS = {
     # decoding (protos/codec.py): any socket
-    "empty": ("no frames, or a ROUTER message with nothing after the identity", "any"),
-    "bad_frame": ("a frame that is not bytes", "any"),
-    "bad_header": ("frame 0 is not a msgpack map, has an extension type, or is not a doomfleet header", "any"),
-    "oversized": ("the header over 256 KiB, or an array or the message over the socket's byte limit", "any"),
-    "wrong_version": ("`v` is not a version this side reads", "any"),
-    "unknown_kind": ("`kind` is not a kind of that version", "any"),
-    "unexpected_kind": ("a kind this socket does not take", "any"),
-    "missing_field": ("a required field is absent (also: raw screens without a session)", "any"),
-    "unknown_field": ("a field the kind does not have (closed kinds)", "any"),
+    "empty": ("no frames, or a ROUTER message with nothing after the identity", ANY),
+    "bad_frame": ("a frame that is not bytes", ANY),
+    "bad_header": ("frame 0 is not a msgpack map, has an extension type, or is not a doomfleet header", ANY),
+    "oversized": ("the header over 256 KiB, or an array or the message over the socket's byte limit", ANY),
+    "wrong_version": ("`v` is not a version this side reads", ANY),
+    "unknown_kind": ("`kind` is not a kind of that version", ANY),
+    "unexpected_kind": ("a kind this socket does not take", ANY),
+    "missing_field": ("a required field is absent (also: raw screens without a session)", ANY),
+    "unknown_field": ("a field the kind does not have (closed kinds)", ANY),
     "bad_field": ("a field of the wrong type or range, a map or list nested over 8 deep or with non-string keys, "
-                  "n_steps out of range, terminal and truncated together", "any"),
+                  "n_steps out of range, terminal and truncated together", ANY),
     "bad_array": ("an array descriptor that is not [name, dtype, shape, codec], a bad or repeated name, "
-                  "over 128 arrays", "any"),
-    "bad_dtype": ("a dtype not listed, or not the one the kind's array has", "any"),
-    "bad_shape": ("a shape with over 4 dimensions, or that does not fit the kind or the run", "any"),
-    "bad_codec": ("a codec other than raw or lz4, or lz4 on an empty array", "any"),
-    "missing_array": ("a required array is absent (A3C: behaviour_logp, lstm_h, lstm_c)", "any"),
-    "unknown_array": ("an array the kind does not have", "any"),
-    "frame_count": ("a different number of array frames than descriptors", "any"),
+                  "over 128 arrays", ANY),
+    "bad_dtype": ("a dtype not listed, or not the one the kind's array has", ANY),
+    "bad_shape": ("a shape with over 4 dimensions, or that does not fit the kind or the run", ANY),
+    "bad_codec": ("a codec other than raw or lz4, or lz4 on an empty array", ANY),
+    "missing_array": ("a required array is absent (A3C: behaviour_logp, lstm_h, lstm_c)", ANY),
+    "unknown_array": ("an array the kind does not have", ANY),
+    "frame_count": ("a different number of array frames than descriptors", ANY),
     "bad_payload": ("an lz4 block that does not decompress to the declared size, or a raw frame of the wrong size",
-                    "any"),
+                    ANY),
     # the learner (control and experience)
-    "bad_identity": ("a hello whose actor_id is not the DEALER identity", CONTROL),
+    "bad_identity": ("a control message whose actor_id is not its DEALER identity", CONTROL),
     "wrong_peer": ("with CURVE: a hello or chunk for an actor id registered by another key", CONTROL),
     "unregistered": ("a chunk for an actor id that has not sent a hello to this learner", CONTROL),
     "over_window": ("a chunk numbered at or above the credit the learner granted", CONTROL),
     "bad_sequence": ("a chunk that does not continue its actor's open episode (first with seq not 0)", CONTROL),
     "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "
-                  "an epsilon outside [0, 1]", "any"),
+                  "an epsilon outside [0, 1]", ANY),
     # the policy service
     "no_weights": ("an act request before the service holds any weights", POLICY),
     # the actor, of what the learner sends (counted, reported in heartbeats as `rejected`)

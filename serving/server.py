@@ -187,12 +187,7 @@ class PolicyServer:
         """Count a rejected request; the `error` that answers it, naming its request_id and kind
         when they could be read."""
         self.rejected(e.reason, str(e), ident[:32].hex())
-        meta = {"reason": e.reason, "detail": (e.detail or e.reason)[:400]}
-        if request_id is not None:
-            meta["request_id"] = request_id
-        if e.kind is not None:
-            meta["kind"] = e.kind
-        return encode("error", meta, version=version)
+        return encode("error", e.answer(request_id=request_id), version=version)
 
     # -- the batched forward pass -----------------------------------------------------------
     def forward(self, items: list, now: float) -> list:
