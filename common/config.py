@@ -55,6 +55,7 @@ class NetConfig:
     """The convolutional Q-network (thesis 4.1 and its source, Mnih et al. 2013)."""
 
     arch: str = opt("mnih2013", "mnih2013: conv16 8x8/4, conv32 4x4/2, fc256 (the thesis's two-layer CNN); nature: conv32/64/64, fc512", ["mnih2013", "nature"])
+    normalize_input: bool = opt(False, "scale each input pixel by its running mean and standard deviation, kept by the learner and sent with the weights (Sample Factory's normalize_input; not in the thesis)")
 
 
 @dataclass

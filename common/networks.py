@@ -16,9 +16,41 @@ ARCHS = {
 }
 
 
-class ConvTrunk(nn.Module):
-    def __init__(self, arch: str, in_channels: int, height: int, width: int):
+class InputNorm(nn.Module):
+    """Each input pixel at its running mean 0 and standard deviation 1, clipped to +-5 (Sample
+    Factory's normalize_input): a static background goes to 0 and what moves stands out. The
+    statistics are buffers, so they travel with the weights; they are updated only by a
+    forward pass in training mode with gradients on, i.e. by the learner's updates."""
+
+    CLIP = 5.0
+
+    def __init__(self, shape: tuple):
         super().__init__()
+        self.register_buffer("mean", torch.zeros(shape))
+        self.register_buffer("var", torch.ones(shape))
+        self.register_buffer("count", torch.zeros(()))
+
+    @torch.no_grad()
+    def _update(self, x: torch.Tensor) -> None:
+        n = x.shape[0]
+        mean, var = x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = mean - self.mean
+        self.var.copy_((self.var * self.count + var * n + delta ** 2 * self.count * n / total) / total)
+        self.mean.add_(delta * n / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training and torch.is_grad_enabled():
+            self._update(x)
+        # a variance below 0 (only from a broken or hostile sender) reads as 0, never as NaN
+        return ((x - self.mean) / torch.sqrt(self.var.clamp(min=0.0) + 1e-5)).clamp_(-self.CLIP, self.CLIP)
+
+
+class ConvTrunk(nn.Module):
+    def __init__(self, arch: str, in_channels: int, height: int, width: int, normalize_input: bool = False):
+        super().__init__()
+        self.norm = InputNorm((in_channels, height, width)) if normalize_input else None
         convs, hidden = ARCHS[arch]
         layers, c = [], in_channels
         for out, k, s in convs:
@@ -32,6 +64,8 @@ class ConvTrunk(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
+        if self.norm is not None:
+            x = self.norm(x)
         return self.fc(self.conv(x))
 
 
@@ -40,10 +74,11 @@ class QNetwork(nn.Module):
 
     recurrent = False
 
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int):
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int,
+                 normalize_input: bool = False):
         super().__init__()
         self.n_actions = n_actions
-        self.trunk = ConvTrunk(arch, history, height, width)
+        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
         self.head = nn.Linear(self.trunk.out_dim, n_actions)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
@@ -57,10 +92,11 @@ class DuelingQNetwork(nn.Module):
 
     recurrent = False
 
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int):
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int,
+                 normalize_input: bool = False):
         super().__init__()
         self.n_actions = n_actions
-        self.trunk = ConvTrunk(arch, history, height, width)
+        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
         self.value = nn.Linear(self.trunk.out_dim, 1)
         self.advantage = nn.Linear(self.trunk.out_dim, n_actions)
 
@@ -76,9 +112,10 @@ class RecurrentActorCritic(nn.Module):
 
     recurrent = True
 
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, lstm_size: int = 256):
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, lstm_size: int = 256,
+                 normalize_input: bool = False):
         super().__init__()
-        self.trunk = ConvTrunk(arch, history, height, width)
+        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
         self.lstm = nn.LSTMCell(self.trunk.out_dim, lstm_size)
         self.policy = nn.Linear(lstm_size, n_actions)
         self.value = nn.Linear(lstm_size, 1)
@@ -133,13 +170,15 @@ SIZES = ("history", "height", "width", "n_actions")
 def check_description(net) -> dict:
     """A network description from the wire or a checkpoint, checked before anything is built
     from it: {"arch", "head", "history", "height", "width", "n_actions"} and, for a recurrent
-    head, "lstm_size". Raises ValueError."""
+    head, "lstm_size"; optionally "normalize_input" (a bool). Raises ValueError."""
     if not isinstance(net, dict) or net.get("arch") not in ARCHS or net.get("head") not in HEADS:
         raise ValueError(f"bad network description {net!r:.300}: arch must be one of {', '.join(ARCHS)}, "
                          f"head one of {', '.join(HEADS)}")
     sizes = SIZES + (("lstm_size",) if HEADS[net["head"]].recurrent else ())
     if not all(type(net.get(k)) is int and 0 < net[k] < 8192 for k in sizes):
         raise ValueError(f"bad network description {net!r:.300}: {', '.join(sizes)} must be integers in 1..8191")
+    if type(net.get("normalize_input", False)) is not bool:
+        raise ValueError(f"bad network description {net!r:.300}: normalize_input must be true or false")
     return net
 
 
@@ -148,6 +187,8 @@ def build_network(net: dict) -> nn.Module:
     in checkpoints) names; raises ValueError for one that names none."""
     check_description(net)
     extra = {"lstm_size": net["lstm_size"]} if HEADS[net["head"]].recurrent else {}
+    if net.get("normalize_input", False):
+        extra["normalize_input"] = True
     return HEADS[net["head"]](net["arch"], net["history"], net["height"], net["width"], net["n_actions"], **extra)
 
 

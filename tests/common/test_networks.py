@@ -162,3 +162,82 @@ def test_load_arrays_rejects_non_finite_values(arch, bad):
     with pytest.raises(ValueError, match="non-finite"):
         load_arrays(net, arrays)
     assert _unchanged(net, snapshot)
+
+
+# -- --net.normalize_input: running per-pixel statistics, sent with the weights -------------------
+def _normalizing(seed=0):
+    torch.manual_seed(seed)
+    return build_network({"arch": "mnih2013", "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
+                          "n_actions": N_ACTIONS, "normalize_input": True})
+
+
+def test_the_thesis_network_has_no_input_statistics():
+    net = build_network({"arch": "mnih2013", "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
+                         "n_actions": N_ACTIONS})
+    assert not any(k.startswith("trunk.norm") for k in net.state_dict())
+
+
+def test_input_statistics_are_the_mean_and_variance_of_every_frame_trained_on():
+    net = _normalizing()
+    batches = [_frames(n, seed=n) for n in (5, 17, 2)]
+    for b in batches:
+        net(b).sum().backward()  # a learner's update: training mode, gradients on
+    seen = torch.cat(batches).double() / 255.0
+    norm = net.trunk.norm
+    assert float(norm.count) == len(seen)
+    np.testing.assert_allclose(norm.mean.numpy(), seen.mean(0).numpy(), atol=1e-5)
+    np.testing.assert_allclose(norm.var.numpy(), seen.var(0, unbiased=False).numpy(), atol=1e-5)
+
+
+def test_acting_and_targets_leave_the_statistics_alone():
+    net = _normalizing()
+    net(_frames(4)).sum().backward()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    with torch.no_grad():
+        net(_frames(4, seed=1))  # a DQN target, V-trace's values
+    with torch.inference_mode():
+        net(_frames(4, seed=2))  # acting
+    net.eval()
+    net(_frames(4, seed=3))
+    assert _unchanged(net, before)
+
+
+def test_inputs_are_normalized_and_clipped_as_the_protocol_says():
+    net = _normalizing()
+    for seed in range(3):
+        net(_frames(8, seed=seed)).sum().backward()
+    norm, frames = net.trunk.norm, _frames(3, seed=9)
+    x = frames.float() / 255.0
+    expected = ((x - norm.mean) / torch.sqrt(norm.var + 1e-5)).clamp(-5, 5)
+    net.eval()
+    with torch.no_grad():
+        np.testing.assert_allclose(net.trunk.norm(x.clone()).numpy(), expected.numpy(), rtol=1e-6, atol=1e-6)
+        expected_q = net.head(net.trunk.fc(net.trunk.conv(expected)))
+        np.testing.assert_allclose(net(frames).numpy(), expected_q.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_input_statistics_travel_with_the_weights():
+    trained, fresh = _normalizing(), _normalizing(seed=1)
+    trained(_frames(6)).sum().backward()
+    load_arrays(fresh, to_arrays(trained))
+    trained.eval(), fresh.eval()
+    with torch.no_grad():
+        assert torch.equal(trained(_frames(2, seed=4)), fresh(_frames(2, seed=4)))
+
+
+def test_hostile_statistics_give_finite_outputs():
+    """A variance below zero (from a hostile or broken sender) is read as zero, not as NaN."""
+    net = _normalizing()
+    arrays = to_arrays(net)
+    arrays["trunk.norm.var"] = np.full_like(arrays["trunk.norm.var"], -3.0)
+    arrays["trunk.norm.mean"] = np.full_like(arrays["trunk.norm.mean"], 1e30)
+    load_arrays(net, arrays)
+    with torch.no_grad():
+        assert torch.isfinite(net.eval()(_frames(2))).all()
+
+
+@pytest.mark.parametrize("bad", [1, "yes", None])
+def test_a_description_with_a_bad_normalize_input_is_refused(bad):
+    with pytest.raises(ValueError, match="normalize_input"):
+        build_network({"arch": "mnih2013", "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
+                       "n_actions": N_ACTIONS, "normalize_input": bad})
