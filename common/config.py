@@ -55,7 +55,6 @@ class NetConfig:
     """The convolutional Q-network (thesis 4.1 and its source, Mnih et al. 2013)."""
 
     arch: str = opt("mnih2013", "mnih2013: conv16 8x8/4, conv32 4x4/2, fc256 (the thesis's two-layer CNN); nature: conv32/64/64, fc512", ["mnih2013", "nature"])
-    normalize_input: bool = opt(False, "scale each input pixel by its running mean and standard deviation, kept by the learner and sent with the weights (Sample Factory's normalize_input; not in the thesis)")
 
 
 @dataclass
@@ -81,6 +80,7 @@ class DQNConfig:
     loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
     double: bool = opt(False, "double DQN targets: the online network picks the next action, the target network values it (van Hasselt et al. 2016; not in the thesis)")
     dueling: bool = opt(False, "dueling head: Q = V + A - mean(A) over the same trunk (Wang et al. 2016; not in the thesis)")
+    normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (as --a3c.normalize_input; not in the thesis). Measured on basic it slows DQN down: -34 after 300 s, against 75 without")
     optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --dqn.rmsprop_*) or adam (Kingma & Ba 2015, --dqn.adam_eps; not in the thesis)", ["rmsprop", "adam"])
     adam_eps: float = opt(1.5e-4, "Adam's epsilon (Rainbow's 1.5e-4)", min=0.0)
     replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
@@ -104,6 +104,7 @@ class A3CConfig:
     lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
     batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
     exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what the actors computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
+    normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (Sample Factory's normalize_input; not in the thesis): a static background goes to 0 and what moves stands out; without it LSTM-A3C does not learn basic")
     normalize_advantages: bool = opt(False, "scale each update's policy-gradient advantages to mean 0 and standard deviation 1 (PPO and Sample Factory do; not in the thesis): rewards scaled small (basic's 0.01) no longer leave the entropy bonus in charge")
     max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)
     correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])

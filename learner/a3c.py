@@ -33,8 +33,10 @@ EVAL_OBSERVATIONS = 100_000  # thesis 5.4: one evaluation, in observations
 
 
 def describe(net: dict, cfg: A3CConfig) -> dict:
-    """The network description of an A3C run: the trunk's, with the LSTM head (thesis 4.2)."""
-    return {**net, "head": HEAD, "lstm_size": cfg.lstm_size}
+    """The network description of an A3C run: the trunk's, with the LSTM head (thesis 4.2);
+    "normalize_input" only when it is on, so the thesis's description stays as it was."""
+    net = {**net, "head": HEAD, "lstm_size": cfg.lstm_size}
+    return {**net, "normalize_input": True} if cfg.normalize_input else net
 
 
 def normalized(x: torch.Tensor) -> torch.Tensor:

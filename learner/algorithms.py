@@ -38,11 +38,9 @@ class Algorithm:
 
 
 def trunk(cfg: Config, spec: ObsSpec) -> dict:
-    """The description of the convolutional trunk over the run's observations (thesis 4.1);
-    "normalize_input" only when it is on, so the thesis's description stays as it was."""
-    net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
-           "n_actions": spec.n_actions}
-    return {**net, "normalize_input": True} if cfg.net.normalize_input else net
+    """The description of the convolutional trunk over the run's observations (thesis 4.1)."""
+    return {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+            "n_actions": spec.n_actions}
 
 
 def _q_network(cfg: Config, spec: ObsSpec) -> tuple:

@@ -25,8 +25,10 @@ EVAL_OBSERVATIONS = 10_000  # thesis 5.4: one evaluation, in observations
 
 
 def describe(net: dict, cfg: DQNConfig) -> dict:
-    """The network description of a DQN run: the trunk's, with a Q head or a dueling one."""
-    return {**net, "head": "dueling" if cfg.dueling else "q"}
+    """The network description of a DQN run: the trunk's, with a Q head or a dueling one;
+    "normalize_input" only when it is on, so the thesis's description stays as it was."""
+    net = {**net, "head": "dueling" if cfg.dueling else "q"}
+    return {**net, "normalize_input": True} if cfg.normalize_input else net
 
 
 def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor,

@@ -117,6 +117,9 @@ def conv_relu(x, w, b, stride):
 
 def trunk(weights, net, obs):
     x = obs.astype(np.float32) / 255.0
+    if net.get("normalize_input", False):
+        var = np.maximum(weights["trunk.norm.var"], 0)
+        x = np.clip((x - weights["trunk.norm.mean"]) / np.sqrt(var + 1e-5), -5, 5)
     strides = {"mnih2013": [4, 2], "nature": [4, 2, 1]}[net["arch"]]
     for i, s in enumerate(strides):
         x = conv_relu(x, weights[f"trunk.conv.{2 * i}.weight"], weights[f"trunk.conv.{2 * i}.bias"], s)
@@ -412,6 +415,48 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
     finally:
         finish(serve, serve_log)
         ctx.destroy(linger=0)
+
+
+def test_input_statistics_as_the_document_describes_them_are_the_ones_served(tmp_path, base_port):
+    """--dqn.normalize_input: once the learner has trained on a stranger's chunks its weights
+    carry the statistics, and the document's normalization gives its policy service's Q-values."""
+    ctx = zmq.Context()
+    log = str(tmp_path / "learner.log")
+    learner = start([*LEARNER, "--dqn.normalize_input", "true", "--run.run_root", str(tmp_path),
+                     "--service.port", str(base_port)], log)
+    try:
+        actor = Stranger(ctx, base_port, "stranger-norm")
+        welcome = actor.hello()
+        net, window = welcome["net"], welcome["settings"]["send_window"]
+        assert net["normalize_input"] is True
+        client = dealer(ctx, base_port + 3)
+        send_when_connected(client, pack("policy_info_request", {"request_id": 1}))
+        _, info, _, _ = receive(client, ("policy_info",))
+        spec, rng = info["spec"], np.random.default_rng(3)
+        for e in range(12):
+            while actor.pending >= window:
+                assert actor.answer()[1] is None
+            actor.chunk(*episode(spec, rng, 8, episode_id=e))
+        while actor.pending:
+            assert actor.answer()[1] is None
+        deadline = time.time() + 30
+        while True:  # the same weights in the weights message and behind the service's answer
+            actor.control.send_multipart(pack("weights_request", {"actor_id": actor.id, "have_version": 0}))
+            _, wmeta, weights, _ = receive(actor.control, ("weights",))
+            obs = rng.integers(0, 256, (2, spec["history"], spec["height"], spec["width"]), dtype=np.uint8)
+            client.send_multipart(pack("act", {"request_id": 2}, {"obs": obs}))
+            _, res, arrays, _ = receive(client, ("act_result",))
+            if (wmeta["version"] > 0 and res["version"] == wmeta["version"]) or time.time() > deadline:
+                break
+            time.sleep(0.3)
+        assert wmeta["version"] > 0 and res["version"] == wmeta["version"], "no update from the stranger's chunks"
+        assert weights["trunk.norm.count"] > 0 and not np.allclose(weights["trunk.norm.var"], 1.0)
+        for i in range(2):
+            np.testing.assert_allclose(arrays["q"][i], q_values(weights, net, obs[i]), rtol=1e-4, atol=1e-4)
+    finally:
+        out = finish(learner, log)
+        ctx.destroy(linger=0)
+    assert "Traceback" not in out, out[-3000:]
 
 
 def test_the_lstm_the_document_describes_is_the_one_served(tmp_path, base_port):

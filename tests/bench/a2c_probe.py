@@ -27,7 +27,6 @@ from actor.env import DoomEnv  # noqa: E402
 from common.acting import acting_for  # noqa: E402
 from common.config import Config, ConfigError, load_toml, merge  # noqa: E402
 from learner.a3c import A3C, describe  # noqa: E402
-from learner.algorithms import trunk  # noqa: E402
 from learner.rollouts import Rollout  # noqa: E402
 
 
@@ -95,7 +94,8 @@ def main() -> int:
     n, steps = cfg.a3c.batch_rollouts, cfg.a3c.rollout_steps
     envs = [DoomEnv(cfg.env, seed=cfg.run.seed + 1000 * (i + 1)) for i in range(n)]
     spec = envs[0].spec
-    net = trunk(cfg, spec)
+    net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+           "n_actions": spec.n_actions}
     algo = A3C(cfg.a3c, net, 10**9, cfg.run.seed)
     acting = acting_for(describe(net, cfg.a3c), cfg.run.seed, model=algo.model)
     stacks = [env.reset() for env in envs]

@@ -30,6 +30,7 @@ import glob
 import json
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -75,6 +76,7 @@ def run_doomfleet(system: str, args, out: str) -> dict:
              "--run.checkpoint_interval_s", str(10**6)]
     if system == "collect":
         flags += ["--dqn.learning_starts", str(10**9)]
+    flags += shlex.split(args.train_args)
     if system != "dqn":  # the whole wall time (the A3C preset's learning rate is constant)
         flags += ["--run.total_observations", str(10**9)]
     log = open(os.path.join(root, "train.log"), "w")
@@ -219,6 +221,9 @@ def main():
     ap.add_argument("--sf-python", default="", help="a Python with sample-factory installed; sf is skipped without")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes of doomfleet's final policy (default 100)")
     ap.add_argument("--collect-seconds", type=float, default=60.0, help="wall time of the collect system (default 60)")
+    ap.add_argument("--train-args", default="", metavar="FLAGS",
+                    help="more `doomfleet train` flags for doomfleet's systems, after the preset's, "
+                         "e.g. \"--a3c.normalize_input false\"")
     ap.add_argument("--port", type=int, default=47600)
     ap.add_argument("--out", default="", help="folder for logs, runs and the plot (default: a new temporary folder)")
     args = ap.parse_args()

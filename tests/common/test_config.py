@@ -304,4 +304,4 @@ def test_options_beyond_the_thesis_default_to_the_thesis():
     c = Config()
     assert c.env.first_stack == "random" and c.env.reward_scale == 1.0
     assert c.dqn.n_step == 1 and not c.dqn.double and not c.dqn.dueling and c.dqn.optimizer == "rmsprop"
-    assert c.dqn.loss == "mse" and c.a3c.optimizer == "rmsprop" and not c.net.normalize_input
+    assert c.dqn.loss == "mse" and c.a3c.optimizer == "rmsprop" and not c.dqn.normalize_input and not c.a3c.normalize_input

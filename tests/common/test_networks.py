@@ -164,7 +164,7 @@ def test_load_arrays_rejects_non_finite_values(arch, bad):
     assert _unchanged(net, snapshot)
 
 
-# -- --net.normalize_input: running per-pixel statistics, sent with the weights -------------------
+# -- normalize_input (--dqn. and --a3c.): running per-pixel statistics, sent with the weights -------------------
 def _normalizing(seed=0):
     torch.manual_seed(seed)
     return build_network({"arch": "mnih2013", "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
