@@ -19,8 +19,8 @@ ARCHS = {
 class InputNorm(nn.Module):
     """Each input pixel at its running mean 0 and standard deviation 1, clipped to +-5 (Sample
     Factory's normalize_input): a static background goes to 0 and what moves stands out. The
-    statistics are buffers, so they travel with the weights; they are updated only by a
-    forward pass in training mode with gradients on, i.e. by the learner's updates."""
+    statistics are buffers, so they travel with the weights; only `observe` changes them, which
+    the learner calls with the frames of each update (never padding, never a target's)."""
 
     CLIP = 5.0
 
@@ -31,7 +31,10 @@ class InputNorm(nn.Module):
         self.register_buffer("count", torch.zeros(()))
 
     @torch.no_grad()
-    def _update(self, x: torch.Tensor) -> None:
+    def observe(self, frames: torch.Tensor) -> None:
+        """Fold a batch of uint8 stacks (N, history, H, W) into the statistics (Chan et al.'s
+        parallel update of mean and variance)."""
+        x = frames.float().div_(255.0)
         n = x.shape[0]
         mean, var = x.mean(0), x.var(0, unbiased=False)
         total = self.count + n
@@ -41,8 +44,6 @@ class InputNorm(nn.Module):
         self.count.copy_(total)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.training and torch.is_grad_enabled():
-            self._update(x)
         # a variance below 0 (only from a broken or hostile sender) reads as 0, never as NaN
         return ((x - self.mean) / torch.sqrt(self.var.clamp(min=0.0) + 1e-5)).clamp_(-self.CLIP, self.CLIP)
 
@@ -61,6 +62,11 @@ class ConvTrunk(nn.Module):
             n = self.conv(torch.zeros(1, in_channels, height, width)).shape[1]
         self.fc = nn.Sequential(nn.Linear(n, hidden), nn.ReLU())
         self.out_dim = hidden
+
+    def observe(self, frames: torch.Tensor) -> None:
+        """Fold the frames of an update into the input statistics (a no-op without them)."""
+        if self.norm is not None:
+            self.norm.observe(frames)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two

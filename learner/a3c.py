@@ -94,6 +94,8 @@ class A3C:
 
     def losses(self, rollouts: list) -> dict:
         """The A3C loss terms of rollouts, summed over all their steps (a3c_loss)."""
+        if self.cfg.normalize_input:  # the rollouts' own frames, not the batch's padding
+            self.model.trunk.observe(torch.from_numpy(np.concatenate([r.states for r in rollouts])))
         logits, values = self._forward(rollouts)
         parts = {"logits": [], "values": [], "actions": [], "returns": [], "pg": []}
         for b, r in enumerate(rollouts):

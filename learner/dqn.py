@@ -92,6 +92,7 @@ class DQN:
                 targets = double_td_targets(self.online(next_states), next_target, rewards, terminals, gamma)
             else:
                 targets = td_targets(next_target, rewards, terminals, gamma)
+        self.online.trunk.observe(states)  # --dqn.normalize_input: the statistics of what it trains on
         q = self.online(states)
         loss = dqn_loss(q, actions, targets, self.d.loss)
         lr = self.learning_rate(observations)
@@ -103,9 +104,11 @@ class DQN:
 
     @torch.no_grad()
     def sync_target(self) -> None:
-        """Copy the online weights into the target network, in place (cheap enough for the
-        thesis's sync after every update)."""
+        """Copy the online weights, and buffers such as the input statistics, into the target
+        network, in place (cheap enough for the thesis's sync after every update)."""
         torch._foreach_copy_(list(self.target.parameters()), list(self.online.parameters()))
+        if (buffers := list(self.online.buffers())):
+            torch._foreach_copy_(list(self.target.buffers()), buffers)
 
     def state_dict(self) -> dict:
         return {"online": self.online.state_dict(), "target": self.target.state_dict(),

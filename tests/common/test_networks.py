@@ -177,11 +177,11 @@ def test_the_thesis_network_has_no_input_statistics():
     assert not any(k.startswith("trunk.norm") for k in net.state_dict())
 
 
-def test_input_statistics_are_the_mean_and_variance_of_every_frame_trained_on():
+def test_input_statistics_are_the_mean_and_variance_of_every_frame_observed():
     net = _normalizing()
     batches = [_frames(n, seed=n) for n in (5, 17, 2)]
     for b in batches:
-        net(b).sum().backward()  # a learner's update: training mode, gradients on
+        net.trunk.observe(b)
     seen = torch.cat(batches).double() / 255.0
     norm = net.trunk.norm
     assert float(norm.count) == len(seen)
@@ -189,23 +189,23 @@ def test_input_statistics_are_the_mean_and_variance_of_every_frame_trained_on():
     np.testing.assert_allclose(norm.var.numpy(), seen.var(0, unbiased=False).numpy(), atol=1e-5)
 
 
-def test_acting_and_targets_leave_the_statistics_alone():
+def test_only_observe_changes_the_statistics():
+    """A forward pass, with gradients (an update's) or without (a target's, acting), leaves them."""
     net = _normalizing()
-    net(_frames(4)).sum().backward()
+    net.trunk.observe(_frames(4))
     before = {k: v.clone() for k, v in net.state_dict().items()}
+    net(_frames(4, seed=1)).sum().backward()
     with torch.no_grad():
-        net(_frames(4, seed=1))  # a DQN target, V-trace's values
+        net(_frames(4, seed=2))
     with torch.inference_mode():
-        net(_frames(4, seed=2))  # acting
-    net.eval()
-    net(_frames(4, seed=3))
-    assert _unchanged(net, before)
+        net(_frames(4, seed=3))
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items() if k.startswith("trunk.norm"))
 
 
 def test_inputs_are_normalized_and_clipped_as_the_protocol_says():
     net = _normalizing()
     for seed in range(3):
-        net(_frames(8, seed=seed)).sum().backward()
+        net.trunk.observe(_frames(8, seed=seed))
     norm, frames = net.trunk.norm, _frames(3, seed=9)
     x = frames.float() / 255.0
     expected = ((x - norm.mean) / torch.sqrt(norm.var + 1e-5)).clamp(-5, 5)
@@ -218,7 +218,7 @@ def test_inputs_are_normalized_and_clipped_as_the_protocol_says():
 
 def test_input_statistics_travel_with_the_weights():
     trained, fresh = _normalizing(), _normalizing(seed=1)
-    trained(_frames(6)).sum().backward()
+    trained.trunk.observe(_frames(6))
     load_arrays(fresh, to_arrays(trained))
     trained.eval(), fresh.eval()
     with torch.no_grad():

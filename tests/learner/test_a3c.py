@@ -225,3 +225,17 @@ def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation
     torch.testing.assert_close(got["policy_loss"], want["policy_loss"])
     torch.testing.assert_close(got["value_loss"], before["value_loss"])  # the critic is untouched
     assert not torch.allclose(got["policy_loss"], before["policy_loss"])
+
+
+def test_input_statistics_see_each_rollouts_frames_and_not_the_padding():
+    """--a3c.normalize_input: a batch of rollouts of different lengths is padded to the longest
+    for its forward pass; the statistics count the rollouts' states alone."""
+    a3c = A3C(A3CConfig(lstm_size=32, normalize_input=True), NET, budget=100)
+    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(5),
+                               [(5, False), (2, True), (3, False)])
+    a3c.update(rollouts, 0)
+    states = np.concatenate([r.states for r in rollouts]).astype(np.float64) / 255.0
+    norm = a3c.model.trunk.norm
+    assert float(norm.count) == len(states) == 6 + 2 + 4  # T + 1 states, T after a terminal
+    np.testing.assert_allclose(norm.mean.numpy(), states.mean(0), atol=1e-5)
+    np.testing.assert_allclose(norm.var.numpy(), states.var(0), atol=1e-5)

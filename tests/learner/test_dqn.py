@@ -191,3 +191,22 @@ def test_the_trainer_trains_on_n_step_returns_when_asked():
         losses[n] = trainer.metrics()["losses/td_loss"]
     # same weights, same draws: only the targets differ (three steps reach the reward from step 3 on)
     assert losses[1] != pytest.approx(losses[3], rel=1e-3)
+
+
+def test_input_statistics_follow_the_batches_trained_on_and_reach_the_target():
+    """--dqn.normalize_input: each update folds its batch's states (not the next states) into
+    the online network's statistics, and a target sync copies them with the weights."""
+    cfg = Config()
+    cfg.dqn.normalize_input, cfg.dqn.target_update_period = True, 2
+    dqn = DQN(cfg, NET)
+    rng = np.random.default_rng(3)
+    batch = {"states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (8, 6, 60, 80), dtype=np.uint8),
+             "actions": np.zeros(8, np.int64), "rewards": np.ones(8, np.float32), "terminals": np.zeros(8, bool)}
+    dqn.update(batch, 0)
+    online, target = dqn.online.trunk.norm, dqn.target.trunk.norm
+    assert float(online.count) == 8 and float(target.count) == 0
+    np.testing.assert_allclose(online.mean.numpy(), batch["states"].mean(0) / 255.0, atol=1e-5)
+    dqn.update(batch, 0)  # the sync
+    assert float(online.count) == float(target.count) == 16
+    assert torch.equal(online.mean, target.mean) and torch.equal(online.var, target.var)
