@@ -1,7 +1,6 @@
 """Both algorithms learn: small runs through the whole system must beat a random policy by a
-wide margin on the same evaluation seeds: DQN with the `basic` preset (configs/basic.toml) plays
-basic well, LSTM-A3C on `defend_the_center` beats random (the full figures: tests/bench/race.py
-and tests/bench/learn_a3c.py)."""
+wide margin on the same evaluation seeds: DQN and LSTM-A3C with the `basic` preset
+(configs/basic.toml) each play basic well (the full figures: tests/bench/race.py)."""
 import os
 import sys
 
@@ -29,15 +28,15 @@ def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     assert r["learned_steps"] < 0.2 * r["random_steps"], r
 
 
-def test_a3c_with_the_defend_the_center_preset_beats_random_policy(tmp_path, base_port):
-    """configs/defend_the_center.toml (LSTM-A3C/V-trace) with 4 actors for 30,000 decisions."""
+def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
+    """configs/basic.toml's LSTM-A3C/V-trace with normalized inputs (2 actors, 80,000
+    decisions, about 160 s here), then 50 evaluation episodes sampling the final policy."""
     root = str(tmp_path)
-    flags = ["--config", os.path.join(ROOT, "configs", "defend_the_center.toml"), "--run.evaluate", "false",
-             "--run.total_observations", "30000", "--run.run_root", root, "--service.port", str(base_port),
-             "--workers", "4", "--run.progress_interval_s", "5"]
-    r = train_then_evaluate(flags, root, episodes=30)
-    # Random play kills about 1.9 monsters before it dies (score about 0.45). Half a kill and
-    # half a point above random over 30 episodes each is more than two standard errors beyond
-    # what random play reaches.
-    assert r["learned_kills"] > r["random_kills"] + 0.5, r
-    assert r["learned_score"] > r["random_score"] + 0.5, r
+    flags = ["--config", os.path.join(ROOT, "configs", "basic.toml"), "--run.algo", "a3c", "--run.evaluate", "false",
+             "--run.total_observations", "80000", "--run.run_root", root, "--service.port", str(base_port),
+             "--workers", "2", "--run.progress_interval_s", "5"]
+    r = train_then_evaluate(flags, root, episodes=50)
+    # Without --a3c.normalize_input this stayed at random's level (about -150 to -280). In the
+    # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s.
+    assert r["learned_raw"] >= 70, r
+    assert r["learned_steps"] < 0.2 * r["random_steps"], r
