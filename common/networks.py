@@ -28,7 +28,7 @@ class InputNorm(nn.Module):
         super().__init__()
         self.register_buffer("mean", torch.zeros(shape))
         self.register_buffer("var", torch.ones(shape))
-        self.register_buffer("count", torch.zeros(()))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))  # exact past 2^24 frames
 
     @torch.no_grad()
     def observe(self, frames: torch.Tensor) -> None:

@@ -21,8 +21,9 @@ def batch(seed):
             "terminals": rng.random(16) < 0.2}
 
 
-def make_cfg(tmp_path):
+def make_cfg(tmp_path, normalize_input=False):
     cfg = Config()
+    cfg.dqn.normalize_input = normalize_input
     cfg.dqn.lr = 1e-3
     cfg.dqn.target_update_period = 3
     cfg.run.run_root = str(tmp_path)
@@ -39,10 +40,12 @@ def tensors_equal(a, b):
     return a == b
 
 
-def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path):
+@pytest.mark.parametrize("normalize_input", [False, True])
+def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path, normalize_input):
+    """With --dqn.normalize_input the input statistics are part of the weights resumed."""
     run_dir = str(tmp_path / "run")
     os.makedirs(run_dir)
-    first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
+    first = Learner(make_cfg(tmp_path, normalize_input), run_dir, SPEC, ["a", "b", "c"])
     for i in range(5):
         first.trainer.algo.update(batch(i), observations=12_000 + i)
     first.c.update(frames=80_000, observations=13_000, episodes=42, version=5)
@@ -50,8 +53,9 @@ def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path):
     first.update_epsilon()
     first.save_checkpoint()
 
-    second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
+    second = Learner(make_cfg(tmp_path, normalize_input), run_dir, SPEC, ["a", "b", "c"], resume=True)
     assert second.c == first.c
+    assert any("norm" in k for k in second.trainer.algo.online.state_dict()) == normalize_input
     assert second.trainer.algo.updates == first.trainer.algo.updates == 5
     assert tensors_equal(second.trainer.algo.online.state_dict(), first.trainer.algo.online.state_dict())
     assert tensors_equal(second.trainer.algo.target.state_dict(), first.trainer.algo.target.state_dict())
