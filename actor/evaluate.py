@@ -3,7 +3,7 @@
 Evaluation never reaches a replay memory or a gradient: it runs here, in a process of its own,
 from a checkpoint's weights, and talks to no learner. The learner starts one after each epoch:
 
-    doomfleet evaluate --config RUN/config.json --checkpoint RUN/checkpoints/epoch_0001.pt \
+    doomfleet evaluate --config RUN/config.json --checkpoint RUN/checkpoints/epoch_0001.pt \\
         --observations 10000 --out RUN/epochs/epoch_0001.eval.json
 
 Behaviour statistics follow the thesis's discussion (5.5): how often each action is chosen, how
