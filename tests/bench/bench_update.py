@@ -1,0 +1,83 @@
+"""One learner update, timed in one process with and without the input statistics
+(`normalize_input`), alternating, so the cost of the normalization is a ratio measured side by
+side. The shapes are the basic preset's: DQN dueling double, batch 32 of 4x60x80 stacks, Adam;
+A3C 8 rollouts of 16 steps, LSTM 128.
+
+    python tests/bench/bench_update.py --updates 200 --rounds 3
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+from harness import report  # noqa: E402
+
+from common.config import A3CConfig, Config  # noqa: E402
+from learner.a3c import A3C  # noqa: E402
+from learner.dqn import DQN  # noqa: E402
+from learner.rollouts import Rollout  # noqa: E402
+
+NET = {"arch": "mnih2013", "history": 4, "height": 60, "width": 80, "n_actions": 3}
+
+
+def dqn_update(normalize: bool):
+    cfg = Config()
+    cfg.dqn.batch_size, cfg.dqn.optimizer, cfg.dqn.double, cfg.dqn.dueling = 32, "adam", True, True
+    cfg.dqn.loss, cfg.dqn.normalize_input, cfg.dqn.target_update_period = "huber", normalize, 250
+    dqn, rng = DQN(cfg, NET), np.random.default_rng(0)
+    batch = {"states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
+             "next_states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
+             "actions": rng.integers(0, 3, 32), "rewards": rng.standard_normal(32).astype(np.float32),
+             "terminals": rng.random(32) < 0.1}
+    return lambda: dqn.update(batch, 0)
+
+
+def a3c_update(normalize: bool):
+    a3c = A3C(A3CConfig(lstm_size=128, optimizer="adam", lr=3e-4, correction="vtrace", normalize_input=normalize),
+              NET, budget=10**9)
+    rng, z = np.random.default_rng(0), np.zeros((1, 128), np.float32)
+    rollouts = [Rollout(f"a{i}", rng.integers(0, 255, (17, 4, 60, 80), dtype=np.uint8), rng.integers(0, 3, 16),
+                        rng.standard_normal(16).astype(np.float32), np.full(16, -1.1, np.float32), z, z,
+                        False, True, 0) for i in range(8)]
+    return lambda: a3c.update(rollouts, 0)
+
+
+def timed(step, n: int) -> float:
+    for _ in range(5):  # warm-up
+        step()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        step()
+    return (time.perf_counter() - t0) / n * 1e3
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--updates", type=int, default=200, help="updates per timing (default 200)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds (default 3)")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (default 2, the learner's here)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    steps = {(algo, norm): make(norm) for algo, make in (("dqn", dqn_update), ("a3c", a3c_update))
+             for norm in (False, True)}
+    ms = {k: [] for k in steps}
+    for _ in range(args.rounds):
+        for k, step in steps.items():
+            ms[k].append(timed(step, args.updates if k[0] == "dqn" else max(args.updates // 4, 1)))
+    rows = [{"algo": algo, "normalize_input": norm, "ms_per_update": float(np.median(ms[(algo, norm)])),
+             "rounds": " ".join(f"{m:.1f}" for m in ms[(algo, norm)])} for algo, norm in steps]
+    ratios = {f"{algo}: with / without": float(np.median(ms[(algo, True)]) / np.median(ms[(algo, False)]))
+              for algo in ("dqn", "a3c")}
+    report("one learner update, with and without normalize_input", rows, ratios)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
