@@ -33,19 +33,24 @@ class InputNorm(nn.Module):
     @torch.no_grad()
     def observe(self, frames: torch.Tensor) -> None:
         """Fold a batch of uint8 stacks (N, history, H, W) into the statistics (Chan et al.'s
-        parallel update of mean and variance)."""
-        x = frames.float().div_(255.0)
-        n = x.shape[0]
-        mean, var = x.mean(0), x.var(0, unbiased=False)
-        total = self.count + n
-        delta = mean - self.mean
-        self.var.copy_((self.var * self.count + var * n + delta ** 2 * self.count * n / total) / total)
-        self.mean.add_(delta * n / total)
-        self.count.copy_(total)
+        parallel update of mean and variance). The batch's moments come from sums of the raw
+        values, since torch's var over the batch dimension is ten times slower."""
+        n, raw = frames.shape[0], frames.float()
+        mean = raw.sum(0).double().div_(255.0 * n)
+        var = (raw * raw).sum(0).double().div_(255.0 ** 2 * n).sub_(mean * mean).clamp_(min=0.0)
+        count = float(self.count)
+        total = count + n
+        delta = mean - self.mean.double()
+        self.var.copy_((self.var.double() * count + var * n + delta * delta * (count * n / total)) / total)
+        self.mean.add_((delta * (n / total)).float())
+        self.count.fill_(total)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # a variance below 0 (only from a broken or hostile sender) reads as 0, never as NaN
-        return ((x - self.mean) / torch.sqrt(self.var.clamp(min=0.0) + 1e-5)).clamp_(-self.CLIP, self.CLIP)
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks -> clip((frames / 255 - mean) / sqrt(var + 1e-5), -5, 5), as one scale
+        and shift of the raw values. A variance below 0 (only from a broken or hostile sender)
+        reads as 0, never as NaN."""
+        inv_std = torch.rsqrt(self.var.clamp(min=0.0) + 1e-5)
+        return torch.addcmul(-self.mean * inv_std, frames.float(), inv_std / 255.0).clamp_(-self.CLIP, self.CLIP)
 
 
 class ConvTrunk(nn.Module):
@@ -69,9 +74,9 @@ class ConvTrunk(nn.Module):
             self.norm.observe(frames)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
         if self.norm is not None:
-            x = self.norm(x)
+            return self.fc(self.conv(self.norm(frames)))
+        x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
         return self.fc(self.conv(x))
 
 

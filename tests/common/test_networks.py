@@ -211,7 +211,7 @@ def test_inputs_are_normalized_and_clipped_as_the_protocol_says():
     expected = ((x - norm.mean) / torch.sqrt(norm.var + 1e-5)).clamp(-5, 5)
     net.eval()
     with torch.no_grad():
-        np.testing.assert_allclose(net.trunk.norm(x.clone()).numpy(), expected.numpy(), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(net.trunk.norm(frames).numpy(), expected.numpy(), rtol=1e-6, atol=1e-6)
         expected_q = net.head(net.trunk.fc(net.trunk.conv(expected)))
         np.testing.assert_allclose(net(frames).numpy(), expected_q.numpy(), rtol=1e-5, atol=1e-6)
 
