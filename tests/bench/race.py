@@ -76,9 +76,9 @@ def run_doomfleet(system: str, args, out: str) -> dict:
              "--run.checkpoint_interval_s", str(10**6)]
     if system == "collect":
         flags += ["--dqn.learning_starts", str(10**9)]
-    flags += shlex.split(args.train_args)
-    if system != "dqn":  # the whole wall time (the A3C preset's learning rate is constant)
+    if system != "dqn":  # the whole wall time, at the preset's first learning rate, unless --train-args sets it
         flags += ["--run.total_observations", str(10**9)]
+    flags += shlex.split(args.train_args)  # last, so that they win
     log = open(os.path.join(root, "train.log"), "w")
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *flags], cwd=ROOT, stdout=log,
@@ -121,7 +121,7 @@ def evaluate_final(root: str, episodes: int) -> dict:
     cfg = Config.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
     _, net, weights = network_weights(load_latest(os.path.join(run_dir, "checkpoints")))
     out = evaluate(cfg.env, net, weights, episodes, cfg.dqn.eval_epsilon)  # A3C samples its policy
-    return {"eval_raw": out["raw_score_mean"], "eval_episodes": episodes}
+    return {"eval_raw": out["raw_score_mean"], "eval_kills": out["kills_mean"], "eval_episodes": episodes}
 
 
 SF_REWARD = re.compile(r"Avg episode reward: \[\(0, '(-?[0-9.]+)'\)\]")
@@ -204,7 +204,9 @@ def goals(rows: dict, args) -> dict:
             t_sf = sf[f"s_to_{top:g}"]
             ahead = t is not None and (t_sf is None or t <= (0.5 if args.scenario == "basic" else 1.0) * t_sf)
             out[f"goal {name}: {'under half of' if args.scenario == 'basic' else 'ahead of'} sf's time"] = float(ahead)
-        if r.get("eval_raw") is not None:
+        if args.scenario == "defend_the_center" and r.get("eval_kills") is not None:  # the goal counts kills
+            out[f"goal {name}: evaluation kills >= {top:g}"] = float(r["eval_kills"] >= top)
+        elif r.get("eval_raw") is not None:
             out[f"goal {name}: evaluation >= {top:g}"] = float(r["eval_raw"] >= top)
         if "collect" in rows and rows["collect"]["decisions_per_s"]:
             out[f"{name} collection / collection alone (goal >= 0.7)"] = r["decisions_per_s"] / rows["collect"]["decisions_per_s"]
