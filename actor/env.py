@@ -14,6 +14,10 @@ from common.preprocess import FramePreprocessor
 from common.scenario import THESIS_BUTTONS, ScenarioError, button_names, obs_spec, scenario_path
 from protos.experience import ObsSpec
 
+# One weapon slot per ammunition type (slots sharing a type report the same count): bullets
+# (2, pistol; 4, chaingun), shells (3), rockets (5), cells (6; 7, BFG).
+AMMO = (vzd.GameVariable.AMMO2, vzd.GameVariable.AMMO3, vzd.GameVariable.AMMO5, vzd.GameVariable.AMMO6)
+
 EnvError = ScenarioError  # the game cannot be set up as configured
 
 __all__ = ["DoomEnv", "EnvError", "StepResult", "THESIS_BUTTONS"]
@@ -62,6 +66,7 @@ class DoomEnv:
             raise EnvError(f"the game gives {self.height}x{self.width} frames and {self.n_actions} actions, "
                            f"expected {self.spec}")
         self.episode_raw_score = 0.0
+        self._ammo = self._ammo_total()
         self.keep_screens = False  # keep each step's raw screens in .screens (recording)
         self.screens: list = []
 
@@ -89,9 +94,26 @@ class DoomEnv:
         """Frames this episode's actions advanced (frame_skip tics each)."""
         return self._tics // self.cfg.frame_skip
 
+    def _ammo_total(self) -> float:
+        """Rounds of every ammunition type the player holds (read only with --env.ammo_cost)."""
+        if not self.cfg.ammo_cost:
+            return 0.0
+        return sum(self.game.get_game_variable(v) for v in AMMO)
+
+    def _ammo_spent(self) -> float:
+        """Rounds spent since the last call; a pickup (the total going up) spends nothing."""
+        ammo = self._ammo_total()
+        spent, self._ammo = max(0.0, self._ammo - ammo), ammo
+        return spent
+
     def _act(self, action: int) -> float:
         self._tics += self.cfg.frame_skip
         return self.game.make_action(self._buttons[action], self.cfg.frame_skip)
+
+    def _begin(self, screens: list) -> np.ndarray:
+        """The episode's first stack; ammunition spent filling it is not the agent's to pay."""
+        self._ammo = self._ammo_total()
+        return self._frames(screens)
 
     def reset(self) -> np.ndarray:
         """Start an episode; returns its first stack, collected with one random action (5.2),
@@ -105,13 +127,13 @@ class DoomEnv:
             action = int(self._rng.integers(self.n_actions))
             screens = [self._screen()]  # the screen at the episode's start
             if self.cfg.first_stack == "pad":
-                return self._frames(screens * self.cfg.history)
+                return self._begin(screens * self.cfg.history)
             while len(screens) < self.cfg.history and not self.game.is_episode_finished():
                 self.episode_raw_score += self._act(action)
                 if not self.game.is_episode_finished():
                     screens.append(self._screen())
             if len(screens) == self.cfg.history:
-                return self._frames(screens)
+                return self._begin(screens)
             # The episode ended inside its first stack: nothing to learn from, start again.
 
     def step(self, action: int) -> StepResult:
@@ -125,6 +147,8 @@ class DoomEnv:
         self.episode_raw_score += raw
         truncated = not terminal and bool(self.limit_tics) and self._tics >= self.limit_tics
         reward = (float(np.sign(raw)) if self.cfg.reward_clip == "sign" else raw) * self.cfg.reward_scale
+        if self.cfg.ammo_cost:  # the game's counters stay readable after its end
+            reward -= self.cfg.ammo_cost * self._ammo_spent()
         if terminal:  # the game is over: no next state, and the screens of this step don't matter
             out = np.zeros((0, self.height, self.width), np.uint8)
             if self.keep_screens:

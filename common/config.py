@@ -47,6 +47,7 @@ class EnvConfig:
     max_episode_frames: int = opt(10_000, "time limit in frames (thesis: 10^4 time steps); a time-out truncates, it is not terminal; 0 = scenario's own timeout only", min=0)
     reward_clip: str = opt("sign", "reward normalization of each agent step's summed reward: sign(r) (5.2) or none", ["sign", "none"])
     reward_scale: float = opt(1.0, "factor on each agent step's reward after --env.reward_clip (1 in the thesis; 0.01 with reward_clip none keeps basic's kill, tic and missed-shot costs apart)", min=0.0)
+    ammo_cost: float = opt(0.0, "reward subtracted per round of ammunition spent, after --env.reward_scale (not in the thesis; Lample and Chaplot 2017 shape Doom rewards so): a missed shot costs at once, not only when the ammunition runs out; the raw score stays the game's; 0 = off", min=0.0)
     buttons: list = opt([], "ViZDoom buttons, one action each; empty = thesis's 7 for deathmatch, the .cfg's own otherwise")
 
 

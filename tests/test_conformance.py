@@ -27,7 +27,7 @@ V = 3
 WELCOME = {"actor_id", "run_id", "algo", "settings", "net", "ports", "version", "credit_upto"}
 SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s"}
 ENV = {"scenario", "screen", "downsample", "grayscale", "delta_frames", "history", "action_repeat", "frame_skip",
-       "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "buttons"}
+       "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "ammo_cost", "buttons"}
 
 
 def documented_reasons() -> set:

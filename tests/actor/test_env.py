@@ -1,6 +1,7 @@
 """The real ViZDoom environment with the thesis's preprocessing."""
 import numpy as np
 import pytest
+import vizdoom as vzd
 
 from actor.env import THESIS_BUTTONS, DoomEnv, EnvError
 from common.config import EnvConfig
@@ -138,5 +139,30 @@ def test_reward_scale_applies_after_the_clip():
         env.reset()
         r = env.step(env.action_names.index("MOVE_LEFT"))  # six tics of -1
         assert r.raw_reward == pytest.approx(-6.0) and r.reward == pytest.approx(-0.06)
+    finally:
+        env.close()
+
+
+def test_ammo_cost_charges_each_round_spent_and_leaves_the_raw_score_alone():
+    cfg = dict(scenario="defend_the_center", frame_skip=4, action_repeat=1, history=4, reward_clip="none",
+               first_stack="random")
+    env = DoomEnv(EnvConfig(**cfg, ammo_cost=0.25), seed=5)
+    try:
+        env.reset()  # a random first stack: what it spends is not charged
+        before = env.game.get_game_variable(vzd.GameVariable.AMMO2)
+        charged, raw, start = 0.0, 0.0, env.episode_raw_score
+        for _ in range(30):
+            r = env.step(env.action_names.index("ATTACK"))
+            charged += r.reward - r.raw_reward
+            raw += r.raw_reward
+            if r.terminal:
+                break
+        spent = before - env.game.get_game_variable(vzd.GameVariable.AMMO2)
+        assert spent >= 3  # the pistol fired several rounds
+        assert charged == pytest.approx(-0.25 * spent)
+        assert env.episode_raw_score - start == pytest.approx(raw)  # the game's own reward, unshaped
+        for _ in range(10):  # turning spends nothing
+            r = env.step(env.action_names.index("TURN_LEFT"))
+            assert r.reward == pytest.approx(r.raw_reward)
     finally:
         env.close()
