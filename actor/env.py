@@ -66,7 +66,7 @@ class DoomEnv:
             raise EnvError(f"the game gives {self.height}x{self.width} frames and {self.n_actions} actions, "
                            f"expected {self.spec}")
         self.episode_raw_score = 0.0
-        self._ammo = self._ammo_total()
+        self._ammo = 0.0  # rounds held at the last step (reset sets it)
         self.keep_screens = False  # keep each step's raw screens in .screens (recording)
         self.screens: list = []
 

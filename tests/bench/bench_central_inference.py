@@ -35,15 +35,14 @@ from harness import report  # noqa: E402
 from actor.env import DoomEnv  # noqa: E402
 from common.acting import acting_for  # noqa: E402
 from common.scenario import obs_spec  # noqa: E402
-from learner import a3c, dqn  # noqa: E402
+from learner.algorithms import ALGORITHMS  # noqa: E402
 
 RESET, STEP, BYE = b"r", b"s", b"b"
 
 
 def description(cfg, algo: str, spec) -> dict:
-    net = {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
-           "n_actions": spec.n_actions}
-    return a3c.describe(net, cfg.a3c) if algo == "a3c" else dqn.describe(net, cfg.dqn)
+    """The network description a run of `algo` would send its actors."""
+    return ALGORITHMS[algo].network(cfg, spec)[0]
 
 
 def play(env: DoomEnv, seconds: float, choose) -> int:
