@@ -29,6 +29,7 @@ import zmq
 from common.checkpoint import CheckpointError
 from common.config import EVAL_SEED, Config
 from common.cores import available_cores
+from common.heap import keep_freed_memory
 from common.logs import Rejections
 from learner import algorithms
 from learner.actors import ActorTable
@@ -51,6 +52,8 @@ class Learner:
         self.algorithm = algorithms.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
         torch.set_num_threads(cfg.run.torch_threads or available_cores())
+        if cfg.run.keep_heap and not keep_freed_memory():
+            log.info("--run.keep_heap: this C library has no glibc mallopt; its own allocator stays")
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
         # the trainer's optional roles, looked up once (a Protocol check is slow for a hot loop)
         self.explores = self.trainer if isinstance(self.trainer, Explores) else None

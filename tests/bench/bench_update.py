@@ -1,9 +1,12 @@
 """One learner update, timed in one process with and without the input statistics
 (`normalize_input`), alternating, so the cost of the normalization is a ratio measured side by
 side. The shapes are the basic preset's: DQN dueling double, batch 32 of 4x60x80 stacks, Adam;
-A3C 8 rollouts of 16 steps, LSTM 128.
+A3C 8 rollouts of 16 steps, LSTM 128. `--lengths` gives the A3C rollouts' steps instead: on
+`basic` a learned policy's episodes are short, so most rollouts end early, in a terminal.
 
     python tests/bench/bench_update.py --updates 200 --rounds 3
+    python tests/bench/bench_update.py --lengths 16 5 9 16 3 7 12 4   # a batch as basic's learner sees them
+    python tests/bench/bench_update.py --heap default   # glibc's malloc thresholds, not the learner's
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from harness import report  # noqa: E402
 
 from common.config import A3CConfig, Config  # noqa: E402
+from common.heap import keep_freed_memory  # noqa: E402
 from learner.a3c import A3C  # noqa: E402
 from learner.dqn import DQN  # noqa: E402
 from learner.rollouts import Rollout  # noqa: E402
@@ -39,13 +43,15 @@ def dqn_update(normalize: bool):
     return lambda: dqn.update(batch, 0)
 
 
-def a3c_update(normalize: bool):
+def a3c_update(normalize: bool, lengths: list, full: int = 16):
+    """An update over rollouts of `lengths` steps: a full one bootstraps from the state after
+    it, a shorter one ended in a terminal (no state after it)."""
     a3c = A3C(A3CConfig(lstm_size=128, optimizer="adam", lr=3e-4, correction="vtrace", normalize_input=normalize),
               NET, budget=10**9)
     rng, z = np.random.default_rng(0), np.zeros((1, 128), np.float32)
-    rollouts = [Rollout(f"a{i}", rng.integers(0, 255, (17, 4, 60, 80), dtype=np.uint8), rng.integers(0, 3, 16),
-                        rng.standard_normal(16).astype(np.float32), np.full(16, -1.1, np.float32), z, z,
-                        False, True, 0) for i in range(8)]
+    rollouts = [Rollout(f"a{i}", rng.integers(0, 255, (t + int(t >= full), 4, 60, 80), dtype=np.uint8),
+                        rng.integers(0, 3, t), rng.standard_normal(t).astype(np.float32), np.full(t, -1.1, np.float32),
+                        z, z, t < full, False, 0) for i, t in enumerate(lengths)]
     return lambda: a3c.update(rollouts, 0)
 
 
@@ -62,11 +68,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--updates", type=int, default=200, help="updates per timing (default 200)")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds (default 3)")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads (default 2, the learner's here)")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    ap.add_argument("--lengths", type=int, nargs="+", default=[16] * 8, metavar="T",
+                    help="steps of each A3C rollout of the batch, at most 16 (default: 8 of 16)")
+    ap.add_argument("--heap", choices=["kept", "default"], default="kept",
+                    help="kept: the learner's malloc thresholds (--run.keep_heap, the default); default: the C library's")
     args = ap.parse_args()
+    if args.heap == "kept" and not keep_freed_memory():
+        print("this C library has no glibc mallopt: its own allocator is timed", file=sys.stderr)
+    if not all(1 <= t <= 16 for t in args.lengths):
+        ap.error("--lengths: each rollout has 1 to 16 steps (the preset's rollout_steps)")
     torch.set_num_threads(args.threads)
-    steps = {(algo, norm): make(norm) for algo, make in (("dqn", dqn_update), ("a3c", a3c_update))
-             for norm in (False, True)}
+    steps = {(algo, norm): make(norm) for algo, make in
+             (("dqn", dqn_update), ("a3c", lambda norm: a3c_update(norm, args.lengths))) for norm in (False, True)}
     ms = {k: [] for k in steps}
     for _ in range(args.rounds):
         for k, step in steps.items():
@@ -75,7 +89,7 @@ def main() -> int:
              "rounds": " ".join(f"{m:.1f}" for m in ms[(algo, norm)])} for algo, norm in steps]
     ratios = {f"{algo}: with / without": float(np.median(ms[(algo, True)]) / np.median(ms[(algo, False)]))
               for algo in ("dqn", "a3c")}
-    report("one learner update, with and without normalize_input", rows, ratios)
+    report(f"one learner update, with and without normalize_input (heap {args.heap})", rows, ratios)
     return 0
 
 
