@@ -50,7 +50,8 @@ class InputNorm(nn.Module):
         and shift of the raw values. A variance below 0 (only from a broken or hostile sender)
         reads as 0, never as NaN."""
         inv_std = torch.rsqrt(self.var.clamp(min=0.0) + 1e-5)
-        return torch.addcmul(-self.mean * inv_std, frames.float(), inv_std / 255.0).clamp_(-self.CLIP, self.CLIP)
+        x = frames.float().mul_(inv_std / 255.0).add_(-self.mean * inv_std)  # in place: the frames' memory layout
+        return x.clamp_(-self.CLIP, self.CLIP)
 
 
 class ConvTrunk(nn.Module):
@@ -74,6 +75,11 @@ class ConvTrunk(nn.Module):
             self.norm.observe(frames)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks (N, history, H, W) -> features (N, out_dim). The stacks go channels-last
+        (each pixel's history side by side) before they become float: oneDNN's convolutions,
+        above all their backward pass, run 1.7-2.4x faster in that layout here, with the same
+        numbers (BENCHMARKS.md); the flattened features keep the usual order."""
+        frames = frames.contiguous(memory_format=torch.channels_last)
         if self.norm is not None:
             return self.fc(self.conv(self.norm(frames)))
         x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
@@ -136,42 +142,39 @@ class RecurrentActorCritic(nn.Module):
         z = torch.zeros(batch, self.lstm_size)
         return z, z.clone()
 
-    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None,
-                one_pass: bool = False):
+    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None):
         """frames (T, B, history, H, W) uint8; state (h, c) each (B, lstm_size) before the first
         step; starts (T, B) bool: an episode begins at that step, so the state is zeroed first.
         Returns logits (T, B, A), values (T, B) and the state after the last step.
 
-        By default trunk and heads run one time step at a time, as on the actor, so a rollout
-        recomputed here (B = 1) gives bit for bit the numbers the actor computed. With
-        `one_pass` the trunk sees all T x B frames in one call and the heads all T steps in one
-        (the learner's updates: about 2x faster; a convolution over a larger batch differs in
-        the last bits), and without `starts` (a learner's rollouts never cross an episode
-        start) the LSTM runs over the whole sequence in one call too."""
+        Trunk and heads run one time step at a time, as on the actor, so a rollout recomputed
+        here (B = 1) gives bit for bit the numbers the actor computed (the learner's
+        --a3c.exact_recompute; its updates otherwise use `sequences`)."""
         h, c = state
-        t_len, b = frames.shape[:2]
-        feats = self.trunk(frames.reshape(t_len * b, *frames.shape[2:])).reshape(t_len, b, -1) if one_pass else None
-        if one_pass and starts is None:  # the LSTM over the whole sequence in one call, same weights and gates
-            cell = self.lstm
-            hs, h, c = torch.lstm(feats, (h.unsqueeze(0), c.unsqueeze(0)),
-                                  [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
-                                  True, 1, 0.0, self.training, False, False)
-            return self.policy(hs), self.value(hs).squeeze(-1), (h[0], c[0])
-        hs, logits, values = [], [], []
-        for t in range(t_len):
+        logits, values = [], []
+        for t in range(frames.shape[0]):
             if starts is not None:
                 keep = (~starts[t]).float().unsqueeze(1)
                 h, c = h * keep, c * keep
-            h, c = self.lstm(feats[t] if one_pass else self.trunk(frames[t]), (h, c))
-            if one_pass:
-                hs.append(h)
-            else:
-                logits.append(self.policy(h))
-                values.append(self.value(h).squeeze(-1))
-        if one_pass:
-            hs = torch.stack(hs)
-            return self.policy(hs), self.value(hs).squeeze(-1), (h, c)
+            h, c = self.lstm(self.trunk(frames[t]), (h, c))
+            logits.append(self.policy(h))
+            values.append(self.value(h).squeeze(-1))
         return torch.stack(logits), torch.stack(values), (h, c)
+
+    def sequences(self, frames: torch.Tensor, lengths: list, state: tuple):
+        """B sequences of different lengths, one after the other in frames (sum(lengths),
+        history, H, W) uint8, each from its own state (h, c) (B, lstm_size). The trunk sees only
+        the real frames, in one call; the LSTM then runs over them padded to the longest, in one
+        call (padding comes after a sequence's end, so no real step reads it). Returns logits
+        (longest, B, A) and values (longest, B); past a sequence's end they are padding. The
+        numbers are `forward`'s but for the last bits (a convolution over a larger batch)."""
+        feats = self.trunk(frames).split(list(lengths))
+        padded = nn.utils.rnn.pad_sequence(feats)  # (longest, B, features)
+        cell, (h, c) = self.lstm, state
+        hs = torch.lstm(padded, (h.unsqueeze(0), c.unsqueeze(0)),
+                        [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
+                        True, 1, 0.0, self.training, False, False)[0]
+        return self.policy(hs), self.value(hs).squeeze(-1)
 
 
 HEADS = {"q": QNetwork, "dueling": DuelingQNetwork, "lstm_actor_critic": RecurrentActorCritic}  # a network description's "head"

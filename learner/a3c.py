@@ -66,16 +66,22 @@ class A3C:
         logits, values = self._forward([rollout])
         return logits[:len(rollout.actions), 0], values[:len(rollout.states), 0]
 
-    def _forward(self, rollouts: list):
+    def _forward(self, rollouts: list, frames: torch.Tensor | None = None):
         """Logits (T + 1, B, A) and values (T + 1, B) of rollouts padded to the longest; each
-        starts from its own stored LSTM state. Padding past a rollout's end is never read."""
+        starts from its own stored LSTM state. Padding past a rollout's end is never read.
+        frames: the rollouts' states one after the other, if the caller has them already.
+        The trunk sees only the real frames (a learned policy's rollouts on `basic` are half
+        padding), unless --a3c.exact_recompute steps it through time as the actor did."""
+        h = torch.from_numpy(np.concatenate([r.lstm_h for r in rollouts]))
+        c = torch.from_numpy(np.concatenate([r.lstm_c for r in rollouts]))
+        if not self.cfg.exact_recompute:
+            frames = torch.from_numpy(np.concatenate([r.states for r in rollouts])) if frames is None else frames
+            return self.model.sequences(frames, [len(r.states) for r in rollouts], (h, c))
         longest = max(len(r.states) for r in rollouts)
         states = np.zeros((longest, len(rollouts), *rollouts[0].states.shape[1:]), np.uint8)
         for b, r in enumerate(rollouts):
             states[:len(r.states), b] = r.states
-        h = torch.from_numpy(np.concatenate([r.lstm_h for r in rollouts]))
-        c = torch.from_numpy(np.concatenate([r.lstm_c for r in rollouts]))
-        logits, values, _ = self.model(torch.from_numpy(states), (h, c), one_pass=not self.cfg.exact_recompute)
+        logits, values, _ = self.model(torch.from_numpy(states), (h, c))
         return logits, values
 
     def _targets(self, r: Rollout, logits: torch.Tensor, values: torch.Tensor):
@@ -94,9 +100,10 @@ class A3C:
 
     def losses(self, rollouts: list) -> dict:
         """The A3C loss terms of rollouts, summed over all their steps (a3c_loss)."""
+        frames = torch.from_numpy(np.concatenate([r.states for r in rollouts]))
         if self.cfg.normalize_input:  # the rollouts' own frames, not the batch's padding
-            self.model.trunk.observe(torch.from_numpy(np.concatenate([r.states for r in rollouts])))
-        logits, values = self._forward(rollouts)
+            self.model.trunk.observe(frames)
+        logits, values = self._forward(rollouts, frames)
         parts = {"logits": [], "values": [], "actions": [], "returns": [], "pg": []}
         for b, r in enumerate(rollouts):
             t_len = len(r.actions)

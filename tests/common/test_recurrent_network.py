@@ -60,32 +60,18 @@ def test_rollouts_batched_side_by_side_agree_with_one_at_a_time():
     assert torch.allclose(together, alone, atol=1e-5)
 
 
-def test_one_pass_gives_the_step_by_step_numbers_but_for_the_last_bits():
-    """The learner's fast path: the trunk over all T x B frames in one call, the heads over all
-    steps in one, the LSTM cell still stepping through time (with episode starts reset)."""
+def test_sequences_of_different_lengths_give_each_ones_step_by_step_numbers_but_for_the_last_bits():
+    """The learner's fast path: the trunk over the real frames of all sequences in one call,
+    the LSTM over them padded to the longest in one call; each from its own state."""
     m = net()
-    x = frames(6, 3, seed=2)
-    state = (torch.randn(3, 32), torch.randn(3, 32))
-    starts = torch.zeros(6, 3, dtype=torch.bool)
-    starts[3, 1] = True
-    with torch.no_grad():
-        slow = m(x, state, starts)
-        fast = m(x, state, starts, one_pass=True)
-    for a, b in zip(slow[:2], fast[:2]):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(slow[2][0], fast[2][0], rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(slow[2][1], fast[2][1], rtol=1e-4, atol=1e-5)
-
-
-def test_one_pass_without_episode_starts_runs_the_lstm_over_the_sequence_in_one_call_alike():
-    """A learner's rollouts never cross an episode start: then the LSTM itself runs in one call."""
-    m = net()
-    x = frames(6, 3, seed=5)
+    lengths = [6, 2, 4]
+    x = [frames(t, 1, seed=10 + t) for t in lengths]
     state = (torch.randn(3, 32), torch.randn(3, 32))
     with torch.no_grad():
-        slow = m(x, state)
-        fast = m(x, state, one_pass=True)
-    for a, b in zip(slow[:2], fast[:2]):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(slow[2][0], fast[2][0], rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(slow[2][1], fast[2][1], rtol=1e-4, atol=1e-5)
+        logits, values = m.sequences(torch.cat([f[:, 0] for f in x]), lengths, state)
+        for b, t in enumerate(lengths):
+            alone = m(x[b], (state[0][b:b + 1], state[1][b:b + 1]))
+            torch.testing.assert_close(logits[:t, b], alone[0][:, 0], rtol=1e-4, atol=1e-5)
+            torch.testing.assert_close(values[:t, b], alone[1][:, 0], rtol=1e-4, atol=1e-5)
+    assert logits.shape == (6, 3, m.policy.out_features) and values.shape == (6, 3)
+
