@@ -111,15 +111,16 @@ def _train(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    def actors(cfg):
+    def workers(cfg) -> int:
         algorithm = algorithms.of(cfg)
-        if not algorithm.trains:
-            return []  # a baseline plays only in its evaluations
-        workers = o.workers or algorithm.actors or _cores()
-        return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
-                 str(workers), "--pin-cpus", o.pin_cpus, "--log-level", args.log_level]]
+        return (o.workers or algorithm.actors or _cores()) if algorithm.trains else 0  # a baseline plays only in its evaluations
 
-    return learner_cli.run(args, children=actors)
+    def actors(cfg):
+        n = workers(cfg)
+        return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
+                 str(n), "--pin-cpus", o.pin_cpus, "--log-level", args.log_level]] if n else []
+
+    return learner_cli.run(args, children=actors, beside=workers)
 
 
 if __name__ == "__main__":

@@ -55,9 +55,9 @@ def resolve_config(args) -> Config:
     return cfg
 
 
-def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False) -> Learner:
+def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False, beside: int = 0) -> Learner:
     """The learner service with its hooks: the policy service beside it on port+3 (serving/),
-    unless --service.policy_service false."""
+    unless --service.policy_service false. beside: actor processes on this host (Learner)."""
     hooks = ()
     if cfg.service.policy_service:
         from serving.hook import PolicyHook
@@ -66,12 +66,13 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
         net, _ = algorithms.of(cfg).network(cfg, spec)
         server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
         hooks = (PolicyHook(server, cfg.service.port + 3),)
-    return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks)
+    return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside)
 
 
-def run(args, children=None) -> int:
+def run(args, children=None, beside=None) -> int:
     """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
-    `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done."""
+    `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done.
+    `beside(cfg)`: how many actor processes they start on this host (their cores are theirs)."""
     try:
         cfg = resolve_config(args)
         algorithm = algorithms.of(cfg)
@@ -85,7 +86,7 @@ def run(args, children=None) -> int:
             run_dir = rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
-        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume))
+        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume), beside=beside(cfg) if beside else 0)
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
         return 2

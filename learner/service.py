@@ -47,11 +47,14 @@ log = logging.getLogger("learner")
 
 class Learner:
     def __init__(self, cfg: Config, run_dir: str, spec: ObsSpec, action_names: list, resume: bool = False,
-                 hooks: tuple = ()):
+                 hooks: tuple = (), beside: int = 0):
+        """beside: actor processes on this host (`doomfleet train`'s); with --run.torch_threads 0
+        the learner's torch threads take only the cores they leave (at least 1), since a thread
+        more than the cores is a thread that waits at every parallel op for one descheduled."""
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
         self.algorithm = algorithms.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
-        torch.set_num_threads(cfg.run.torch_threads or available_cores())
+        torch.set_num_threads(cfg.run.torch_threads or max(1, available_cores() - beside))
         if cfg.run.keep_heap and not keep_freed_memory():
             log.info("--run.keep_heap: this C library has no glibc mallopt; its own allocator stays")
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
