@@ -151,22 +151,23 @@ def test_a3c_actors_stream_rollouts_and_the_learner_applies_them_then_resumes(tm
     flags = ["--run.algo", "a3c", "--env.scenario", "basic", "--env.max_episode_frames", "0", "--a3c.lstm_size", "64",
              "--run.publish_interval_s", "0.2", "--run.progress_interval_s", "0.5", "--run.run_root", root,
              "--service.port", str(base_port), "--workers", "2"]
-    r = run_cmd([*doomfleet_cmd, "train", *flags, "--run.total_observations", "400"], timeout=180)
+    # long enough for several heartbeats (1 s apart) to report the actors' weights versions
+    r = run_cmd([*doomfleet_cmd, "train", *flags, "--run.total_observations", "1500"], timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     (run_dir,) = glob.glob(os.path.join(root, "basic__a3c__*"))
     first = rows(run_dir)
     last = first[-1]
-    assert last["charts/observations"] >= 400 and last["charts/rejected"] == 0
-    assert last["charts/updates"] >= 400 // 5  # one update per rollout of 5 steps (fewer steps at episode ends)
+    assert last["charts/observations"] >= 1500 and last["charts/rejected"] == 0
+    assert last["charts/updates"] >= 1500 // 5  # one update per rollout of 5 steps (fewer steps at episode ends)
     assert "losses/entropy" in last and "losses/value_loss" in last and "entropy" in r.stderr
     assert "charts/policy_lag_p90" in last
     assert any((x["charts/actor_version_min"] or 0) > 1 for x in first if x["charts/actors"] == 2)
-    r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "600", "--workers", "2"],
+    r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "1700", "--workers", "2"],
                 timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     second = rows(run_dir)[len(first):]
     assert second[0]["charts/updates"] >= last["charts/updates"]  # resumed from the final checkpoint, not restarted
-    assert second[-1]["charts/observations"] >= 600
+    assert second[-1]["charts/observations"] >= 1700
 
 
 def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(tmp_path, base_port):
