@@ -10,15 +10,12 @@ from actor import cli as actor_cli
 from actor import evaluate, watch
 from common import security
 from common.config import PolicyConfig, add_options, read_options
+from common.cores import available_cores
 from common.logs import setup_logging
 from common.options import KeysOptions, ServeOptions, TrainOptions
 from doomfleet import audit, play, report, serve
 from learner import algorithms
 from learner import cli as learner_cli
-
-
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,8 +109,9 @@ def _train(args) -> int:
         return 2
 
     def workers(cfg) -> int:
+        """Actor processes to start here; a baseline trains nothing and plays only in its evaluations."""
         algorithm = algorithms.of(cfg)
-        return (o.workers or algorithm.actors or _cores()) if algorithm.trains else 0  # a baseline plays only in its evaluations
+        return (o.workers or algorithm.actors or available_cores()) if algorithm.trains else 0
 
     def actors(cfg):
         n = workers(cfg)
