@@ -38,6 +38,7 @@ from common.scenario import obs_spec  # noqa: E402
 from learner.algorithms import ALGORITHMS  # noqa: E402
 
 RESET, STEP, BYE = b"r", b"s", b"b"
+WAYS = ("game", "local", "batched", "central")
 
 
 def description(cfg, algo: str, spec) -> dict:
@@ -79,6 +80,35 @@ def local_worker(args, seed: int, out) -> None:
         return int(step.actions[0])
 
     out.put(("local", play(env, args.seconds, choose)))
+
+
+def batched_worker(args, seed: int, out) -> None:
+    """`--games` games in this process, their stacks stepped through one forward pass (what a
+    doomfleet actor with `--run.games_per_actor` does)."""
+    torch.set_num_threads(1)
+    cfg = settings(args.config, args.set)
+    envs = [DoomEnv(cfg.env, seed=seed + 1_000_000 * j) for j in range(args.games)]
+    acting = acting_for(description(cfg, args.algo, envs[0].spec), seed)
+    stacks = np.stack([env.reset() for env in envs])
+    state, n = acting.initial_state(args.games), 0
+    end = time.monotonic() + args.seconds
+    while time.monotonic() < end:
+        step = acting.step(stacks, state, epsilon=0.0, outputs=False)
+        state = step.state
+        for j, env in enumerate(envs):
+            r = env.step(int(step.actions[j]))
+            n += 1
+            if r.terminal or r.truncated:
+                stacks[j] = env.reset()
+                if state is not None:
+                    with torch.inference_mode():  # the state is an inference tensor
+                        for s in state:
+                            s[j] = 0
+            else:
+                stacks[j] = env.stack
+    for env in envs:
+        env.close()
+    out.put(("batched", n))
 
 
 def central_client(args, seed: int, address: str, out) -> None:
@@ -157,7 +187,7 @@ def run_round(args, way: str) -> dict:
             raise RuntimeError("the central server did not start")
         procs = [server] + [ctx.Process(target=central_client, args=(args, s, address, out)) for s in seeds]
     else:
-        target = game_worker if way == "game" else local_worker
+        target = {"game": game_worker, "local": local_worker, "batched": batched_worker}[way]
         procs = [ctx.Process(target=target, args=(args, s, out)) for s in seeds]
     for p in procs:
         if p.pid is None:
@@ -182,22 +212,26 @@ def main() -> int:
     ap.add_argument("--actors", type=int, default=2, help="game processes (default 2, one per core here)")
     ap.add_argument("--seconds", type=float, default=30.0, help="wall time of each way in each round (default 30)")
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--games", type=int, default=4, help="games per process of the `batched` way (default 4)")
+    ap.add_argument("--ways", nargs="+", choices=WAYS, default=list(WAYS), help="the ways to run (default all)")
     ap.add_argument("--server-threads", type=int, default=1, help="torch threads of the central server (default 1)")
     ap.add_argument("--max-wait-ms", type=float, default=2.0,
                     help="how long the server waits to fill a batch with every game's stack (default 2)")
     args = ap.parse_args()
     rows = []
     for r in range(args.rounds):
-        for way in ("game", "local", "central"):
+        for way in args.ways:
             rows.append({"round": r + 1, **run_round(args, way)})
             print(f"round {r + 1} {way}: {rows[-1]['decisions_per_s']:,.0f} decisions/s", file=sys.stderr, flush=True)
 
     def mean(way):
         return float(np.mean([x["decisions_per_s"] for x in rows if x["way"] == way]))
 
-    report(f"central inference, {args.algo}, {args.actors} games, {os.cpu_count()} cores, {args.config}", rows,
-           {"central / local": mean("central") / mean("local"), "local / game": mean("local") / mean("game"),
-            "central / game": mean("central") / mean("game")})
+    ratios = {f"{a} / {b}": mean(a) / mean(b) for a, b in (("central", "local"), ("batched", "local"),
+                                                         ("local", "game"), ("central", "game"), ("batched", "game"))
+              if a in args.ways and b in args.ways}
+    report(f"inference ways, {args.algo}, {args.actors} processes, {args.games} games each in `batched`, "
+           f"{os.cpu_count()} cores, {args.config}", rows, ratios)
     return 0
 
 
