@@ -1,8 +1,10 @@
-"""The actor's policy: the shared acting step (common/acting.py) over one stack at a time, with
-the latest weights the actor received, and the recurrent state of the running episode."""
+"""The actor's policy: the shared acting step (common/acting.py) over the stacks of the actor's
+games (one or several, `settings.games`) in one batched forward pass, with the latest weights
+the actor received, and each game's recurrent state for its running episode."""
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from common.acting import acting_for
 from common.networks import load_arrays
@@ -12,33 +14,45 @@ class Policy:
     """Acts with the newest weights it holds; before any arrive (version -1) an epsilon-greedy
     rule plays uniformly at random and a sampling rule samples its initial network."""
 
-    def __init__(self, net: dict, seed: int):
+    def __init__(self, net: dict, seed: int, games: int = 1):
         self.net_desc = net
+        self.games = games
         self.acting = acting_for(net, seed)
         self.model = self.acting.model
         self.recurrent = self.acting.recurrent
         self.version = -1
         self.epsilon = 1.0  # the learner's schedule (status and weights messages); a sampling rule ignores it
-        self.state = self.acting.initial_state(1)
+        self.state = self.acting.initial_state(games)
 
     def load(self, version: int, arrays: dict) -> None:
         """Wire arrays that must fit the network exactly (ValueError otherwise)."""
         load_arrays(self.model, arrays)
         self.version = version
 
-    def begin_episode(self) -> None:
-        self.state = self.acting.initial_state(1)  # recurrent state lives for one episode only
+    def begin_episode(self, game: int = 0) -> None:
+        """A new episode of `game`: its recurrent state starts from zeros (it lives for one
+        episode only)."""
+        if self.state is not None:
+            with torch.inference_mode():  # the state a step returns is an inference tensor
+                for s in self.state:
+                    s[game].zero_()
 
-    def state_arrays(self):
-        """The recurrent state as (layers=1, size) float32 arrays for the wire, or None."""
+    def state_arrays(self, game: int = 0):
+        """The recurrent state of `game` as (layers=1, size) float32 arrays for the wire, or None."""
         if self.state is None:
             return None
-        return tuple(np.array(s.numpy(), np.float32, copy=True) for s in self.state)
+        return tuple(np.array(s[game:game + 1].numpy(), np.float32, copy=True) for s in self.state)
+
+    def act_all(self, stacks: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(actions, their behaviour log-probabilities or None), one per game, for (games,
+        history, h, w) stacks: one forward pass for all the games."""
+        eps = 1.0 if self.version < 0 else self.epsilon
+        step = self.acting.step(stacks, self.state, epsilon=eps, outputs=False)
+        self.state = step.state
+        return step.actions, step.logp
 
     def act(self, stack: np.ndarray) -> tuple[int, float | None]:
-        """(action, its behaviour log-probability or None) for one (history, h, w) stack."""
-        eps = 1.0 if self.version < 0 else self.epsilon
-        step = self.acting.step(stack[None], self.state, epsilon=eps, outputs=False)
-        self.state = step.state
-        return int(step.actions[0]), None if step.logp is None else float(step.logp[0])
-
+        """(action, its behaviour log-probability or None) for one (history, h, w) stack, of a
+        policy of one game (evaluation)."""
+        actions, logp = self.act_all(stack[None])
+        return int(actions[0]), None if logp is None else float(logp[0])

@@ -1,7 +1,9 @@
 """One actor process: join the learner, play, stream experience, follow the weights.
 
-The actor keeps nothing that must survive it: a killed actor loses its current episode only.
-It learns what it needs from the learner's welcome (the game, its preprocessing, chunking,
+The actor keeps nothing that must survive it: a killed actor loses its current episodes only.
+It may play several games side by side (`settings.games`), each its own episode stream, their
+stacks stepped through one batched forward pass: on a CPU a pass over 4 stacks costs little
+more than over 1, so the network's cost per decision falls about 4x. It learns what it needs from the learner's welcome (the game, its preprocessing, chunking,
 send window, seed, game time-out and the network: protos/settings.py), so `--learner ADDRESS`
 is all it needs to be told. The link to the learner is actor/link.py.
 """
@@ -33,6 +35,35 @@ CONFIG_EXIT = 2  # the learner's settings do not fit this actor: restarting will
 __all__ = ["Actor", "NEW_RUN_EXIT", "CONFIG_EXIT", "worker_main"]
 
 
+def game_seed(seed: int, game: int) -> int:
+    """The seed of an actor's game `game` (game 0 plays with the actor's own seed)."""
+    return seed + 1_000_003 * game
+
+
+class Game:
+    """One of an actor's games and its running episode: the chunk being filled, and what the
+    next chunk's header needs."""
+
+    def __init__(self, index: int, env: DoomEnv):
+        self.index, self.env = index, env
+        self.audit = None  # common.audit.AuditLog of this game's episodes, with --audit-dir
+        self.episode_id = None  # None: the next decision begins a new episode
+
+    def begin(self, first_frames: np.ndarray, lstm) -> None:
+        self.episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
+        self.seq, self.score, self.steps, self.played = 0, 0.0, 0, 0
+        self.frames, self.actions, self.rewards, self.raw, self.logps = [first_frames], [], [], [], []
+        self.lstm = lstm
+        if self.audit is not None:
+            self.audit.discard()  # records of an abandoned episode's unsent chunk
+
+    def next_chunk(self, lstm) -> None:
+        """The chunk was sent: the next one starts empty, from the recurrent state now."""
+        self.seq += 1
+        self.frames, self.actions, self.rewards, self.raw, self.logps = [], [], [], [], []
+        self.lstm = lstm
+
+
 class Actor:
     def __init__(self, address: str, index: int = 0, seed: int | None = None, keys=None,
                  audit_dir: str | None = None):
@@ -46,6 +77,8 @@ class Actor:
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.frames = self.episodes = self.game_restarts = 0
         self.link = None
+        self.games: list = []
+        self._current = 0  # the game being stepped (the one a game error comes from)
         self._stop_early = False
 
     @property
@@ -62,66 +95,83 @@ class Actor:
         return {"frames": self.frames, "episodes": self.episodes, "restarts": self.game_restarts}
 
     # -- experience -------------------------------------------------------------------------
-    def _send_chunk(self, meta: dict, frames: list, actions: list, rewards: list, raw: list,
-                    logps: list, lstm) -> None:
+    def _send_chunk(self, game: "Game", meta: dict) -> None:
         arrays = {
-            "frames": np.concatenate(frames) if frames else np.zeros((0, self.env.height, self.env.width), np.uint8),
-            "actions": np.asarray(actions, np.int32),
-            "rewards": np.asarray(rewards, np.float32),
-            "raw_rewards": np.asarray(raw, np.float32),
+            "frames": np.concatenate(game.frames) if game.frames else np.zeros((0, self.env_h, self.env_w), np.uint8),
+            "actions": np.asarray(game.actions, np.int32),
+            "rewards": np.asarray(game.rewards, np.float32),
+            "raw_rewards": np.asarray(game.raw, np.float32),
         }
-        if lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
-            arrays.update(behaviour_logp=np.asarray(logps, np.float32), lstm_h=lstm[0], lstm_c=lstm[1])
-        self.link.send(meta, arrays, before_send=None if self.audit is None else self.audit.flush)
+        if game.lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
+            arrays.update(behaviour_logp=np.asarray(game.logps, np.float32), lstm_h=game.lstm[0], lstm_c=game.lstm[1])
+        audit = game.audit
+        self.link.send(meta, arrays, before_send=None if audit is None else audit.flush)
 
-    def _episode(self, chunk_steps: int) -> None:
-        env, policy, link = self.env, self.policy, self.link
-        episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
-        seq, first = 0, True
+    def _begin(self, game: "Game") -> None:
+        """A new episode of one game (its first stack played, its recurrent state zeroed)."""
+        self._current = game.index
         with self.watchdog:
-            frames, actions, rewards, raw, logps = [env.reset()], [], [], [], []
-        audit = self.audit
+            first = game.env.reset()
+        self.policy.begin_episode(game.index)
+        game.begin(first, self.policy.state_arrays(game.index))  # the state before the chunk's first step
+
+    def _step(self, game: "Game", state: np.ndarray, action: int, logp, version: int, chunk_steps: int) -> None:
+        """Play one decision of one game; send its chunk when full or when the episode ends."""
+        env, audit = game.env, game.audit
+        self._current = game.index
+        game.logps.append(logp)
+        with self.watchdog:
+            r = env.step(action)
         if audit is not None:
-            audit.discard()  # records of an abandoned episode's unsent chunk
-        policy.begin_episode()  # the recurrent state lives for this episode only
-        lstm = policy.state_arrays()  # the state before the chunk's first step
-        score, steps, played = 0.0, 0, 0
-        link.abandon_episode = False
-        while not link.stopping and not link.abandon_episode:
-            link.service()
-            version = max(policy.version, 0)
-            state = env.stack
-            action, logp = policy.act(state)
-            logps.append(logp)
-            with self.watchdog:
-                r = env.step(action)
-            if audit is not None:
-                audit.record(episode_id, steps, state, action, r.reward, r.terminal, r.truncated,
-                             state if r.terminal else env.stack)
-            steps += 1
-            score += r.reward
-            frames.append(r.frames)
-            actions.append(action)
-            rewards.append(r.reward)
-            raw.append(r.raw_reward)
-            done = r.terminal or r.truncated
-            if done or len(actions) >= chunk_steps:
-                meta = {"actor_id": self.actor_id, "episode_id": episode_id, "seq": seq, "first": first,
-                        "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(actions),
-                        "policy_version": version, "frames_played": env.frames_played - played}
-                self.frames += env.frames_played - played
-                played = env.frames_played
-                if done:
-                    meta["episode"] = {"score": score, "raw_score": float(env.episode_raw_score),
-                                       "steps": steps, "frames": env.frames_played,
-                                       "kills": env.kills()}
-                self._send_chunk(meta, frames, actions, rewards, raw, logps, lstm)
-                seq, first = seq + 1, False
-                frames, actions, rewards, raw, logps = [], [], [], [], []
-                lstm = policy.state_arrays()
+            audit.record(game.episode_id, game.steps, state, action, r.reward, r.terminal, r.truncated,
+                         state if r.terminal else env.stack)
+        game.steps += 1
+        game.score += r.reward
+        game.frames.append(r.frames)
+        game.actions.append(action)
+        game.rewards.append(r.reward)
+        game.raw.append(r.raw_reward)
+        done = r.terminal or r.truncated
+        if done or len(game.actions) >= chunk_steps:
+            meta = {"actor_id": self.actor_id, "episode_id": game.episode_id, "seq": game.seq, "first": game.seq == 0,
+                    "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(game.actions),
+                    "policy_version": version, "frames_played": env.frames_played - game.played}
+            if len(self.games) > 1:
+                meta["game"] = game.index
+            self.frames += env.frames_played - game.played
+            game.played = env.frames_played
             if done:
-                self.episodes += 1
-                return
+                meta["episode"] = {"score": game.score, "raw_score": float(env.episode_raw_score),
+                                   "steps": game.steps, "frames": env.frames_played, "kills": env.kills()}
+            self._send_chunk(game, meta)
+            game.next_chunk(self.policy.state_arrays(game.index))
+        if done:
+            self.episodes += 1
+            game.episode_id = None  # the next decision begins a new episode
+
+    def _play(self, chunk_steps: int) -> None:
+        """Play every game side by side until the learner stops us or a game fails: one batched
+        forward pass decides a step of each game."""
+        policy, link, games = self.policy, self.link, self.games
+        while not link.stopping:
+            if link.abandon_episode:  # the learner restarted: it never saw these episodes start
+                link.abandon_episode = False
+                for game in games:
+                    game.episode_id = None
+            for game in games:
+                if game.episode_id is None:
+                    self._begin(game)
+            link.service()
+            if link.abandon_episode or link.stopping:
+                continue
+            version = max(policy.version, 0)
+            stacks = np.stack([game.env.stack for game in games])
+            actions, logps = policy.act_all(stacks)
+            for i, game in enumerate(games):
+                self._step(game, stacks[i], int(actions[i]), None if logps is None else float(logps[i]), version,
+                           chunk_steps)
+                if link.abandon_episode or link.stopping:
+                    break  # the rest of this step belongs to episodes the learner will not see continued
 
     # -- main ---------------------------------------------------------------------------------
     def run(self) -> int:
@@ -137,53 +187,62 @@ class Actor:
             return CONFIG_EXIT
         seed = self.seed_override if self.seed_override is not None else settings.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)
+        self.watchdog = Watchdog(settings.game_timeout_s)
         try:
-            self.env = DoomEnv(env_cfg, seed)
+            self.games = [Game(j, DoomEnv(env_cfg, game_seed(seed, j))) for j in range(settings.games)]
         except EnvError as e:
             log.error("%s", e)
+            self._close_games()
             return CONFIG_EXIT
-        self.watchdog = Watchdog(settings.game_timeout_s)
-        spec = self.env.obs_spec()
+        spec = self.games[0].env.obs_spec()
+        self.env_h, self.env_w = spec.height, spec.width
         if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
             log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
+            self._close_games()
             return CONFIG_EXIT
-        self.policy = Policy(net, seed)
+        self.policy = Policy(net, seed, settings.games)
         link.connect(welcome, settings, ports, self.policy)
         if self.audit_dir:
             from common.audit import AuditLog
 
-            self.audit = AuditLog(self.audit_dir, self.actor_id)
-        log.info("actor %s joined run %s (%s on %s)", self.actor_id, welcome["run_id"], welcome["algo"],
-                 env_cfg.scenario)
+            for game in self.games:
+                game.audit = AuditLog(self.audit_dir, self.actor_id + (f"-g{game.index}" if settings.games > 1 else ""))
+        log.info("actor %s joined run %s (%s on %s, %d game%s)", self.actor_id, welcome["run_id"], welcome["algo"],
+                 env_cfg.scenario, settings.games, "s" * (settings.games > 1))
         try:
             while not link.stopping:
                 try:
-                    self._episode(settings.steps_per_message)
+                    self._play(settings.steps_per_message)
                 except GAME_ERRORS as e:
-                    if not self._restart_game(env_cfg, seed, e):
+                    if not self._restart_game(self.games[self._current], env_cfg, seed, e):
                         return 1  # the supervisor starts a fresh process
         finally:
-            self.watchdog.close()
-            try:
-                self.env.close()
-            except GAME_ERRORS:
-                pass
+            self._close_games()
             ctx.destroy(linger=0)
         return link.exit_code
 
-    def _restart_game(self, env_cfg: EnvConfig, seed: int, error: Exception, tries: int = 5) -> bool:
-        """The game crashed or hung: its episode is abandoned (the learner never stitches it
-        onto another), and a new game starts."""
+    def _close_games(self) -> None:
+        self.watchdog.close()
+        for game in self.games:
+            try:
+                game.env.close()
+            except GAME_ERRORS:
+                pass
+
+    def _restart_game(self, game: "Game", env_cfg: EnvConfig, seed: int, error: Exception, tries: int = 5) -> bool:
+        """A game crashed or hung: its episode is abandoned (the learner never stitches it onto
+        another), and a new game takes its place; the actor's other games play on."""
         self.game_restarts += 1
-        log.warning("the game failed (%s: %s); starting a new one (restart %d); its episode is abandoned",
-                    type(error).__name__, str(error)[:200], self.game_restarts)
+        log.warning("game %d failed (%s: %s); starting a new one (restart %d); its episode is abandoned",
+                    game.index, type(error).__name__, str(error)[:200], self.game_restarts)
         try:
-            self.env.close()
+            game.env.close()
         except Exception:  # noqa: BLE001 - the old engine is gone or broken either way
             pass
+        game.episode_id = None
         for attempt in range(tries):
             try:
-                self.env = DoomEnv(env_cfg, seed + 7919 * self.game_restarts + attempt)
+                game.env = DoomEnv(env_cfg, game_seed(seed, game.index) + 7919 * self.game_restarts + attempt)
                 return True
             except (EnvError, *GAME_ERRORS) as e:
                 log.error("cannot start a new game (%s); retrying", e)

@@ -131,6 +131,7 @@ class RunConfig:
     progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows", min=0.1)
     chunk_steps: int = opt(8, "DQN: agent steps per experience message an actor sends (A3C sends rollouts of --a3c.rollout_steps)", min=1, max=1024)
     send_window: int = opt(2, "experience messages an actor may have in flight before the learner acknowledges one (bounds queued data, hence policy lag)", min=1, max=1024)
+    games_per_actor: int = opt(1, "games each actor process plays side by side, their observation stacks stepped through one batched forward pass (thesis: one game per actor thread); each game is its own episode stream. 4 about doubles an actor's decisions/s on basic here (BENCHMARKS.md)", min=1, max=64)
     game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = the cores it may use (its CPU affinity and container quota; torch's own default counts the host's cores), less one for each actor doomfleet train starts beside it, at least 1. Actors and evaluators use 1 each", min=0, max=1024)
     keep_heap: bool = opt(True, "the learner keeps the memory torch frees for its next batch instead of handing it back to the kernel (glibc's malloc thresholds raised; A3C updates about 1.3x faster in one process here, see BENCHMARKS.md); false = the C library's defaults")

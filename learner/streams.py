@@ -1,5 +1,6 @@
-"""One episode stream per actor: which chunk comes next, and what the learner keeps between
-chunks. Every algorithm's assembler (learner/ingest.py for DQN's replay, learner/rollouts.py
+"""One episode stream per actor game (an actor process may play several games side by side,
+`settings.games`; a chunk names its game, 0 when it does not): which chunk comes next, and what
+the learner keeps between chunks. Every algorithm's assembler (learner/ingest.py for DQN's replay, learner/rollouts.py
 for A3C's rollouts) builds on it.
 
 A chunk is applied whole or not at all. A chunk that does not continue its actor's open
@@ -29,13 +30,18 @@ def episode_summary(meta: dict) -> dict | None:
     return out
 
 
+def stream_key(meta: dict) -> tuple:
+    """The stream a chunk belongs to: its actor and which of the actor's games played it."""
+    return meta["actor_id"], meta.get("game", 0)
+
+
 class EpisodeStreams:
     """The open episode of each actor, the chunk expected next, and what the learner keeps of
     it between chunks (its `tail`: the newest `history` frames, or their ids)."""
 
     def __init__(self, max_open: int = 4096):
         self.max_open = max_open
-        # actor -> (episode, seq, tail, steps applied so far)
+        # (actor, game) -> (episode, seq, tail, steps applied so far)
         self.open: collections.OrderedDict = collections.OrderedDict()
         self.episodes: list = []  # summaries of finished episodes, taken by drain_episodes()
 
@@ -48,7 +54,7 @@ class EpisodeStreams:
         transition is, or (None, 0) for an episode's first chunk. Raises ProtocolError if the
         chunk does not continue it (the open episode is left as it was)."""
         m = msg.meta
-        actor = m["actor_id"]
+        actor = stream_key(m)
         if m["first"]:
             if m["seq"] != 0:
                 raise ProtocolError("bad_sequence", "first chunk must have seq 0")
@@ -56,13 +62,14 @@ class EpisodeStreams:
             return None, 0
         entry = self.open.get(actor)
         if entry is None or entry[0] != m["episode_id"] or entry[1] != m["seq"]:
-            raise ProtocolError("bad_sequence", f"chunk {m['seq']} does not continue an open episode of {actor}")
+            raise ProtocolError("bad_sequence", f"chunk {m['seq']} does not continue an open episode of {actor[0]} "
+                                            f"(game {actor[1]})")
         return entry[2], entry[3]
 
     def advance(self, msg: Message, tail, step: int = 0) -> None:
         """Record that the chunk was applied: close its episode if it ended, else expect the next."""
         m = msg.meta
-        actor = m["actor_id"]
+        actor = stream_key(m)
         if m["terminal"] or m["truncated"]:
             self.open.pop(actor, None)
             summary = episode_summary(m)

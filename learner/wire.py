@@ -42,7 +42,8 @@ class Wire:
         """What an actor needs to play and stream, and nothing else of the config."""
         cfg = self.ln.cfg
         return ActorSettings(env=dataclasses.asdict(cfg.env), steps_per_message=self.ln.algorithm.steps_per_message(cfg),
-                             send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s)
+                             send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s,
+                             games=cfg.run.games_per_actor)
 
     # -- binding ------------------------------------------------------------------------------
     def bind(self, ctx: zmq.Context) -> None:
@@ -185,6 +186,10 @@ class Wire:
         if not inside:
             return ProtocolError("over_window", f"chunk {chunk} is at or above the credit granted "
                                  f"({ln.actors.upto(actor_id)}): wait for a credit", kind="experience")
+        games = ln.cfg.run.games_per_actor
+        if msg.meta.get("game", 0) >= games:  # each game of an actor opens a stream: bounded by the run's
+            return ProtocolError("bad_game", f"game {msg.meta['game']} of actor {actor_id[:64]}: this run's actors "
+                                 f"play {games} game{'s' * (games > 1)} each (numbered from 0)", kind="experience")
         try:
             ln.ingest(msg)
         except ProtocolError as e:

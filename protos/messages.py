@@ -96,6 +96,7 @@ KINDS: dict[str, KindSpec] = {
             "first": ("bool", R), "terminal": ("bool", R), "truncated": ("bool", R),
             "n_steps": ("uint", R), "policy_version": ("uint", R),
             "chunk": ("uint", R),  # 0, 1, 2, ... over the actor's life, for flow control
+            "game": ("uint", O),  # which of the actor's games (settings.games) plays the episode; absent = 0
             "frames_played": ("uint", O),  # game frames this chunk's actions advanced
             "episode": ("map", O),  # summary, on the chunk that ends an episode
         },
@@ -162,7 +163,7 @@ KINDS: dict[str, KindSpec] = {
 # -- version 2, read and answered for one release ------------------------------------------
 # What version 3 added to each kind; a version-2 message has none of it.
 ADDED_IN_3 = {
-    "hello": ("next_chunk",), "welcome": ("credit_upto",), "status": ("credit_upto",), "experience": ("chunk",),
+    "hello": ("next_chunk",), "welcome": ("credit_upto",), "status": ("credit_upto",), "experience": ("chunk", "game"),
     "credit": ("upto",), "error": ("detail", "kind", "chunk", "episode_id", "seq"),
 }
 
@@ -237,6 +238,7 @@ REASONS = {
     "unregistered": ("a chunk for an actor id that has not sent a hello to this learner", CONTROL),
     "over_window": ("a chunk numbered at or above the credit the learner granted", CONTROL),
     "bad_sequence": ("a chunk that does not continue its actor's open episode (first with seq not 0)", CONTROL),
+    "bad_game": ("a chunk whose `game` is not below the run's settings.games", CONTROL),
     "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "
                   "an epsilon outside [0, 1]", ANY),
     # the policy service

@@ -6,7 +6,8 @@ nothing of the learner's own configuration.
      "steps_per_message": 8,        # agent steps per experience chunk (A3C: the rollout length)
      "send_window": 2,              # experience chunks in flight before a credit comes back
      "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1)
-     "game_timeout_s": 30.0}        # a game step that takes this long is killed and restarted
+     "game_timeout_s": 30.0,        # a game step that takes this long is killed and restarted
+     "games": 1}                    # games each actor process plays side by side (optional, default 1)
 
 The welcome's `net` field (beside `settings`) describes the network to act with.
 
@@ -31,6 +32,12 @@ FIELDS = {
     "seed": (int, -(2**62), 2**62),
     "game_timeout_s": (float, 0.0, 1e6),
 }
+MAX_GAMES = 64
+# Optional fields: name -> (python type, lowest, highest, the value when absent). An older
+# actor that does not know one does what the default says.
+OPTIONAL = {
+    "games": (int, 1, MAX_GAMES, 1),
+}
 
 
 @dataclass(frozen=True)
@@ -40,11 +47,13 @@ class ActorSettings:
     send_window: int
     seed: int
     game_timeout_s: float
+    games: int = 1
     version: int = SETTINGS_VERSION
 
     def to_wire(self) -> dict:
         return {"version": self.version, "env": dict(self.env), "steps_per_message": self.steps_per_message,
-                "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s)}
+                "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s),
+                "games": self.games}
 
 
 def read_settings(data) -> tuple[ActorSettings, list]:
@@ -59,12 +68,13 @@ def read_settings(data) -> tuple[ActorSettings, list]:
     if not isinstance(data.get("env"), dict):
         raise ProtocolError("bad_settings", "settings.env must be a map")
     values = {}
-    for name, (kind, lo, hi) in FIELDS.items():
-        v = data.get(name)
+    fields = {**{k: (*v, None) for k, v in FIELDS.items()}, **OPTIONAL}
+    for name, (kind, lo, hi, default) in fields.items():
+        v = data.get(name, default)
         if kind is float and type(v) is int:
             v = float(v)
         if type(v) is not kind or not lo <= v <= hi:
             raise ProtocolError("bad_settings", f"settings.{name} must be a {kind.__name__} in [{lo}, {hi}], got {v!r:.80}")
         values[name] = v
-    ignored = sorted(str(k)[:64] for k in data if k not in FIELDS and k not in ("version", "env"))
+    ignored = sorted(str(k)[:64] for k in data if k not in fields and k not in ("version", "env"))
     return ActorSettings(env=dict(data["env"]), version=version, **values), ignored

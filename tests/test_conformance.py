@@ -25,7 +25,7 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 DOC = os.path.join(ROOT, "protos", "PROTOCOL.md")
 V = 3
 WELCOME = {"actor_id", "run_id", "algo", "settings", "net", "ports", "version", "credit_upto"}
-SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s"}
+SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games"}
 ENV = {"scenario", "screen", "downsample", "grayscale", "delta_frames", "history", "action_repeat", "frame_skip",
        "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "ammo_cost", "buttons"}
 
@@ -305,6 +305,7 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
                                                            "rewards": a["rewards"][:0],
                                                            "raw_rewards": a["raw_rewards"][:0]}, V)),
             ("unknown_field", lambda m, a: ({**m, "colour": "red"}, a, V)),
+            ("bad_game", lambda m, a: ({**m, "game": welcome["settings"]["games"]}, a, V)),  # games are 0..games-1
             ("missing_field", lambda m, a: ({k: v for k, v in m.items() if k != "seq"}, a, V)),
             ("missing_array", lambda m, a: (m, {k: v for k, v in a.items() if k != "raw_rewards"}, V)),
             ("unknown_array", lambda m, a: (m, {**a, "extra": np.zeros(2, np.float32)}, V)),

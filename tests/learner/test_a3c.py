@@ -17,10 +17,13 @@ from protos import ProtocolError, decode, encode
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
 
 
-def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=False, truncated=False, version=0):
+def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=False, truncated=False, version=0,
+          game=None):
     n = len(actions)
     meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
             "truncated": truncated, "n_steps": n, "policy_version": version, "chunk": seq}
+    if game is not None:
+        meta["game"] = game
     arrays = {"frames": frames, "actions": np.asarray(actions, np.int32), "rewards": -np.ones(n, np.float32),
               "raw_rewards": -np.ones(n, np.float32), "behaviour_logp": np.asarray(logp, np.float32),
               "lstm_h": h, "lstm_c": c}
@@ -66,6 +69,45 @@ def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learn
         logits, _ = learner.recompute(rollout)
         recomputed = torch.log_softmax(logits, -1).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
     assert recomputed.numpy().tolist() == np.asarray(logps, np.float32).tolist()  # bit for bit
+
+
+def test_games_of_one_actor_are_separate_streams_recomputed_as_the_batched_actor_acted(learner):
+    """An actor of 2 games steps both through one forward pass; their chunks, interleaved under
+    one actor id, are two episode streams, each recomputed from its own frames and LSTM state
+    (up to the last bits: a batch of 2 rounds differently from the learner's batch of 1)."""
+    cfg = EnvConfig(scenario="defend_the_center", max_episode_frames=0, frame_skip=4)  # no episode ends in 6 steps
+    envs = [DoomEnv(cfg, seed=3), DoomEnv(cfg, seed=4)]
+    policy = Policy(dict(NET, head="lstm_actor_critic", lstm_size=32), seed=0, games=2)
+    policy.load(1, to_arrays(learner.model))
+    spec = dataclasses.replace(envs[0].obs_spec(), lstm_layers=1, lstm_size=32)
+    asm = RolloutAssembler(spec)
+    log = {g: {"frames": [env.reset()], "actions": [], "logp": [], "state": policy.state_arrays(g)}
+           for g, env in enumerate(envs)}
+    try:
+        for rollout in range(2):  # two 3-step rollouts of each game: the second continues the first
+            for _ in range(3):
+                actions, logps = policy.act_all(np.stack([env.stack for env in envs]))
+                for g, env in enumerate(envs):
+                    r = env.step(int(actions[g]))
+                    assert not r.terminal
+                    log[g]["frames"].append(r.frames)
+                    log[g]["actions"].append(int(actions[g]))
+                    log[g]["logp"].append(float(logps[g]))
+            for g in (1, 0):  # interleaved, under one actor id
+                x = log[g]
+                got = asm.add(chunk("a", 10 + g, rollout, rollout == 0, np.concatenate(x["frames"]), x["actions"],
+                                    x["logp"], *x["state"], game=g))
+                with torch.no_grad():
+                    logits, _ = learner.recompute(got)
+                    again = torch.log_softmax(logits, -1).gather(1, torch.tensor(x["actions"])[:, None])[:, 0]
+                np.testing.assert_allclose(again.numpy(), x["logp"], rtol=0, atol=1e-5)
+                log[g] = {"frames": [], "actions": [], "logp": [], "state": policy.state_arrays(g)}
+        assert {k[1] for k in asm.open} == {0, 1} and len(asm.open) == 2
+    finally:
+        for env in envs:
+            env.close()
+    policy.begin_episode(1)  # a new episode of game 1 leaves game 0's state alone
+    assert not policy.state_arrays(1)[0].any() and policy.state_arrays(0)[0].any()
 
 
 def test_second_rollout_continues_from_the_previous_frames_and_the_sent_state(learner):

@@ -45,7 +45,8 @@ def test_closed_kinds_keep_rejecting_unknown_fields():
 
 @pytest.mark.parametrize("change", [
     {"version": SETTINGS_VERSION + 1}, {"version": None}, {"env": "basic"}, {"send_window": 0},
-    {"steps_per_message": 2.5}, {"seed": True}, {"game_timeout_s": "30"},
+    {"steps_per_message": 2.5}, {"seed": True}, {"game_timeout_s": "30"}, {"games": 0}, {"games": 65},
+    {"games": 2.0},
 ])
 def test_settings_an_actor_cannot_act_on_are_refused_with_the_reason(change):
     wire = dict(GOOD.to_wire(), **change)
@@ -55,3 +56,13 @@ def test_settings_an_actor_cannot_act_on_are_refused_with_the_reason(change):
     missing.pop("send_window")
     with pytest.raises(ProtocolError, match="settings.send_window"):
         read_settings(missing)
+
+
+def test_games_is_optional_and_one_when_a_learner_does_not_send_it():
+    wire = GOOD.to_wire()
+    assert wire["games"] == 1
+    wire.pop("games")  # an older learner
+    got, ignored = read_settings(wire)
+    assert got.games == 1 and ignored == []
+    got, _ = read_settings(dict(GOOD.to_wire(), games=4))
+    assert got.games == 4

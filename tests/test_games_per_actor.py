@@ -1,0 +1,50 @@
+"""--run.games_per_actor: one actor process plays several games side by side, each its own
+episode stream on the wire. The replay memory is checked transition by transition against what
+each game recorded sending (--audit-dir): nothing of one game's episode is stitched onto
+another's, nothing is lost from the middle of an episode, and the learner refuses no chunk."""
+import glob
+import os
+import sys
+
+import numpy as np
+from procs import learner_and_actors_to_the_end, metrics_rows
+
+from common.audit import RECORD, check_replay, read_audits
+from common.checkpoint import replay_snapshot
+
+GAMES = 3
+
+
+def episodes_of(path: str) -> set:
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return set(np.frombuffer(data[:len(data) - len(data) % RECORD.itemsize], RECORD)["episode"].tolist())
+
+
+def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, base_port):
+    root, audit = str(tmp_path / "runs"), str(tmp_path / "audit")
+    learner = [sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.max_episode_frames", "0",
+               "--env.frame_skip", "4", "--env.action_repeat", "1", "--env.history", "4",
+               "--dqn.learning_starts", "200", "--dqn.batch_size", "16", "--dqn.replay_snapshot", "true",
+               "--dqn.epsilon_anneal_frames", "1000", "--run.games_per_actor", str(GAMES),
+               "--run.total_observations", "1500", "--run.evaluate", "false", "--run.progress_interval_s", "0.5",
+               "--run.run_root", root, "--service.port", str(base_port)]
+    actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "1",
+             "--audit-dir", audit]
+    (code, out), (actor_code, actor_out) = learner_and_actors_to_the_end(learner, actor, timeout=240)
+    assert code == 0 and actor_code == 0, out[-3000:] + actor_out[-3000:]
+    assert "3 games" in actor_out, actor_out[-2000:]
+    (run_dir,) = glob.glob(os.path.join(root, "*"))
+    last = metrics_rows(run_dir)[-1]
+    assert last.get("charts/rejected", 0) == 0, {k: v for k, v in last.items() if k.startswith("rejected")}
+    assert len(os.listdir(audit)) == GAMES  # one record file per game of the one actor process
+    snap = replay_snapshot(os.path.join(run_dir, "checkpoints"))
+    report = check_replay(snap, read_audits(audit))
+    assert report["transitions"] >= 1500 and report["checked"] == report["transitions"], report
+    assert report["matched"] == report["checked"], report
+    assert report["corrupted"] == report["foreign"] == report["duplicated"] == report["holes"] == 0, report
+    # every game's episodes reached the replay memory
+    held = set(snap["origins"][:, 0].tolist())
+    per_game = [episodes_of(os.path.join(audit, f)) for f in sorted(os.listdir(audit))]
+    assert all(held & episodes for episodes in per_game), [len(held & e) for e in per_game]
+
