@@ -43,11 +43,13 @@ def last_row(root):
 
 
 
-def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, base_port):
+@pytest.mark.parametrize("games", [1, 2])  # with 2, the actor's other game plays on meanwhile
+def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, base_port, games):
     root = str(tmp_path)
     learner = subprocess.Popen([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.frame_skip", "4",
                                 "--env.max_episode_frames", "0", "--dqn.learning_starts", "1000000",
                                 "--run.game_timeout_s", "2", "--run.progress_interval_s", "0.3",
+                                "--run.games_per_actor", str(games),
                                 "--run.run_root", root, "--service.port", str(base_port)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log_path = tmp_path / "actor.log"
