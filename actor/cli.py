@@ -37,7 +37,7 @@ def run(args) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
     return supervise(o.learner, o.workers, None if o.seed < 0 else o.seed, o.pin_cpus, args.log_level,
-                     keys_dir=o.keys or None, audit_dir=o.audit_dir or None)
+                     keys_dir=o.keys or None, audit_dir=o.audit_dir or None, nice=o.nice)
 
 
 def main(argv=None) -> int:

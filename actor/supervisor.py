@@ -37,15 +37,15 @@ def cpu_plan(workers: int, pin: str) -> list:
 
 def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
               log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None,
-              audit_dir: str | None = None) -> int:
+              audit_dir: str | None = None, nice: int = 0) -> int:
     ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
     cpus = cpu_plan(workers, pin)
     stopping = stop_on_signals()
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
-        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir), name=f"actor{i}",
-                        daemon=False)
+        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice),
+                        name=f"actor{i}", daemon=False)
         p.start()
         started[i] = time.monotonic()
         return p

@@ -251,8 +251,21 @@ class Actor:
         return False
 
 
+def lower_priority(nice: int) -> None:
+    """Yield the CPU to processes of normal priority: this process's niceness, which the game
+    engines (our children) inherit, and, where the kernel groups processes by session
+    (sched_autogroup), our session's, since niceness counts only within a session there and
+    actors run in a session of their own."""
+    os.nice(nice)
+    try:
+        with open("/proc/self/autogroup", "w") as fh:
+            fh.write(str(nice))
+    except OSError:
+        pass  # no autogroups here: the niceness alone does it
+
+
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
-                keys_dir: str | None = None, audit_dir: str | None = None) -> int:
+                keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0) -> int:
     """Entry point of one actor process."""
     from common.logs import setup_logging
 
@@ -264,6 +277,8 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
         # One core per actor: ViZDoom and its engine otherwise bounce between cores (about
         # half the frames/s measured here). Children (the engine) inherit the mask.
         os.sched_setaffinity(0, {pin_cpu})
+    if nice:
+        lower_priority(nice)
     torch.set_num_threads(1)
     keys = None
     if keys_dir:

@@ -24,6 +24,8 @@ class ActorOptions:
                     "started with --service.keys")
     audit_dir: str = opt("", "append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
                          "snapshot against (common/audit.py; costs about 0.07 ms a step)")
+    nice: int = opt(0, "niceness of the workers and their game engines (0-19): above 0 they yield a core to "
+                    "processes of normal priority, a learner on the same host among them", min=0, max=19)
 
 
 @dataclass
@@ -33,6 +35,9 @@ class TrainOptions:
     workers: int = opt(0, "actor processes to start; 0 = the algorithm's (one per core for dqn, 16 for a3c as in "
                        "thesis 5.4)", min=0, max=4096)
     pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
+    actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
+                          "updates, so the learner goes first when both want a core (A3C on basic: 1.17x the "
+                          "decisions/s, BENCHMARKS.md); 0 = the same priority", min=0, max=19)
 
 
 @dataclass

@@ -116,7 +116,7 @@ def _train(args) -> int:
     def actors(cfg):
         n = workers(cfg)
         return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
-                 str(n), "--pin-cpus", o.pin_cpus, "--log-level", args.log_level]] if n else []
+                 str(n), "--pin-cpus", o.pin_cpus, "--nice", str(o.actor_nice), "--log-level", args.log_level]] if n else []
 
     return learner_cli.run(args, children=actors, beside=workers)
 

@@ -149,15 +149,19 @@ class A3CTrainer:
         self.assembler = RolloutAssembler(spec)
         self.last_losses: dict = {}
         self.stale = 0  # rollouts dropped for policy lag
+        self.unlearned = 0  # rollouts dropped before --a3c.learning_starts
         self.pending: list = []  # fresh rollouts waiting for a batch of --a3c.batch_rollouts
 
     model = property(lambda self: self.algo.model)
     updates = property(lambda self: self.algo.updates)
 
     def ingest(self, msg: Message, at: Progress) -> Ingested:
-        """Assemble the rollout; one too old is dropped but still counts as collected."""
+        """Assemble the rollout; one too old, or before learning starts, is dropped but still
+        counts as collected."""
         rollout = self.assembler.add(msg)
-        if self.algo.fresh_enough(rollout, at.version):
+        if at.observations < self.cfg.learning_starts:
+            self.unlearned += 1
+        elif self.algo.fresh_enough(rollout, at.version):
             self.pending.append(rollout)
         else:
             self.stale += 1
@@ -174,7 +178,8 @@ class A3CTrainer:
         return trained
 
     def metrics(self) -> dict:
-        return {"charts/rollouts_dropped_for_lag": self.stale, **self.last_losses}
+        return {"charts/rollouts_dropped_for_lag": self.stale, "charts/rollouts_before_learning": self.unlearned,
+                **self.last_losses}
 
     def state_dict(self) -> dict:
         return self.algo.state_dict()

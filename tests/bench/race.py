@@ -9,8 +9,9 @@ Systems:
   `--run.algo`, its learner and `--workers` actors on this machine; the score is the learner's
   mean raw ViZDoom reward of the last 100 training episodes (counted once 100 have finished),
   and the final checkpoint is then evaluated for `--episodes` episodes.
-- `collect`: the same preset's DQN actors with learning never starting: collection alone, the
-  yardstick for "the learner is not the bound" (dqn's decisions/s over collect's).
+- `collect`, `collect-a3c`: the same preset's DQN (A3C) actors and learner with learning never
+  starting: collection alone, the yardstick for "the learner is not the bound" (dqn's
+  decisions/s over collect's, a3c's over collect-a3c's).
 - `sf`: Sample Factory's APPO (its `sf_examples.vizdoom.train_vizdoom`, defaults, `--workers`
   workers x `--sf-envs` envs, CPU) from a Python that has it installed (a venv of its own:
   `pip install torch==2.13.0`, then `pip install vizdoom sample-factory`). Its score is its
@@ -48,7 +49,7 @@ SCENARIOS = {
     "defend_the_center": {"thresholds": (5.0, 10.0), "sf_env": "doom_defend_the_center", "sf_to_raw": 1.0},
 }
 FRAME_SKIP = 4  # the presets' and Sample Factory's
-
+COLLECT = ("collect", "collect-a3c")  # collection alone: DQN's actors, A3C's
 
 def first_time(curve: list, threshold: float):
     """Seconds until the score first reached threshold, or None."""
@@ -70,12 +71,13 @@ def run_doomfleet(system: str, args, out: str) -> dict:
     root = tempfile.mkdtemp(prefix=f"race-{system}-", dir=out)
     preset = os.path.join(ROOT, "configs", f"{args.scenario}.toml")
     # DQN keeps the preset's budget (its learning rate decays over it); the race stops at --seconds
-    flags = ["--config", preset, "--run.algo", "dqn" if system == "collect" else system, "--run.run_root", root,
+    algo = {"collect": "dqn", "collect-a3c": "a3c"}.get(system, system)
+    flags = ["--config", preset, "--run.algo", algo, "--run.run_root", root,
              "--service.port", str(args.port), "--workers", str(args.workers), "--run.evaluate", "false",
              "--run.progress_interval_s", "1",
              "--run.checkpoint_interval_s", str(10**6)]
-    if system == "collect":
-        flags += ["--dqn.learning_starts", str(10**9)]
+    if system in COLLECT:
+        flags += [f"--{algo}.learning_starts", str(10**9)]
     if system != "dqn":  # the whole wall time, at the preset's first learning rate, unless --train-args sets it
         flags += ["--run.total_observations", str(10**9)]
     flags += shlex.split(args.train_args)  # last, so that they win
@@ -107,7 +109,7 @@ def run_doomfleet(system: str, args, out: str) -> dict:
         raise RuntimeError(f"{system} failed; see {log.name}")
     row = summary(system, curve, args)
     row["updates_per_s"] = last.get("charts/updates", 0) / max(curve[-1][0], 1e-9) if curve else 0.0
-    if system != "collect" and args.episodes:
+    if system not in COLLECT and args.episodes:
         row.update(evaluate_final(root, args.episodes))
     return {"row": row, "curve": curve}
 
@@ -165,6 +167,10 @@ def summary(system: str, curve: list, args) -> dict:
     t_end = curve[-1][0] if curve else 0.0
     row["tics_per_s"] = curve[-1][2] / t_end if curve else 0.0
     row["decisions_per_s"] = curve[-1][3] / t_end if curve else 0.0
+    # from the first decision on: start-up left out, so runs of different lengths compare
+    going = [c for c in curve if c[3] > 0]
+    span = going[-1][0] - going[0][0] if len(going) > 1 else 0.0
+    row["decisions_per_s_running"] = (going[-1][3] - going[0][3]) / span if span > 0 else 0.0
     return row
 
 
@@ -208,8 +214,10 @@ def goals(rows: dict, args) -> dict:
             out[f"goal {name}: evaluation kills >= {top:g}"] = float(r["eval_kills"] >= top)
         elif r.get("eval_raw") is not None:
             out[f"goal {name}: evaluation >= {top:g}"] = float(r["eval_raw"] >= top)
-        if "collect" in rows and rows["collect"]["decisions_per_s"]:
-            out[f"{name} collection / collection alone (goal >= 0.7)"] = r["decisions_per_s"] / rows["collect"]["decisions_per_s"]
+        alone = rows.get(COLLECT[0] if name == "dqn" else COLLECT[1])
+        if alone and alone["decisions_per_s_running"]:
+            out[f"{name} collection / collection alone (goal >= 0.7)"] = (r["decisions_per_s_running"]
+                                                                          / alone["decisions_per_s_running"])
     return out
 
 
@@ -217,7 +225,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", choices=sorted(SCENARIOS), default="basic")
     ap.add_argument("--seconds", type=float, default=300.0, help="wall time each system gets (default 300)")
-    ap.add_argument("--systems", nargs="+", default=["dqn", "a3c", "sf"], choices=["dqn", "a3c", "collect", "sf"])
+    ap.add_argument("--systems", nargs="+", default=["dqn", "a3c", "sf"], choices=["dqn", "a3c", *COLLECT, "sf"])
     ap.add_argument("--workers", type=int, default=2, help="actor processes (doomfleet) / workers (sf) (default 2)")
     ap.add_argument("--sf-envs", type=int, default=4, help="Sample Factory envs per worker (default 4)")
     ap.add_argument("--sf-python", default="", help="a Python with sample-factory installed; sf is skipped without")
@@ -239,7 +247,7 @@ def main():
         print(f"race: {system} on {args.scenario} for {args.seconds:g} s ...", file=sys.stderr, flush=True)
         if system == "sf":
             results[system] = run_sf(args, out)
-        elif system == "collect":
+        elif system in COLLECT:
             results[system] = run_doomfleet(system, argparse.Namespace(**{**vars(args), "seconds": args.collect_seconds}), out)
         else:
             results[system] = run_doomfleet(system, args, out)
