@@ -226,6 +226,25 @@ def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
     assert trainer.updates == 2 and len(trainer.pending) == 1
 
 
+def test_rollouts_before_learning_starts_are_counted_and_dropped():
+    from common.config import Config
+    from learner.a3c import A3CTrainer
+    from learner.trainer import Progress
+
+    cfg = Config()
+    cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=2, learning_starts=10)
+    trainer = A3CTrainer(cfg, NET, learner_spec())
+    rng = np.random.default_rng(5)
+    z = np.zeros((1, 32), np.float32)
+    for i, seen in enumerate([0, 5, 10, 15]):  # observations the run had counted before each rollout
+        frames = rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8)
+        at = Progress(observations=seen, frames=seen, version=0)
+        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), at).transitions == 5
+        trainer.train(at)
+    assert trainer.metrics()["charts/rollouts_before_learning"] == 2
+    assert trainer.updates == 1 and not trainer.pending  # the two from 10 on made one batch
+
+
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
 def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(correction):
     rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(6),
