@@ -29,11 +29,11 @@ def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
 
 
 def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
-    """configs/basic.toml's LSTM-A3C/V-trace with normalized inputs (2 actors, 70,000
-    decisions, about 140 s here), then 50 evaluation episodes sampling the final policy."""
+    """configs/basic.toml's LSTM-A3C/V-trace with normalized inputs (2 actors of 4 games, 90,000
+    decisions, about 70 s here), then 50 evaluation episodes sampling the final policy."""
     root = str(tmp_path)
     flags = ["--config", os.path.join(ROOT, "configs", "basic.toml"), "--run.algo", "a3c", "--run.evaluate", "false",
-             "--run.total_observations", "70000", "--run.run_root", root, "--service.port", str(base_port),
+             "--run.total_observations", "90000", "--run.run_root", root, "--service.port", str(base_port),
              "--workers", "2", "--run.progress_interval_s", "5"]
     r = train_then_evaluate(flags, root, episodes=50)
     # Without --a3c.normalize_input this stayed at random's level (about -150 to -280). In the
