@@ -47,8 +47,9 @@ def engine_pids(parent: int | None = None) -> list:
 
 
 class Watchdog:
-    """`with watchdog:` around each call into the game; a call that outlasts `timeout_s` gets
-    the engine SIGKILLed from a background thread."""
+    """`with watchdog.over(pids):` around each call into a game; a call that outlasts
+    `timeout_s` gets that game's engine SIGKILLed from a background thread (no pids known:
+    every engine this process started). An actor's other games are left alone."""
 
     def __init__(self, timeout_s: float, on_wedged=None, grace_s: float | None = None):
         self.timeout_s = timeout_s
@@ -56,11 +57,18 @@ class Watchdog:
         self.killed = 0
         self.on_wedged = on_wedged or self._exit
         self._since = None
+        self._pids = None  # the engine of the game being called, if known
         self._call = 0  # which call into the game is running
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="game-watchdog", daemon=True)
         if timeout_s > 0:
             self._thread.start()
+
+    def over(self, pids) -> "Watchdog":
+        """Guard the next call as a call into the game whose engine is `pids` (empty or None:
+        every engine of this process)."""
+        self._pids = list(pids) if pids else None
+        return self
 
     def __enter__(self):
         self._call += 1
@@ -68,7 +76,7 @@ class Watchdog:
         return self
 
     def __exit__(self, *exc):
-        self._since = None
+        self._since = None  # the pids stay until the next over(): read together with _since, never stale for it
 
     @staticmethod
     def _exit() -> None:
@@ -86,9 +94,9 @@ class Watchdog:
                     killed_call = None
                     self.on_wedged()
                 continue
-            since = self._since
+            since, pids = self._since, self._pids
             if since is not None and time.monotonic() - since > self.timeout_s:
-                pids = engine_pids()
+                pids = pids or engine_pids()
                 log.error("the game has not returned from a step for %.0f s; killing its engine (pids %s)",
                           time.monotonic() - since, pids)
                 for pid in pids:

@@ -63,7 +63,7 @@ class Link:
         self.rejected = Rejections(log, "message")
         self.refused = Rejections(log, "chunk (the learner's error)")  # what the learner said of our chunks
         self.latest_version = 0
-        self.run_id = self.algo = None
+        self.run_id = self.algo = self.settings = None
         self.next_chunk = 0  # the number of the next experience chunk (0, 1, 2, ... for this process)
         self.credit_upto = 0  # chunks numbered below this may be sent (the learner's newest grant)
         self._announced_at = None
@@ -104,7 +104,7 @@ class Link:
         raise SystemExit(0)
 
     def connect(self, welcome: dict, settings: ActorSettings, ports: dict, policy) -> None:
-        self.algo, self.run_id, self.policy = welcome["algo"], welcome["run_id"], policy
+        self.algo, self.run_id, self.policy, self.settings = welcome["algo"], welcome["run_id"], policy, settings
         self.credit_upto = welcome.get("credit_upto", self.next_chunk + settings.send_window)
         self.weights = connected(self.ctx, zmq.SUB, f"tcp://{self.host}:{ports['weights']}", rcvhwm=4,
                                  max_bytes=256 << 20, curve=self.keys)
@@ -149,6 +149,14 @@ class Link:
         """A welcome after the first: the learner restarted (and we re-registered)."""
         if welcome["run_id"] != self.run_id:
             log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
+            self.exit_code, self.stopping = NEW_RUN_EXIT, True
+            return
+        try:
+            same = read_settings(welcome["settings"])[0] == self.settings
+        except (ProtocolError, KeyError, TypeError):
+            same = False
+        if not same:  # resumed with other settings (say, --run.games_per_actor): take them afresh
+            log.warning("the learner resumed run %s with other actor settings: restarting this actor", self.run_id)
             self.exit_code, self.stopping = NEW_RUN_EXIT, True
             return
         self.credit_upto = welcome.get("credit_upto", self.credit_upto)  # the learner's grant, afresh

@@ -20,10 +20,10 @@ import torch
 import zmq
 
 from actor.env import DoomEnv, EnvError
-from actor.gameguard import GAME_ERRORS, Watchdog
+from actor.gameguard import GAME_ERRORS, Watchdog, engine_pids
 from actor.link import NEW_RUN_EXIT, Link, read_welcome
 from actor.policy import Policy
-from common.config import ConfigError, EnvConfig
+from common.config import ConfigError
 from common.sockets import parse_address
 from common.stopping import stop_on_signals
 from protos import ProtocolError, encode
@@ -44,8 +44,9 @@ class Game:
     """One of an actor's games and its running episode: the chunk being filled, and what the
     next chunk's header needs."""
 
-    def __init__(self, index: int, env: DoomEnv):
+    def __init__(self, index: int, env: DoomEnv, engines: list):
         self.index, self.env = index, env
+        self.engines = engines  # pids of this game's engine: what the watchdog kills if it hangs
         self.audit = None  # common.audit.AuditLog of this game's episodes, with --audit-dir
         self.episode_id = None  # None: the next decision begins a new episode
 
@@ -69,7 +70,6 @@ class Actor:
                  audit_dir: str | None = None):
         self.address = address
         self.audit_dir = audit_dir  # record a digest of every transition sent (common/audit.py)
-        self.audit = None
         self.keys = keys  # common.security.ClientKeys: CURVE on every socket
         self.host, _ = parse_address(address)
         self.index = index
@@ -78,7 +78,6 @@ class Actor:
         self.frames = self.episodes = self.game_restarts = 0
         self.link = None
         self.games: list = []
-        self._current = 0  # the game being stepped (the one a game error comes from)
         self._stop_early = False
 
     @property
@@ -109,8 +108,7 @@ class Actor:
 
     def _begin(self, game: "Game") -> None:
         """A new episode of one game (its first stack played, its recurrent state zeroed)."""
-        self._current = game.index
-        with self.watchdog:
+        with self.watchdog.over(game.engines):
             first = game.env.reset()
         self.policy.begin_episode(game.index)
         game.begin(first, self.policy.state_arrays(game.index))  # the state before the chunk's first step
@@ -118,9 +116,8 @@ class Actor:
     def _step(self, game: "Game", state: np.ndarray, action: int, logp, version: int, chunk_steps: int) -> None:
         """Play one decision of one game; send its chunk when full or when the episode ends."""
         env, audit = game.env, game.audit
-        self._current = game.index
         game.logps.append(logp)
-        with self.watchdog:
+        with self.watchdog.over(game.engines):
             r = env.step(action)
         if audit is not None:
             audit.record(game.episode_id, game.steps, state, action, r.reward, r.terminal, r.truncated,
@@ -149,9 +146,10 @@ class Actor:
             self.episodes += 1
             game.episode_id = None  # the next decision begins a new episode
 
-    def _play(self, chunk_steps: int) -> None:
-        """Play every game side by side until the learner stops us or a game fails: one batched
-        forward pass decides a step of each game."""
+    def _play(self, chunk_steps: int) -> bool:
+        """Play every game side by side until the learner stops us: one batched forward pass
+        decides a step of each game. A game that fails is replaced on its own (its episode
+        abandoned) and the others play on; False if no new game could be started."""
         policy, link, games = self.policy, self.link, self.games
         while not link.stopping:
             if link.abandon_episode:  # the learner restarted: it never saw these episodes start
@@ -159,8 +157,12 @@ class Actor:
                 for game in games:
                     game.episode_id = None
             for game in games:
-                if game.episode_id is None:
-                    self._begin(game)
+                while game.episode_id is None and not link.stopping:
+                    try:
+                        self._begin(game)
+                    except GAME_ERRORS as e:
+                        if not self._restart_game(game, e):
+                            return False
             link.service()
             if link.abandon_episode or link.stopping:
                 continue
@@ -168,10 +170,17 @@ class Actor:
             stacks = np.stack([game.env.stack for game in games])
             actions, logps = policy.act_all(stacks)
             for i, game in enumerate(games):
-                self._step(game, stacks[i], int(actions[i]), None if logps is None else float(logps[i]), version,
-                           chunk_steps)
+                # every game steps, even after another failed: the forward pass moved each
+                # game's recurrent state one step on, and its chunk must say the same
+                try:
+                    self._step(game, stacks[i], int(actions[i]), None if logps is None else float(logps[i]),
+                               version, chunk_steps)
+                except GAME_ERRORS as e:
+                    if not self._restart_game(game, e):
+                        return False
                 if link.abandon_episode or link.stopping:
                     break  # the rest of this step belongs to episodes the learner will not see continued
+        return True
 
     # -- main ---------------------------------------------------------------------------------
     def run(self) -> int:
@@ -188,8 +197,10 @@ class Actor:
         seed = self.seed_override if self.seed_override is not None else settings.seed + 1000 * (self.index + 1)
         torch.manual_seed(seed)
         self.watchdog = Watchdog(settings.game_timeout_s)
+        self.env_cfg, self.seed = env_cfg, seed
         try:
-            self.games = [Game(j, DoomEnv(env_cfg, game_seed(seed, j))) for j in range(settings.games)]
+            for j in range(settings.games):  # one by one, so that a failure closes those already started
+                self.games.append(Game(j, *self._new_game(game_seed(seed, j))))
         except EnvError as e:
             log.error("%s", e)
             self._close_games()
@@ -210,12 +221,8 @@ class Actor:
         log.info("actor %s joined run %s (%s on %s, %d game%s)", self.actor_id, welcome["run_id"], welcome["algo"],
                  env_cfg.scenario, settings.games, "s" * (settings.games > 1))
         try:
-            while not link.stopping:
-                try:
-                    self._play(settings.steps_per_message)
-                except GAME_ERRORS as e:
-                    if not self._restart_game(self.games[self._current], env_cfg, seed, e):
-                        return 1  # the supervisor starts a fresh process
+            if not self._play(settings.steps_per_message):
+                return 1  # the supervisor starts a fresh process
         finally:
             self._close_games()
             ctx.destroy(linger=0)
@@ -229,7 +236,13 @@ class Actor:
             except GAME_ERRORS:
                 pass
 
-    def _restart_game(self, game: "Game", env_cfg: EnvConfig, seed: int, error: Exception, tries: int = 5) -> bool:
+    def _new_game(self, seed: int) -> tuple:
+        """A new game and the pids of its engine (the process's engines that were not there before)."""
+        before = set(engine_pids())
+        env = DoomEnv(self.env_cfg, seed)
+        return env, sorted(set(engine_pids()) - before)
+
+    def _restart_game(self, game: "Game", error: Exception, tries: int = 5) -> bool:
         """A game crashed or hung: its episode is abandoned (the learner never stitches it onto
         another), and a new game takes its place; the actor's other games play on."""
         self.game_restarts += 1
@@ -242,7 +255,8 @@ class Actor:
         game.episode_id = None
         for attempt in range(tries):
             try:
-                game.env = DoomEnv(env_cfg, game_seed(seed, game.index) + 7919 * self.game_restarts + attempt)
+                game.env, game.engines = self._new_game(game_seed(self.seed, game.index) + 7919 * self.game_restarts
+                                                        + attempt)
                 return True
             except (EnvError, *GAME_ERRORS) as e:
                 log.error("cannot start a new game (%s); retrying", e)
@@ -254,14 +268,21 @@ class Actor:
 def lower_priority(nice: int) -> None:
     """Yield the CPU to processes of normal priority: this process's niceness, which the game
     engines (our children) inherit, and, where the kernel groups processes by session
-    (sched_autogroup), our session's, since niceness counts only within a session there and
-    actors run in a session of their own."""
+    (sched_autogroup), our session's (each worker has a session of its own), since niceness
+    counts only within a session there."""
     os.nice(nice)
-    try:
-        with open("/proc/self/autogroup", "w") as fh:
-            fh.write(str(nice))
-    except OSError:
-        pass  # no autogroups here: the niceness alone does it
+    if os.getsid(0) != os.getpid():
+        return  # a session we share with others (a shell's): leave its priority alone
+    for _ in range(20):
+        try:
+            with open("/proc/self/autogroup", "w") as fh:
+                fh.write(str(nice))
+            return
+        except BlockingIOError:  # the kernel takes one change every 0.1 s from an unprivileged user
+            time.sleep(0.1)
+        except OSError:
+            return  # no autogroups here: the niceness alone does it
+    log.warning("could not lower this session's priority (/proc/self/autogroup); the niceness alone applies")
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
@@ -270,9 +291,13 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
     from common.logs import setup_logging
 
     setup_logging(log_level, f"actor{index}")
-    # A process group of our own, which the game engine (our child) joins: if this process is
-    # killed outright, the supervisor kills the group, so no orphaned engine keeps running.
-    os.setpgrp()
+    # A session and process group of our own, which the game engines (our children) join: if
+    # this process is killed outright, the supervisor kills the group, so no orphaned engine
+    # keeps running; and a lower priority (--nice) set for the session stays in it.
+    try:
+        os.setsid()
+    except OSError:  # already a group leader (not as the supervisor starts us)
+        os.setpgrp()
     if pin_cpu is not None and hasattr(os, "sched_setaffinity"):
         # One core per actor: ViZDoom and its engine otherwise bounce between cores (about
         # half the frames/s measured here). Children (the engine) inherit the mask.

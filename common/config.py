@@ -105,7 +105,7 @@ class A3CConfig:
     lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
     batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
     learning_starts: int = opt(0, "observations before the first update; rollouts before it are counted and dropped (0 = the thesis: learn from the first rollout; a number beyond the budget measures collection alone, tests/bench/race.py's collect-a3c)", min=0)
-    exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what the actors computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
+    exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what actors of one game (--run.games_per_actor 1) computed (about 2x slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
     normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (Sample Factory's normalize_input; not in the thesis): a static background goes to 0 and what moves stands out; without it LSTM-A3C does not learn basic")
     normalize_advantages: bool = opt(False, "scale each update's policy-gradient advantages to mean 0 and standard deviation 1 (PPO and Sample Factory do; not in the thesis): rewards scaled small (basic's 0.01) no longer leave the entropy bonus in charge")
     max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)

@@ -36,7 +36,7 @@ class TrainOptions:
                        "thesis 5.4)", min=0, max=4096)
     pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
-                          "updates, so the learner goes first when both want a core (A3C on basic: 1.17x the "
+                          "updates, so the learner goes first when both want a core (A3C on basic: 1.3x the "
                           "decisions/s, BENCHMARKS.md); 0 = the same priority", min=0, max=19)
 
 

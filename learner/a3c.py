@@ -7,7 +7,7 @@ truncation bootstraps), and applies one RMSProp step that all actors' rollouts s
 step of B rollouts moves the weights about as far as B steps of one): the same forward pass
 over a batch of B, for speed. The trunk sees all of a batch's frames in one pass (the last bits
 then differ from the actor's numbers); `--a3c.exact_recompute` steps it one time step at a time,
-bit for bit the actor's.
+bit for bit the actor's when the actor plays one game (several are one batch to it).
 
 A3CTrainer is what the learner service drives: each chunk is a rollout, applied as an update
 (A3C-style) as soon as a batch of them is waiting, unless its policy lag is over the limit.

@@ -237,7 +237,7 @@ REASONS = {
     "wrong_peer": ("with CURVE: a hello or chunk for an actor id registered by another key", CONTROL),
     "unregistered": ("a chunk for an actor id that has not sent a hello to this learner", CONTROL),
     "over_window": ("a chunk numbered at or above the credit the learner granted", CONTROL),
-    "bad_sequence": ("a chunk that does not continue its actor's open episode (first with seq not 0)", CONTROL),
+    "bad_sequence": ("a chunk that does not continue its stream's open episode (first with seq not 0)", CONTROL),
     "bad_game": ("a chunk whose `game` is not below the run's settings.games", CONTROL),
     "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "
                   "an epsilon outside [0, 1]", ANY),

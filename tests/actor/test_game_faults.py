@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from conftest import wait_until
@@ -27,14 +28,27 @@ def descendants(pid):
     return out
 
 
-def engine_of(actor_pid):
+def engines_of(actor_pid):
+    out = []
     for pid in descendants(actor_pid):
         try:
             if b"vizdoom -iwad" in open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" "):
-                return pid
+                out.append(pid)
         except OSError:
             pass
-    return None
+    return out
+
+
+def engine_of(actor_pid):
+    return (engines_of(actor_pid) or [None])[0]
+
+
+def running(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
 
 
 def last_row(root):
@@ -70,10 +84,15 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         wait_until(lambda: recoveries() >= 1, 30, "a restarted game")
         crashed_at = last_row(root)["charts/observations"]
         wait_until(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
-        hung = engine_of(actor.pid)
-        assert hung and hung != engine
+        wait_until(lambda: len(engines_of(actor.pid)) == games, 30, "every game's engine")
+        hung, *others = engines_of(actor.pid)
+        assert hung != engine
         os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
         wait_until(lambda: recoveries() >= 2, 30, "the hung game replaced")
+        if "restarting this actor process" not in log_path.read_text():  # (not when ViZDoom wedged)
+            assert all(running(e) for e in others)  # the watchdog killed the hung game's engine only
+            time.sleep(1.0)
+            assert recoveries() == 2  # and only that game was replaced: the others played on
         hung_at = last_row(root)["charts/observations"]
         wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
         if "restarting this actor process" not in log_path.read_text():
