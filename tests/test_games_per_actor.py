@@ -21,26 +21,29 @@ def episodes_of(path: str) -> set:
     return set(np.frombuffer(data[:len(data) - len(data) % RECORD.itemsize], RECORD)["episode"].tolist())
 
 
-def learner_cmd(root, port, *flags):
-    return [sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.max_episode_frames", "0",
-            "--env.frame_skip", "4", "--env.action_repeat", "1", "--env.history", "4", *flags,
-            "--run.games_per_actor", str(GAMES), "--run.evaluate", "false", "--run.progress_interval_s", "0.5",
-            "--run.run_root", root, "--service.port", str(port)]
-
-
-def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, base_port):
-    root, audit = str(tmp_path / "runs"), str(tmp_path / "audit")
-    learner = learner_cmd(root, base_port, "--dqn.learning_starts", "200", "--dqn.batch_size", "16",
-                          "--dqn.replay_snapshot", "true", "--dqn.epsilon_anneal_frames", "1000",
-                          "--run.total_observations", "1500")
-    actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "1",
-             "--audit-dir", audit]
+def run_to_the_end(root: str, port: int, learner_flags: list, actor_flags: list) -> tuple:
+    """A learner of GAMES games per actor and one actor process, to the end of the budget: the
+    run directory and its last metrics row, after checking that nothing was refused."""
+    learner = [sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.max_episode_frames", "0",
+               "--env.frame_skip", "4", "--env.action_repeat", "1", "--env.history", "4", *learner_flags,
+               "--run.games_per_actor", str(GAMES), "--run.evaluate", "false", "--run.progress_interval_s", "0.5",
+               "--run.run_root", root, "--service.port", str(port)]
+    actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{port}", "--workers", "1", *actor_flags]
     (code, out), (actor_code, actor_out) = learner_and_actors_to_the_end(learner, actor, timeout=240)
     assert code == 0 and actor_code == 0, out[-3000:] + actor_out[-3000:]
-    assert "3 games" in actor_out, actor_out[-2000:]
+    assert f"{GAMES} games" in actor_out, actor_out[-2000:]
     (run_dir,) = glob.glob(os.path.join(root, "*"))
     last = metrics_rows(run_dir)[-1]
     assert last.get("charts/rejected", 0) == 0, {k: v for k, v in last.items() if k.startswith("rejected")}
+    return run_dir, last
+
+
+def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, base_port):
+    audit = str(tmp_path / "audit")
+    run_dir, _ = run_to_the_end(str(tmp_path / "runs"), base_port,
+                                ["--dqn.learning_starts", "200", "--dqn.batch_size", "16", "--dqn.replay_snapshot",
+                                 "true", "--dqn.epsilon_anneal_frames", "1000", "--run.total_observations", "1500"],
+                                ["--audit-dir", audit])
     assert len(os.listdir(audit)) == GAMES  # one record file per game of the one actor process
     snap = replay_snapshot(os.path.join(run_dir, "checkpoints"))
     report = check_replay(snap, read_audits(audit))
@@ -53,19 +56,12 @@ def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, b
     assert all(held & episodes for episodes in per_game), [len(held & e) for e in per_game]
 
 
-
 def test_an_a3c_actor_of_three_games_is_learned_from_without_a_refused_rollout(tmp_path, base_port):
     """The recurrent policy's three state rows, one per game: every rollout continues its own
     game's stream and is applied."""
-    root = str(tmp_path / "runs")
-    learner = learner_cmd(root, base_port, "--run.algo", "a3c", "--a3c.rollout_steps", "8", "--a3c.batch_rollouts",
-                          "4", "--a3c.lstm_size", "32", "--a3c.correction", "vtrace", "--run.total_observations", "2000")
-    actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "1"]
-    (code, out), (actor_code, actor_out) = learner_and_actors_to_the_end(learner, actor, timeout=240)
-    assert code == 0 and actor_code == 0, out[-3000:] + actor_out[-3000:]
-    assert "3 games" in actor_out, actor_out[-2000:]
-    (run_dir,) = glob.glob(os.path.join(root, "*"))
-    last = metrics_rows(run_dir)[-1]
-    assert last.get("charts/rejected", 0) == 0, {k: v for k, v in last.items() if k.startswith("rejected")}
+    _, last = run_to_the_end(str(tmp_path / "runs"), base_port,
+                             ["--run.algo", "a3c", "--a3c.rollout_steps", "8", "--a3c.batch_rollouts", "4",
+                              "--a3c.lstm_size", "32", "--a3c.correction", "vtrace", "--run.total_observations",
+                              "2000"], [])
     assert last["charts/observations"] >= 2000 and last["charts/updates"] >= 2000 // (8 * 4) // 2, last
     assert last["charts/episodes"] > 0 and last["charts/rollouts_dropped_for_lag"] == 0
