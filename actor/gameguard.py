@@ -67,7 +67,7 @@ class Watchdog:
     def over(self, pids) -> "Watchdog":
         """Guard the next call as a call into the game whose engine is `pids` (empty or None:
         every engine of this process)."""
-        self._pids = list(pids) if pids else None
+        self._pids = pids or None  # no copy: this runs before every step of every game
         return self
 
     def __enter__(self):

@@ -16,7 +16,6 @@ class Policy:
 
     def __init__(self, net: dict, seed: int, games: int = 1):
         self.net_desc = net
-        self.games = games
         self.acting = acting_for(net, seed)
         self.model = self.acting.model
         self.recurrent = self.acting.recurrent

@@ -3,9 +3,10 @@
 The actor keeps nothing that must survive it: a killed actor loses its current episodes only.
 It may play several games side by side (`settings.games`), each its own episode stream, their
 stacks stepped through one batched forward pass: on a CPU a pass over 4 stacks costs little
-more than over 1, so the network's cost per decision falls about 4x. It learns what it needs from the learner's welcome (the game, its preprocessing, chunking,
-send window, seed, game time-out and the network: protos/settings.py), so `--learner ADDRESS`
-is all it needs to be told. The link to the learner is actor/link.py.
+more than over 1, so the network's cost per decision falls about 4x. It learns what it needs
+from the learner's welcome (the game, its preprocessing, chunking, send window, seed, game
+time-out and the network: protos/settings.py), so `--learner ADDRESS` is all it needs to be
+told. The link to the learner is actor/link.py.
 """
 from __future__ import annotations
 
@@ -53,16 +54,18 @@ class Game:
     def begin(self, first_frames: np.ndarray, lstm) -> None:
         self.episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
         self.seq, self.score, self.steps, self.played = 0, 0.0, 0, 0
-        self.frames, self.actions, self.rewards, self.raw, self.logps = [first_frames], [], [], [], []
-        self.lstm = lstm
+        self._empty_chunk([first_frames], lstm)
         if self.audit is not None:
             self.audit.discard()  # records of an abandoned episode's unsent chunk
 
     def next_chunk(self, lstm) -> None:
         """The chunk was sent: the next one starts empty, from the recurrent state now."""
         self.seq += 1
-        self.frames, self.actions, self.rewards, self.raw, self.logps = [], [], [], [], []
-        self.lstm = lstm
+        self._empty_chunk([], lstm)
+
+    def _empty_chunk(self, frames: list, lstm) -> None:
+        self.frames, self.actions, self.rewards, self.raw, self.logps = frames, [], [], [], []
+        self.lstm = lstm  # the recurrent state before the chunk's first step
 
 
 class Actor:
