@@ -10,12 +10,18 @@ from procs import actor_workers, engines_of, stop
 
 
 def autogroup(pid="self"):
-    with open(f"/proc/{pid}/autogroup") as fh:
-        return fh.read().split()  # ["/autogroup-N", "nice", "K"]
+    """["/autogroup-N", "nice", "K"], or [] where the kernel shows none: the process is in the root
+    group (autogroups off, or a sandbox whose sessions never got one; CI's does this), where
+    niceness alone counts and the worker's write to its autogroup is refused."""
+    try:
+        with open(f"/proc/{pid}/autogroup") as fh:
+            return fh.read().split()
+    except FileNotFoundError:  # a kernel without sched_autogroup
+        return []
 
 
 def test_workers_and_their_engines_run_at_the_niceness_asked(tmp_path, base_port):
-    ours = autogroup() if os.path.exists("/proc/self/autogroup") else None
+    ours = autogroup()
     learner = subprocess.Popen([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.max_episode_frames",
                                 "0", "--dqn.learning_starts", "1000000", "--run.total_observations", "1000000",
                                 "--run.run_root", str(tmp_path), "--service.port", str(base_port)],
@@ -33,8 +39,9 @@ def test_workers_and_their_engines_run_at_the_niceness_asked(tmp_path, base_port
         assert os.getpriority(os.PRIO_PROCESS, worker) == 7
         assert [os.getpriority(os.PRIO_PROCESS, e) for e in engines] == [7] * len(engines)
         assert os.getpriority(os.PRIO_PROCESS, learner.pid) == os.getpriority(os.PRIO_PROCESS, 0)  # left as it was
-        if ours is not None:
-            assert autogroup(worker)[-1] == "7" and autogroup(worker)[0] != ours[0]  # a session of its own
+        theirs = autogroup(worker)
+        if theirs:  # the kernel groups this worker by session: its own session's priority is lowered
+            assert theirs[-1] == "7" and theirs[:1] != ours[:1]  # a session of its own
             assert autogroup() == ours  # ours (the learner's here) keeps its priority
     finally:
         stop(actors, learner)
