@@ -244,11 +244,12 @@ def main():
         if system == "sf" and not args.sf_python:
             print("sf skipped: no --sf-python", file=sys.stderr)
             continue
-        print(f"race: {system} on {args.scenario} for {args.seconds:g} s ...", file=sys.stderr, flush=True)
+        seconds = args.collect_seconds if system in COLLECT else args.seconds
+        print(f"race: {system} on {args.scenario} for {seconds:g} s ...", file=sys.stderr, flush=True)
         if system == "sf":
             results[system] = run_sf(args, out)
         elif system in COLLECT:
-            results[system] = run_doomfleet(system, argparse.Namespace(**{**vars(args), "seconds": args.collect_seconds}), out)
+            results[system] = run_doomfleet(system, argparse.Namespace(**{**vars(args), "seconds": seconds}), out)
         else:
             results[system] = run_doomfleet(system, args, out)
     rows = {k: v["row"] for k, v in results.items()}
