@@ -32,8 +32,10 @@ class ActorOptions:
 class TrainOptions:
     """`doomfleet train`: the actors started beside the learner."""
 
-    workers: int = opt(0, "actor processes to start; 0 = the algorithm's (one per core for dqn, 16 for a3c as in "
-                       "thesis 5.4)", min=0, max=4096)
+    workers: int = opt(0, "actor processes to start; 0 = the algorithm's: one per core for dqn; for a3c 16 games, "
+                       "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes. On 2 cores "
+                       "2 processes of 4 games make the most decisions/s (DeathMatch: 1,070 against 850 with 4 "
+                       "and 580 with 16, BENCHMARKS.md)", min=0, max=4096)
     pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
                           "updates, so the learner goes first when both want a core (A3C on basic: 1.3x the "

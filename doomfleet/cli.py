@@ -98,6 +98,18 @@ def main(argv=None) -> int:
     return _train(args)
 
 
+def actor_processes(cfg, workers: int = 0) -> int:
+    """The actor processes `doomfleet train` starts beside its learner: `workers` if given, else
+    enough for the algorithm's games at --run.games_per_actor each, else one per core. A baseline
+    trains nothing and plays only in its evaluations: none."""
+    algorithm = algorithms.of(cfg)
+    if not algorithm.trains:
+        return 0
+    if workers or not algorithm.games:
+        return workers or available_cores()
+    return -(-algorithm.games // cfg.run.games_per_actor)
+
+
 def _train(args) -> int:
     """The learner here, and `python -m actor` pointed at it."""
     from common.config import ConfigError
@@ -109,9 +121,7 @@ def _train(args) -> int:
         return 2
 
     def workers(cfg) -> int:
-        """Actor processes to start here; a baseline trains nothing and plays only in its evaluations."""
-        algorithm = algorithms.of(cfg)
-        return (o.workers or algorithm.actors or available_cores()) if algorithm.trains else 0
+        return actor_processes(cfg, o.workers)
 
     def actors(cfg):
         n = workers(cfg)

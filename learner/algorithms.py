@@ -4,7 +4,7 @@ A record says what the rest of the system needs of an algorithm: the network act
 (its description, whose head fixes the acting rule, common/acting.py), the trainer the learner
 service drives (learner/trainer.py), which of the trainer's state dicts holds the acting
 network in a checkpoint, the thesis's epoch and evaluation sizes, the agent steps per
-experience message, and how many actors `doomfleet train` starts.
+experience message, and how many games `doomfleet train` plays.
 
 Adding an algorithm: its hyperparameters as a section of common/config.py (and its name among
 `--run.algo`'s choices), one module with its trainer, and one entry in ALGORITHMS.
@@ -30,7 +30,7 @@ class Algorithm:
     epoch_observations: int  # thesis 5.4
     eval_observations: int  # thesis 5.4
     steps_per_message: Callable[[Config], int]
-    actors: int | None = None  # `doomfleet train`'s actor processes; None: one per core
+    games: int | None = None  # games `doomfleet train` plays at once, --run.games_per_actor to a process; None: a process per core
 
     @property
     def trains(self) -> bool:
@@ -61,7 +61,7 @@ ALGORITHMS = {
     "dqn": Algorithm("dqn", _q_network, dqn.DQNTrainer, "online", dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
                      lambda cfg: cfg.run.chunk_steps),
     "a3c": Algorithm("a3c", _lstm_network, a3c.A3CTrainer, "model", a3c.EPOCH_OBSERVATIONS, a3c.EVAL_OBSERVATIONS,
-                     lambda cfg: cfg.a3c.rollout_steps, actors=16),  # thesis 5.4: "16 learning threads"
+                     lambda cfg: cfg.a3c.rollout_steps, games=16),  # thesis 5.4: "16 learning threads", each its own game
     # the uniform random policy, evaluated like a learned one each epoch: a baseline
     "random": Algorithm("random", _uniform, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
                         lambda cfg: cfg.run.chunk_steps),
