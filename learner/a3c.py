@@ -118,8 +118,13 @@ class A3C:
             if pg_adv is None:
                 pg_adv = (torch.cat(parts["returns"]) - torch.cat(parts["values"])).detach()
             pg_adv = normalized(pg_adv)
-        return a3c_loss(torch.cat(parts["logits"]), torch.cat(parts["values"]), torch.cat(parts["actions"]),
-                        torch.cat(parts["returns"]), self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+        logits, actions = torch.cat(parts["logits"]), torch.cat(parts["actions"])
+        out = a3c_loss(logits, torch.cat(parts["values"]), actions, torch.cat(parts["returns"]),
+                       self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+        with torch.no_grad():  # log pi/mu of each action taken: how far the learner's policy is from the actor's
+            target = torch.log_softmax(logits, -1).gather(1, actions.long()[:, None]).squeeze(1)
+            out["log_ratio"] = target - torch.from_numpy(np.concatenate([r.behaviour_logp for r in rollouts]))
+        return out
 
     def update(self, rollouts, observations: int) -> dict:
         """One RMSProp step from one rollout or a list of them."""
@@ -129,9 +134,14 @@ class A3C:
         optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip)
         self.updates += 1
         n = float(sum(len(r.actions) for r in rollouts))
+        log_ratio = out["log_ratio"]
         return {"losses/policy_loss": float(out["policy_loss"].detach()) / n,
                 "losses/value_loss": float(out["value_loss"].detach()) / n,
-                "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr}
+                "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr,
+                # the actors' policy against the learner's, over the batch's actions: about 0 when
+                # the learner recomputes what the actors computed and the weights have not moved since
+                "policy/log_ratio_abs": float(log_ratio.abs().mean()),
+                "policy/ratio_above_rho_bar": float((log_ratio.exp() > self.cfg.vtrace_rho_bar).float().mean())}
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}
