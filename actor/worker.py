@@ -6,7 +6,7 @@ stacks stepped through one batched forward pass: on a CPU a pass over 4 stacks c
 more than over 1, so the network's cost per decision falls about 4x. It learns what it needs
 from the learner's welcome (the game, its preprocessing, chunking, send window, seed, game
 time-out and the network: protos/settings.py), so `--learner ADDRESS` is all it needs to be
-told. The link to the learner is actor/link.py.
+told. The link to the learner is actor/link.py; a game and its running episode, actor/game.py.
 """
 from __future__ import annotations
 
@@ -21,51 +21,20 @@ import torch
 import zmq
 
 from actor.env import DoomEnv, EnvError
+from actor.game import Game, game_seed
 from actor.gameguard import GAME_ERRORS, Watchdog, engine_pids
 from actor.link import NEW_RUN_EXIT, Link, read_welcome
 from actor.policy import Policy
 from common.config import ConfigError
 from common.sockets import parse_address
 from common.stopping import stop_on_signals
-from protos import ProtocolError, encode
+from protos import ProtocolError
 
 log = logging.getLogger("actor")
 
 CONFIG_EXIT = 2  # the learner's settings do not fit this actor: restarting will not help
 
 __all__ = ["Actor", "NEW_RUN_EXIT", "CONFIG_EXIT", "worker_main"]
-
-
-def game_seed(seed: int, game: int) -> int:
-    """The seed of an actor's game `game` (game 0 plays with the actor's own seed)."""
-    return seed + 1_000_003 * game
-
-
-class Game:
-    """One of an actor's games and its running episode: the chunk being filled, and what the
-    next chunk's header needs."""
-
-    def __init__(self, index: int, env: DoomEnv, engines: list):
-        self.index, self.env = index, env
-        self.engines = engines  # pids of this game's engine: what the watchdog kills if it hangs
-        self.audit = None  # common.audit.AuditLog of this game's episodes, with --audit-dir
-        self.episode_id = None  # None: the next decision begins a new episode
-
-    def begin(self, first_frames: np.ndarray, lstm) -> None:
-        self.episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
-        self.seq, self.score, self.steps, self.played = 0, 0.0, 0, 0
-        self._empty_chunk([first_frames], lstm)
-        if self.audit is not None:
-            self.audit.discard()  # records of an abandoned episode's unsent chunk
-
-    def next_chunk(self, lstm) -> None:
-        """The chunk was sent: the next one starts empty, from the recurrent state now."""
-        self.seq += 1
-        self._empty_chunk([], lstm)
-
-    def _empty_chunk(self, frames: list, lstm) -> None:
-        self.frames, self.actions, self.rewards, self.raw, self.logps = frames, [], [], [], []
-        self.lstm = lstm  # the recurrent state before the chunk's first step
 
 
 class Actor:

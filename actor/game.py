@@ -1,0 +1,41 @@
+"""One of an actor's games (actor/worker.py plays several side by side): its engine, its
+running episode, and the chunk of experience being filled for the learner."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from actor.env import DoomEnv
+
+
+def game_seed(seed: int, game: int) -> int:
+    """The seed of an actor's game `game` (game 0 plays with the actor's own seed)."""
+    return seed + 1_000_003 * game
+
+
+class Game:
+    """One of an actor's games and its running episode: the chunk being filled, and what the
+    next chunk's header needs."""
+
+    def __init__(self, index: int, env: DoomEnv, engines: list):
+        self.index, self.env = index, env
+        self.engines = engines  # pids of this game's engine: what the watchdog kills if it hangs
+        self.audit = None  # common.audit.AuditLog of this game's episodes, with --audit-dir
+        self.episode_id = None  # None: the next decision begins a new episode
+
+    def begin(self, first_frames: np.ndarray, lstm) -> None:
+        self.episode_id = int.from_bytes(os.urandom(8), "little")  # any uint64
+        self.seq, self.score, self.steps, self.played = 0, 0.0, 0, 0
+        self._empty_chunk([first_frames], lstm)
+        if self.audit is not None:
+            self.audit.discard()  # records of an abandoned episode's unsent chunk
+
+    def next_chunk(self, lstm) -> None:
+        """The chunk was sent: the next one starts empty, from the recurrent state now."""
+        self.seq += 1
+        self._empty_chunk([], lstm)
+
+    def _empty_chunk(self, frames: list, lstm) -> None:
+        self.frames, self.actions, self.rewards, self.raw, self.logps = frames, [], [], [], []
+        self.lstm = lstm  # the recurrent state before the chunk's first step
