@@ -140,8 +140,7 @@ class A3C:
                 "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr,
                 # the actors' policy against the learner's, over the batch's actions: about 0 when
                 # the learner recomputes what the actors computed and the weights have not moved since
-                "policy/log_ratio_abs": float(log_ratio.abs().mean()),
-                "policy/ratio_above_rho_bar": float((log_ratio.exp() > self.cfg.vtrace_rho_bar).float().mean())}
+                "policy/log_ratio_abs": float(log_ratio.abs().mean()), "policy/log_ratio_max": float(log_ratio.abs().max())}
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}

@@ -71,11 +71,11 @@ def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learn
         recomputed = torch.log_softmax(logits, -1).gather(1, torch.tensor(actions)[:, None]).squeeze(1)
     assert recomputed.numpy().tolist() == np.asarray(logps, np.float32).tolist()  # bit for bit
     # the update's metric of how far apart the two policies are: an actor that thought its
-    # actions e times less likely than the learner does is 1 apart, and over rho_bar; this one 0
+    # actions e times less likely than the learner does is 1 apart; this one 0
     doubting = dataclasses.replace(rollout, behaviour_logp=rollout.behaviour_logp - 1.0)
     assert torch.allclose(learner.losses([doubting])["log_ratio"], torch.ones(len(actions)), atol=1e-5)
     metrics = learner.update(rollout, 0)
-    assert metrics["policy/log_ratio_abs"] == 0.0 and metrics["policy/ratio_above_rho_bar"] == 0.0
+    assert metrics["policy/log_ratio_abs"] == metrics["policy/log_ratio_max"] == 0.0
 
 
 def test_games_of_one_actor_are_separate_streams_recomputed_as_the_batched_actor_acted(learner):
