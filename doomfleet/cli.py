@@ -105,9 +105,11 @@ def actor_processes(cfg, workers: int = 0) -> int:
     algorithm = algorithms.of(cfg)
     if not algorithm.trains:
         return 0
-    if workers or not algorithm.games:
-        return workers or available_cores()
-    return -(-algorithm.games // cfg.run.games_per_actor)
+    if workers:
+        return workers
+    if algorithm.games:
+        return -(-algorithm.games // cfg.run.games_per_actor)
+    return available_cores()
 
 
 def _train(args) -> int:
