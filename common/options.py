@@ -23,7 +23,7 @@ class ActorOptions:
     keys: str = opt("", "this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
                     "started with --service.keys")
     audit_dir: str = opt("", "append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
-                         "snapshot against (common/audit.py; costs about 0.07 ms a step)")
+                         "snapshot against (common/audit.py)")
     nice: int = opt(0, "niceness of the workers and their game engines (0-19): above 0 they yield a core to "
                     "processes of normal priority, a learner on the same host among them", min=0, max=19)
 
@@ -33,13 +33,10 @@ class TrainOptions:
     """`doomfleet train`: the actors started beside the learner."""
 
     workers: int = opt(0, "actor processes to start; 0 = the algorithm's: one per core for dqn; for a3c 16 games, "
-                       "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes. On 2 cores "
-                       "2 processes of 4 games make the most decisions/s (DeathMatch: 1,070 against 850 with 4 "
-                       "and 580 with 16, BENCHMARKS.md)", min=0, max=4096)
+                       "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes", min=0, max=4096)
     pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
-                          "updates, so the learner goes first when both want a core (A3C on basic: 1.3x the "
-                          "decisions/s, BENCHMARKS.md); 0 = the same priority", min=0, max=19)
+                          "updates, so the learner goes first when both want a core; 0 = the same priority", min=0, max=19)
 
 
 @dataclass
