@@ -5,26 +5,63 @@ import sys
 
 import pytest
 
+PORTS = 5  # P (control), P+1 (experience), P+2 (weights), P+3 (policy service), P+4 (a metrics port)
 
-def _free(port: int) -> bool:
-    with socket.socket() as s:
-        try:
-            s.bind(("127.0.0.1", port))
-            return True
-        except OSError:
-            return False
+
+def _port_range() -> tuple:
+    """Where to look for free ports: below the kernel's ephemeral range, where the source ports of
+    outgoing connections (many, from the tests' own clients) are not taken."""
+    try:
+        low = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+    except (OSError, ValueError, IndexError):
+        low = 32768
+    return 10000, max(10000 + 1000, low) - PORTS
+
+
+def _reserve(port: int):
+    """Hold `port` on every address, or None if anything at all has it. The probe binds without
+    SO_REUSEADDR, so it fails against any socket bound there (a listener, another test's
+    reservation, TIME_WAIT); afterwards SO_REUSEADDR lets a learner's listening socket bind beside
+    the held, never-listening one, while other probes still fail against it."""
+    s = socket.socket()
+    try:
+        s.bind(("0.0.0.0", port))
+    except OSError:
+        s.close()
+        return None
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    return s
 
 
 @pytest.fixture
 def base_port():
-    """A port p with p .. p+3 free on loopback (control, experience, weights, policy service)."""
+    """A port P with P .. P+4 free for a learner (control, experience, weights, policy service, a
+    metrics port), held for the whole test. The learner takes one --service.port and binds P..P+3
+    itself (no port 0), so these are probed; to keep the probe from racing, each port stays bound
+    (not listening) until the test ends: any other probe, ours in another pytest or a plain bind,
+    fails against it, and only a socket with SO_REUSEADDR (ZeroMQ's and http.server's listeners)
+    shares it. Sockets a test binds itself should take bind_to_random_port instead."""
     import random
 
+    lo, hi = _port_range()
     for _ in range(200):
-        p = random.randrange(20000, 60000)
-        if all(_free(p + i) for i in range(4)):
-            return p
-    pytest.fail("no four consecutive free ports")
+        p = random.randrange(lo, hi)
+        held = []
+        for i in range(PORTS):
+            s = _reserve(p + i)
+            if s is None:
+                break
+            held.append(s)
+        if len(held) == PORTS:
+            try:
+                yield p
+            finally:
+                for s in held:
+                    s.close()
+            return
+        for s in held:
+            s.close()
+    pytest.fail(f"no {PORTS} consecutive free ports in {lo}..{hi}")
 
 
 @pytest.fixture
@@ -38,12 +75,16 @@ def run_cmd(cmd, timeout, **kw):
 
 
 def wait_until(cond, timeout, what, every=0.3):
-    """Poll cond() until it holds, or fail the test naming what never happened."""
+    """Poll cond() until it holds and return what it returned, or fail the test naming what never
+    happened. The one way the tests wait for something; a fixed sleep is only for letting a
+    timeout under test elapse."""
     import time
 
-    end = time.time() + timeout
-    while time.time() < end:
-        if cond():
-            return
+    end = time.monotonic() + timeout
+    while True:
+        got = cond()
+        if got:
+            return got
+        if time.monotonic() >= end:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
         time.sleep(every)
-    pytest.fail(f"timed out waiting for {what}")

@@ -1,6 +1,8 @@
 """The cores a process may use: its affinity, capped by a container's CPU quota."""
 import os
 
+import pytest
+
 from common.cores import available_cores
 
 
@@ -24,13 +26,19 @@ def test_a_cgroup_v1_quota_caps_them_too(tmp_path):
     assert available_cores(str(tmp_path)) == len(os.sched_getaffinity(0))
 
 
-def test_a_child_pinned_to_one_core_gets_one(tmp_path):
+@pytest.mark.parametrize("pinned", [1, 2])
+def test_a_child_pinned_to_fewer_cores_gets_that_many(tmp_path, pinned):
+    """A child process pinned (sched_setaffinity) to `pinned` of this process's cores counts
+    exactly those: the affinity really bounds what available_cores reports."""
     import subprocess
     import sys
 
-    if len(os.sched_getaffinity(0)) < 2:
-        return
-    code = f"import os; os.sched_setaffinity(0, {{0}}); from common.cores import available_cores; print(available_cores({str(tmp_path)!r}))"
+    mine = sorted(os.sched_getaffinity(0))
+    if len(mine) <= pinned:
+        pytest.skip(f"pinning to {pinned} core(s) shows nothing on a process that may use {len(mine)}")
+    cores = set(mine[:pinned])
+    code = (f"import os; os.sched_setaffinity(0, {cores!r}); from common.cores import available_cores; "
+            f"print(len(os.sched_getaffinity(0)), available_cores({str(tmp_path)!r}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
-    assert out.stdout.strip() == "1"
+    assert out.stdout.split() == [str(pinned), str(pinned)]  # the pin took, and was counted
