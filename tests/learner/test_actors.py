@@ -3,6 +3,8 @@ forgetting the long silent, the metrics figures and actors.json."""
 import json
 import time
 
+from conftest import wait_until
+
 from learner.actors import ActorTable
 
 BEAT = {"frames": 120, "version": 3, "restarts": 1, "dropped": 2, "blocked_s": 0.5, "rejected": 4}
@@ -27,28 +29,39 @@ def test_with_keys_an_actor_id_belongs_to_the_key_that_registered_it():
 
 def test_liveness_figures_and_forgetting_the_long_silent():
     t = ActorTable(timeout_s=0.2)
+    start = time.monotonic()  # no later than a's and b's last signs of life
     t.hello("a", "h", 1, None)
     t.hello("b", "h", 2, None)
     t.heartbeat("a", BEAT, None)
     figs = t.figures()
     assert figs["charts/actors"] == 2 and figs["charts/game_restarts"] == 1 and figs["actors/dropped"] == 2
     assert figs["charts/actor_version_min"] == 0 and figs["charts/actor_version_max"] == 3
-    time.sleep(0.3)
+    wait_until(lambda: t.figures()["charts/actors"] == 0, 10, "both actors silent past the 0.2 s timeout", every=0.02)
+    assert time.monotonic() - start >= 0.2  # not before the timeout
     t.credited("b", alive=True)  # a valid chunk shows b alive
     t.credited("a", alive=False)  # a rejected one does not
     assert [a["pid"] for a in t.live()] == [2]
     assert t.figures()["charts/actors"] == 1
     assert t.prune() == 0  # silent, not yet for long
-    time.sleep(2.1)
-    assert t.prune() == 2 and len(t) == 0
+    pruned = []  # (when, how many) of each prune that forgot someone
+    def forgotten():
+        n = t.prune()
+        if n:
+            pruned.append((time.monotonic() - start, n))
+        return len(t) == 0
+    wait_until(forgotten, 20, "both actors forgotten", every=0.02)
+    assert sum(n for _, n in pruned) == 2
+    assert pruned[0][0] >= 2.0  # forgotten after 10 timeouts of silence (2 s), not sooner
 
 
 def test_the_table_is_bounded_and_drops_the_longest_silent():
     t = ActorTable(timeout_s=10, max_actors=3)
     for i in range(4):
         t.hello(f"a{i}", "h", i, None)
-        time.sleep(0.01)
+        seen = t.get(f"a{i}")["seen"]
+        wait_until(lambda: time.monotonic() > seen, 1, "the clock to move on", every=0.001)  # a strict order
     assert len(t) == 3 and "a0" not in t
+    assert sorted(t.actors) == ["a1", "a2", "a3"]
 
 
 def test_actors_json_lists_every_known_actor(tmp_path):
