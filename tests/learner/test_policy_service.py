@@ -135,7 +135,10 @@ def test_sessions_carry_the_lstm_state_and_expire_when_idle(a3c_server):
         s.reset()
         np.testing.assert_allclose(s.act(obs[0], greedy=True)["probs"], fresh, rtol=1e-6)
         s.act(obs[1])
-        time.sleep(2.5)  # idle past the server's 1 s session timeout: its state is freed
+        # Not a wait for something to happen but the behaviour under test: the session sits idle
+        # past the server's 1 s timeout (stamped before the reply above, so 2.5 s from here is
+        # more than 1 s there). Nothing can be polled meanwhile: a request would use the session.
+        time.sleep(2.5)
         np.testing.assert_allclose(s.act(obs[0], greedy=True)["probs"], fresh, rtol=1e-6)
 
 
