@@ -26,8 +26,7 @@ pytestmark = pytest.mark.slow
 class HostileLearner:
     """Speaks just enough of the protocol to keep one actor playing: welcome, status, credits."""
 
-    def __init__(self, port: int):
-        self.port = port
+    def __init__(self):
         cfg = Config()
         cfg.env.scenario, cfg.env.max_episode_frames = "basic", 0
         spec = obs_spec(cfg.env)
@@ -38,9 +37,11 @@ class HostileLearner:
         self.router = self.ctx.socket(zmq.ROUTER)
         self.pull = self.ctx.socket(zmq.PULL)
         self.pub = self.ctx.socket(zmq.PUB)
-        for i, s in enumerate((self.router, self.pull, self.pub)):
+        for s in (self.router, self.pull, self.pub):
             s.setsockopt(zmq.LINGER, 0)
-            s.bind(f"tcp://127.0.0.1:{port + i}")
+        # each on a port of its own: the actor is told the control port, the welcome the others
+        self.port, self.experience_port, self.weights_port = (
+            s.bind_to_random_port("tcp://127.0.0.1") for s in (self.router, self.pull, self.pub))
         self.ident = None
         self.beat: dict = {}
         self.chunks = 0
@@ -67,7 +68,7 @@ class HostileLearner:
                         "settings": {"version": 1, "env": dataclasses.asdict(self.cfg.env), "steps_per_message": 8,
                                      "send_window": 2, "seed": 1, "game_timeout_s": 30.0},
                         "net": self.net, "version": 0,
-                        "ports": {"experience": self.port + 1, "weights": self.port + 2}}))
+                        "ports": {"experience": self.experience_port, "weights": self.weights_port}}))
                 elif msg.kind == "heartbeat":
                     self.beat = msg.meta
                     self.router.send_multipart([ident] + encode("status", {
@@ -87,9 +88,9 @@ class HostileLearner:
         self.ctx.destroy(linger=0)
 
 
-def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights(base_port):
-    fake = HostileLearner(base_port)
-    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
+    fake = HostileLearner()
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{fake.port}",
                                "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         good = fake.weights(1)

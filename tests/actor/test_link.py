@@ -5,6 +5,7 @@ import time
 import types
 
 import zmq
+from conftest import wait_until
 
 from actor.link import Link
 from protos import decode, encode
@@ -23,6 +24,8 @@ def drain(sock, ms: int = 300) -> list:
 
 
 def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_port):
+    # the learner's address is known before anything listens there, so the port is the fixture's
+    # (held for the test, never listening) rather than one a bind picks
     ctx = zmq.Context()
     try:
         link = Link(ctx, f"tcp://127.0.0.1:{base_port}", "127.0.0.1", "actor-x")
@@ -36,9 +39,7 @@ def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_
         router = ctx.socket(zmq.ROUTER)
         router.setsockopt(zmq.LINGER, 0)
         router.bind(f"tcp://127.0.0.1:{base_port}")
-        end = time.time() + 10
-        while not link.control.poll(0, zmq.POLLOUT) and time.time() < end:
-            time.sleep(0.02)
+        wait_until(lambda: link.control.poll(0, zmq.POLLOUT), 10, "the link to connect", every=0.02)
         assert drain(router) == [], "heartbeats of the learner's absence arrived on reconnect"
         link._last_hello = 0.0
         for _ in range(11):  # a burst of `registered: false`
