@@ -6,11 +6,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from conftest import run_cmd
+import zmq
+from conftest import run_cmd, wait_until
 from procs import metrics_rows
 
 from doomfleet_client import PolicyClient, PolicyServerError
@@ -23,81 +23,169 @@ def last_row(root):
     return (metrics_rows(runs[0]) or [{}])[-1] if runs else {}
 
 
-def actor(port, keys=None):
+def row_count(root):
+    runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+    return len(metrics_rows(runs[0])) if runs else 0
+
+
+def logged(cmd, log):
+    """A process whose stderr (its log) goes to the file `log`."""
+    with open(log, "w") as fh:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh)
+
+
+def actor(port, log, keys=None):
     cmd = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{port}", "--workers", "1"]
-    return subprocess.Popen(cmd + (["--keys", keys] if keys else []), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    return logged(cmd + (["--keys", keys] if keys else []), log)
 
 
-def impersonate(port, keys_dir, victim):
-    """With a listed key, send a valid first chunk under the victim's actor id, before and after
-    registering an actor id of its own."""
-    import zmq
+def read(path):
+    with open(path) as fh:
+        return fh.read()
 
+
+HANDSHAKE = {zmq.EVENT_HANDSHAKE_SUCCEEDED: "accepted", zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "refused",
+             zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "refused", zmq.EVENT_HANDSHAKE_FAILED_AUTH: "refused"}
+
+
+def knock(address, kind, keys=None, send=None):
+    """Connect to one of the learner's sockets as an actor would (CURVE with `keys`, plain
+    without), queue `send` (it leaves only on a completed handshake), and say how the learner
+    answered the handshake, as the connecting side's socket monitor saw it: 'accepted' or
+    'refused' (None: no answer in 10 s)."""
+    from zmq.utils.monitor import recv_monitor_message
+
+    from common.security import as_client
+
+    ctx = zmq.Context()
+    try:
+        s = ctx.socket(kind)
+        s.setsockopt(zmq.LINGER, 0)
+        as_client(s, keys)
+        monitor = s.get_monitor_socket(sum(HANDSHAKE))
+        s.connect(address)
+        if send is not None:
+            s.send_multipart(send)
+        if monitor.poll(10_000):
+            return HANDSHAKE[recv_monitor_message(monitor)["event"]]
+        return None
+    finally:
+        ctx.destroy(linger=0)
+
+
+def experience_chunk(actor_id):
+    """A valid first chunk of the basic scenario's DQN experience, sent as `actor_id`."""
     from common.config import Config
     from common.scenario import obs_spec
-    from common.security import client_keys
-    from common.sockets import connected
     from protos import encode
 
     cfg = Config()
     cfg.env.scenario, cfg.env.frame_skip = "basic", 4
     spec = obs_spec(cfg.env)
     frames = np.zeros((spec.history + spec.frames_per_step, spec.height, spec.width), np.uint8)
-    chunk = encode("experience", {"actor_id": victim, "episode_id": 7, "seq": 0, "first": True, "terminal": False,
-                                  "truncated": False, "n_steps": 1, "policy_version": 0, "chunk": 0},
-                   {"frames": frames, "actions": np.zeros(1, np.int32), "rewards": np.zeros(1, np.float32),
-                    "raw_rewards": np.zeros(1, np.float32)})
+    return encode("experience", {"actor_id": actor_id, "episode_id": 7, "seq": 0, "first": True, "terminal": False,
+                                 "truncated": False, "n_steps": 1, "policy_version": 0, "chunk": 0},
+                  {"frames": frames, "actions": np.zeros(1, np.int32), "rewards": np.zeros(1, np.float32),
+                   "raw_rewards": np.zeros(1, np.float32)})
+
+
+def hello(actor_id):
+    from protos import encode
+
+    return encode("hello", {"actor_id": actor_id, "host": "h", "pid": 1, "role": "actor", "next_chunk": 0})
+
+
+def impersonate(port, keys_dir, victim, root):
+    """With a listed key, send a valid first chunk under the victim's actor id, before and after
+    registering an actor id of its own; the sockets stay open until the learner has counted both."""
+    from common.security import client_keys
+    from common.sockets import connected
+
+    chunk = experience_chunk(victim)
     ctx = zmq.Context()
     keys = client_keys(keys_dir)
     try:
         push = connected(ctx, zmq.PUSH, f"tcp://127.0.0.1:{port + 1}", curve=keys)
         push.send_multipart(chunk)  # 1: from a key that registered no one
         control = connected(ctx, zmq.DEALER, f"tcp://127.0.0.1:{port}", identity=b"impostor", curve=keys)
-        control.send_multipart(encode("hello", {"actor_id": "impostor", "host": "h", "pid": 1, "role": "actor", "next_chunk": 0}))
+        control.send_multipart(hello("impostor"))
         assert control.poll(5000)  # its own id registers: the key is listed
         push.send_multipart(chunk)  # 2: from a key that registered another actor
-        time.sleep(1)
+        wait_until(lambda: last_row(root).get("rejected/wrong_peer", 0) >= 2, 30, "both chunks refused as wrong_peer")
     finally:
         ctx.destroy(linger=0)
 
 
+def unlisted(folder, own, learner_key):
+    """A key folder with the key pair of `own` (another deployment's) and this learner's public
+    key: it reaches this learner, which does not list it."""
+    import shutil
+
+    shutil.copytree(own, folder)
+    shutil.copy(learner_key, os.path.join(folder, "learner.key"))
+    return str(folder)
+
+
 def test_only_listed_keys_get_in(tmp_path, base_port):
+    from common.security import client_keys
+
     keys, other = str(tmp_path / "keys"), str(tmp_path / "other")
     for out in (keys, other):
         assert run_cmd([sys.executable, "-m", "doomfleet.cli", "keys", out, "--actors", "2", "--clients", "1"],
                        timeout=60).returncode == 0
-    root = str(tmp_path / "runs")
-    learner = subprocess.Popen([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.frame_skip", "4",
-                                "--dqn.learning_starts", "1000000", "--run.progress_interval_s", "0.3",
-                                "--service.keys", f"{keys}/learner", "--run.run_root", root,
-                                "--service.port", str(base_port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    procs = [actor(base_port, f"{keys}/actor1"), actor(base_port), actor(base_port, f"{other}/actor1")]
+    # another deployment's keys know another learner; these are theirs, made out to this learner
+    unlisted_actor = unlisted(tmp_path / "unlisted_actor", f"{other}/actor1", f"{keys}/actor1/learner.key")
+    unlisted_knock = unlisted(tmp_path / "unlisted_knock", f"{other}/actor2", f"{keys}/actor1/learner.key")
+    unlisted_client = unlisted(tmp_path / "unlisted_client", f"{other}/client1", f"{keys}/client1/learner.key")
+    root, logs = str(tmp_path / "runs"), tmp_path / "logs"
+    logs.mkdir()
+    learner = logged([sys.executable, "-m", "learner", "--env.scenario", "basic", "--env.frame_skip", "4",
+                      "--dqn.learning_starts", "1000000", "--run.progress_interval_s", "0.3",
+                      "--service.keys", f"{keys}/learner", "--run.run_root", root, "--service.port", str(base_port)],
+                     logs / "learner.log")
+    procs = []
     try:
-        end = time.time() + 90
-        while time.time() < end and last_row(root).get("charts/observations", 0) < 60:
-            time.sleep(0.3)
-        time.sleep(2)  # time enough for the others to have joined, were they able to
+        wait_until(lambda: "listening on" in read(logs / "learner.log"), 60, "the learner to listen")
+        # started once the learner listens, so every attempt of theirs meets it
+        procs = [actor(base_port, logs / "listed.log", f"{keys}/actor1"), actor(base_port, logs / "keyless.log"),
+                 actor(base_port, logs / "unlisted.log", unlisted_actor),
+                 actor(base_port, logs / "foreign.log", f"{other}/actor1")]
+        wait_until(lambda: last_row(root).get("charts/observations", 0) >= 60, 90, "the listed actor's experience")
+        # What shows that nothing else got in is meant: the learner answers handshakes, accepting
+        # a listed key and refusing no key, an unlisted one and another deployment's, each with a
+        # hello or a chunk queued that would be read (and counted, or register someone) had the
+        # handshake passed...
+        control, experience = f"tcp://127.0.0.1:{base_port}", f"tcp://127.0.0.1:{base_port + 1}"
+        assert knock(control, zmq.DEALER, client_keys(f"{keys}/actor2")) == "accepted"
+        for name, bad in (("plain", None), ("unlisted", client_keys(unlisted_knock)),
+                          ("foreign", client_keys(f"{other}/actor2"))):
+            assert knock(control, zmq.DEALER, bad, hello(f"{name}-intruder")) == "refused", name
+            assert knock(experience, zmq.PUSH, bad, experience_chunk(f"{name}-intruder")) == "refused", name
+        # ...and the keyless, unlisted and foreign actor processes did try: each logs that it is
+        # still waiting for a welcome only after a whole attempt (seconds of it) went unanswered
+        for name in ("keyless", "unlisted", "foreign"):
+            wait_until(lambda: "waiting for the learner" in read(logs / f"{name}.log"), 60,
+                       f"the {name} actor to have tried and waited")
+        n = row_count(root)
+        wait_until(lambda: row_count(root) >= n + 2, 30, "a metrics row written after all those attempts")
         row = last_row(root)
         assert row.get("charts/observations", 0) >= 60  # the listed actor's experience arrives
-        assert row["charts/actors"] == 1  # the keyless and the unlisted actor never registered
+        assert row["charts/actors"] == 1  # the keyless, unlisted and foreign actors never registered
         assert row["charts/rejected"] == 0  # nothing they sent was even read
         assert all(p.poll() is None for p in procs)  # they wait, rather than crash
+        assert not any("Traceback" in read(logs / f"{name}.log") for name in ("keyless", "unlisted", "foreign"))
         addr = f"tcp://127.0.0.1:{base_port + 3}"
         with PolicyClient(addr, keys=f"{keys}/client1") as c:
             assert c.info()["algo"] == "dqn"
             assert c.act(np.zeros((6, 60, 80), np.uint8))["action"] in (0, 1, 2)
-        for bad in (None, f"{other}/client1"):
+        for bad in (None, unlisted_client, f"{other}/client1"):
             with PolicyClient(addr, timeout_s=0.5, retries=0, keys=bad) as c, pytest.raises(PolicyServerError):
                 c.info()
         # a listed key cannot write another actor's episodes: actor2's key, actor1's id
         (run_dir,) = glob.glob(os.path.join(root, "basic__dqn__*"))
         with open(os.path.join(run_dir, "actors.json")) as fh:
             (victim,) = [a["actor_id"] for a in json.load(fh)["actors"]]
-        impersonate(base_port, f"{keys}/actor2", victim)
-        end = time.time() + 10
-        while time.time() < end and last_row(root).get("rejected/wrong_peer", 0) < 2:
-            time.sleep(0.3)
+        impersonate(base_port, f"{keys}/actor2", victim, root)
         assert last_row(root).get("rejected/wrong_peer") == 2, last_row(root)
     finally:
         for p in procs:
