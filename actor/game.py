@@ -39,3 +39,16 @@ class Game:
     def _empty_chunk(self, frames: list, lstm) -> None:
         self.frames, self.actions, self.rewards, self.raw, self.logps = frames, [], [], [], []
         self.lstm = lstm  # the recurrent state before the chunk's first step
+
+    def chunk_arrays(self, names: tuple, frame_shape: tuple) -> dict:
+        """The chunk's arrays of these names (settings.arrays) for the wire."""
+        made = {
+            "frames": lambda: np.concatenate(self.frames) if self.frames else np.zeros((0, *frame_shape), np.uint8),
+            "actions": lambda: np.asarray(self.actions, np.int32),
+            "rewards": lambda: np.asarray(self.rewards, np.float32),
+            "raw_rewards": lambda: np.asarray(self.raw, np.float32),
+            "behaviour_logp": lambda: np.asarray(self.logps, np.float32),
+            "lstm_h": lambda: self.lstm[0],  # the recurrent state before the chunk's first step
+            "lstm_c": lambda: self.lstm[1],
+        }
+        return {name: made[name]() for name in names}

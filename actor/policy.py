@@ -8,6 +8,7 @@ import torch
 
 from common.acting import acting_for
 from common.networks import load_arrays
+from protos.settings import REQUIRED_ARRAYS
 
 
 class Policy:
@@ -22,6 +23,19 @@ class Policy:
         self.version = -1
         self.epsilon = 1.0  # the learner's schedule (status and weights messages); a sampling rule ignores it
         self.state = self.acting.initial_state(games)
+        self.wants_logp = self.recurrent  # the behaviour log-probabilities, for a learner that asks for them
+
+    def chunk_arrays(self, asked: tuple | None) -> tuple:
+        """The arrays each chunk carries: what the learner's settings list (settings.arrays),
+        or, from a learner that lists none, the base four and a recurrent policy's three more.
+        ValueError if this policy cannot give one of them."""
+        if asked is None:
+            return REQUIRED_ARRAYS + (("behaviour_logp", "lstm_h", "lstm_c") if self.recurrent else ())
+        if not self.recurrent and {"lstm_h", "lstm_c"} & set(asked):
+            raise ValueError(f"the learner asks for {', '.join(asked)}, but its network ({self.net_desc['head']}) "
+                             "has no recurrent state to send")
+        self.wants_logp = self.recurrent or "behaviour_logp" in asked
+        return tuple(asked)
 
     def load(self, version: int, arrays: dict) -> None:
         """Wire arrays that must fit the network exactly (ValueError otherwise)."""
@@ -46,7 +60,7 @@ class Policy:
         """(actions, their behaviour log-probabilities or None), one per game, for (games,
         history, h, w) stacks: one forward pass for all the games."""
         eps = 1.0 if self.version < 0 else self.epsilon
-        step = self.acting.step(stacks, self.state, epsilon=eps, outputs=False)
+        step = self.acting.step(stacks, self.state, epsilon=eps, outputs=False, logp=self.wants_logp)
         self.state = step.state
         return step.actions, step.logp
 

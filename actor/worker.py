@@ -67,14 +67,7 @@ class Actor:
 
     # -- experience -------------------------------------------------------------------------
     def _send_chunk(self, game: "Game", meta: dict) -> None:
-        arrays = {
-            "frames": np.concatenate(game.frames) if game.frames else np.zeros((0, self.env_h, self.env_w), np.uint8),
-            "actions": np.asarray(game.actions, np.int32),
-            "rewards": np.asarray(game.rewards, np.float32),
-            "raw_rewards": np.asarray(game.raw, np.float32),
-        }
-        if game.lstm is not None:  # recurrent policy: what the learner needs to recompute the rollout
-            arrays.update(behaviour_logp=np.asarray(game.logps, np.float32), lstm_h=game.lstm[0], lstm_c=game.lstm[1])
+        arrays = game.chunk_arrays(self.arrays, (self.env_h, self.env_w))  # what the learner's algorithm asks for
         audit = game.audit
         self.link.send(meta, arrays, before_send=None if audit is None else audit.flush)
 
@@ -184,6 +177,12 @@ class Actor:
             self._close_games()
             return CONFIG_EXIT
         self.policy = Policy(net, seed, settings.games)
+        try:
+            self.arrays = self.policy.chunk_arrays(settings.arrays)
+        except ValueError as e:
+            log.error("%s", e)
+            self._close_games()
+            return CONFIG_EXIT
         link.connect(welcome, settings, ports, self.policy)
         if self.audit_dir:
             from common.audit import AuditLog

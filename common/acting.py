@@ -23,7 +23,7 @@ from common.networks import build_network
 @dataclass
 class Step:
     actions: np.ndarray  # (n,) int64
-    logp: np.ndarray | None = None  # (n,) float32 log-probability of each chosen action (sampling rules)
+    logp: np.ndarray | None = None  # (n,) float32 log-probability of each chosen action (sampling rules; q on request)
     outputs: dict = field(default_factory=dict)  # q (n, A), or probs (n, A) and value (n,), float32
     state: tuple | None = None  # recurrent state after the step: (h, c), each (n, size)
 
@@ -41,22 +41,32 @@ class QActing:
     def initial_state(self, n: int = 1):
         return None
 
-    def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True) -> Step:
+    def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True,
+             logp: bool = False) -> Step:
         """stacks (n, history, h, w) uint8; epsilon a float or (n,) exploration rates; greedy is
-        ignored (epsilon 0 is greedy)."""
+        ignored (epsilon 0 is greedy); logp: also the probability of each chosen action under
+        the epsilon-greedy rule, eps / A + (1 - eps) for the greedy action (a learner that asks
+        for behaviour_logp)."""
         n = len(stacks)
         eps = np.broadcast_to(np.asarray(epsilon, np.float64), (n,))
+        uniform = bool((eps >= 1.0).all())
         # epsilon 1 explores without a draw to decide it (the random stream of a uniform policy
         # is then one integer per step, as it always was)
-        explore = np.ones(n, bool) if (eps >= 1.0).all() else self._rng.random(n) < eps
-        if explore.all() and not outputs:
-            return Step(self._rng.integers(self.n_actions, size=n))
+        explore = np.ones(n, bool) if uniform else self._rng.random(n) < eps
+        if explore.all() and not outputs and (uniform or not logp):
+            actions = self._rng.integers(self.n_actions, size=n)
+            return Step(actions, np.full(n, -np.log(self.n_actions), np.float32) if logp else None)
         with torch.inference_mode():
             q = self.model(torch.from_numpy(np.ascontiguousarray(stacks)))
-        actions = q.argmax(1).numpy().astype(np.int64)
+        best = q.argmax(1).numpy().astype(np.int64)
+        actions = best.copy()
         if explore.any():
             actions[explore] = self._rng.integers(self.n_actions, size=int(explore.sum()))
-        return Step(actions, outputs={"q": q.numpy().astype(np.float32)} if outputs else {})
+        chosen = None
+        if logp:
+            e = np.minimum(eps, 1.0)
+            chosen = np.log(e / self.n_actions + (1.0 - e) * (actions == best)).astype(np.float32)
+        return Step(actions, chosen, outputs={"q": q.numpy().astype(np.float32)} if outputs else {})
 
 
 class LSTMActing:
@@ -71,10 +81,11 @@ class LSTMActing:
     def initial_state(self, n: int = 1) -> tuple:
         return self.model.initial_state(n)
 
-    def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True) -> Step:
+    def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True,
+             logp: bool = True) -> Step:
         """state (h, c) before the step, each (n, size), or None for fresh episodes; greedy
         (n,) bool takes the most probable action instead of a sample; epsilon is ignored (the
-        policy explores by sampling). The trunk and the LSTM see the batch as one time step,
+        policy explores by sampling; the log-probabilities always come). The trunk and the LSTM see the batch as one time step,
         exactly as the learner recomputes a rollout of one actor (bit for bit at n = 1)."""
         n = len(stacks)
         state = self.model.initial_state(n) if state is None else state

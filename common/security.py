@@ -7,7 +7,8 @@
     OUT/client1/    client1.key_secret, learner.key    (copy to a PolicyClient machine)
 
 The learner (`--service.keys OUT/learner`) makes every bound socket a CURVE server and accepts
-only peers whose public key is in `authorized/`; a peer without a listed key completes no
+only peers whose public key is in `authorized/`: on its own three sockets the actors' keys, on
+the policy service's those and the clients' (a key file whose name starts with `client`); a peer without a listed key completes no
 handshake, so it receives nothing and nothing it sends is read. Plain sockets stay available on
 loopback; binding beyond loopback without keys needs `--service.insecure true`.
 """
@@ -22,6 +23,11 @@ from dataclasses import dataclass
 import zmq
 import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
+
+
+# ZAP domains: which keys a bound socket admits (authenticator)
+ACTORS = "doomfleet-actors"  # the learner's control, experience and weights sockets
+CLIENTS = "doomfleet-clients"  # the policy service's
 
 
 class KeysError(ValueError):
@@ -105,11 +111,35 @@ def client_keys(folder: str) -> ClientKeys:
     return ClientKeys(public, secret, server)
 
 
+def authorized_keys(folder: str) -> tuple[set, set]:
+    """(actors' keys, policy clients' keys), z85-encoded, of an `authorized/` folder: every
+    `*.key` file in it; those whose name starts with `client` are policy clients'."""
+    actors, clients = set(), set()
+    for path in sorted(glob.glob(os.path.join(folder, "*.key"))):
+        public, _ = _load(path, False)
+        (clients if os.path.basename(path).startswith("client") else actors).add(public)
+    return actors, clients
+
+
+class _Admits:
+    """The ZAP handler's rule: on the learner's own sockets (ACTORS) only actors' keys, on the
+    policy service's (CLIENTS) actors' and clients' keys."""
+
+    def __init__(self, folder: str):
+        self.actors, self.clients = authorized_keys(folder)
+
+    def callback(self, domain: str, key: bytes) -> bool:
+        return key in self.actors or (domain == CLIENTS and key in self.clients)
+
+
 def authenticator(ctx: zmq.Context, keys: ServerKeys) -> ThreadAuthenticator:
-    """Starts the ZAP handler that admits only the authorized public keys (on this context)."""
+    """Starts the ZAP handler that admits only the authorized public keys (on this context),
+    each to the sockets of its role (a socket's ZAP domain: ACTORS or CLIENTS)."""
     auth = ThreadAuthenticator(ctx)
     auth.start()
-    auth.configure_curve(domain="*", location=keys.authorized)
+    admits = _Admits(keys.authorized)
+    for domain in (ACTORS, CLIENTS, "*"):
+        auth.configure_curve_callback(domain=domain, credentials_provider=admits)
     return auth
 
 

@@ -6,7 +6,7 @@ import re
 
 import zmq
 
-from common.security import ClientKeys, ServerKeys, as_client, as_server
+from common.security import CLIENTS, ClientKeys, ServerKeys, as_client, as_server
 
 _ADDR = re.compile(r"^tcp://(?P<host>[^:/]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
@@ -20,11 +20,15 @@ def parse_address(address: str) -> tuple[str, int]:
 
 
 def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
-          rcvhwm: int = 1000, sndhwm: int = 1000, curve: ServerKeys | None = None) -> zmq.Socket:
+          rcvhwm: int = 1000, sndhwm: int = 1000, curve: ServerKeys | None = None,
+          domain: str = CLIENTS) -> zmq.Socket:
     """A bound socket that refuses messages over max_bytes (peers sending them are dropped);
-    with `curve`, a CURVE server (the context's authenticator decides who may connect)."""
+    with `curve`, a CURVE server (the context's authenticator decides who may connect, by the
+    socket's ZAP `domain`: common.security.ACTORS or CLIENTS)."""
     s = ctx.socket(kind)
     as_server(s, curve)
+    if curve is not None:
+        s.setsockopt(zmq.ZAP_DOMAIN, domain.encode())
     s.setsockopt(zmq.LINGER, 0)
     s.setsockopt(zmq.MAXMSGSIZE, max_bytes)
     s.setsockopt(zmq.RCVHWM, rcvhwm)

@@ -24,7 +24,7 @@ from learner import optim
 from learner.a3c_losses import a3c_loss, n_step_returns, vtrace
 from learner.rollouts import Rollout, RolloutAssembler
 from learner.trainer import Ingested, Progress, budget as run_budget
-from protos import Message
+from learner.gate import Chunk
 from protos.experience import ObsSpec
 
 HEAD = "lstm_actor_critic"
@@ -164,17 +164,17 @@ class A3CTrainer:
     model = property(lambda self: self.algo.model)
     updates = property(lambda self: self.algo.updates)
 
-    def ingest(self, msg: Message, at: Progress) -> Ingested:
+    def ingest(self, chunk: Chunk, at: Progress) -> Ingested:
         """Assemble the rollout; one too old, or before learning starts, is dropped but still
         counts as collected."""
-        rollout = self.assembler.add(msg)
+        rollout, tail = self.assembler.add(chunk)
         if at.observations < self.cfg.learning_starts:
             self.unlearned += 1
         elif self.algo.fresh_enough(rollout, at.version):
             self.pending.append(rollout)
         else:
             self.stale += 1
-        return Ingested(len(rollout.actions), self.assembler.drain_episodes())
+        return Ingested(len(rollout.actions), tail)
 
     def train(self, at: Progress) -> bool:
         """Apply every full batch of waiting rollouts (one update per rollout by default): the

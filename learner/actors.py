@@ -47,9 +47,12 @@ class ActorTable:
         if old is None:
             log.info("actor %s joined from %s (pid %d)", actor_id, host, pid)
         upto = None if next_chunk is None else max(next_chunk + window, (old or {}).get("credit_upto") or 0)
+        # chunks numbered below next_chunk were sent before this hello: none may come again
+        last = None if next_chunk is None else max(next_chunk - 1, (old or {}).get("last_read", -1))
         self.actors[actor_id] = {"seen": time.monotonic(), "host": host, "pid": pid, "frames": 0, "version": 0,
                                  "joined": (old or {}).get("joined", time.time()), "key": key, "credits": 0,
-                                 "credit_upto": upto, "window": window, "over_window": 0, "protocol": protocol}
+                                 "credit_upto": upto, "last_read": last, "window": window, "over_window": 0,
+                                 "protocol": protocol}
         if len(self.actors) > self.max_actors:
             del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
         return None
@@ -69,11 +72,21 @@ class ActorTable:
         a["over_window"] += 1
         return False
 
+    def read_before(self, actor_id: str, chunk: int | None) -> bool:
+        """Whether a chunk of this number, or a higher one, was already read from the actor
+        (numbers are never reused)."""
+        last = self.actors[actor_id].get("last_read")
+        return chunk is not None and last is not None and chunk <= last
+
+    def last_read(self, actor_id: str) -> int | None:
+        return self.actors[actor_id].get("last_read")
+
     def grant(self, actor_id: str, chunk: int | None) -> None:
         """A chunk in the window was read: the grant moves to chunk + 1 + window."""
         a = self.actors[actor_id]
         if chunk is not None and a["credit_upto"] is not None:
             a["credit_upto"] = max(a["credit_upto"], chunk + 1 + a["window"])
+            a["last_read"] = max(a["last_read"], chunk)
 
     def heartbeat(self, actor_id: str, meta: dict, key: str | None) -> bool:
         """Record a heartbeat; returns whether the actor is registered (to this key)."""

@@ -17,8 +17,10 @@ from typing import Callable
 
 from common.config import Config, ConfigError
 from learner import a3c, dqn
+from learner.gate import BASE_ARRAYS, Rules
 from learner.trainer import Trainer, budget
 from protos.experience import ObsSpec
+from protos.settings import ActorSettings
 
 
 @dataclass(frozen=True)
@@ -31,10 +33,23 @@ class Algorithm:
     eval_observations: int  # thesis 5.4
     steps_per_message: Callable[[Config], int]
     games: int | None = None  # games `doomfleet train` plays at once, --run.games_per_actor to a process; None: a process per core
+    arrays: tuple = ()  # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays)
 
     @property
     def trains(self) -> bool:
         return self.trainer is not None
+
+    def rules(self, cfg: Config, spec: ObsSpec) -> Rules:
+        """What the gate admits for this algorithm (learner/gate.py)."""
+        return Rules(spec, BASE_ARRAYS + self.arrays, cfg.run.games_per_actor, self.steps_per_message(cfg),
+                     cfg.env.action_repeat)
+
+
+def actor_settings(cfg: Config, algorithm: Algorithm) -> ActorSettings:
+    """What an actor needs to play and stream (a welcome's `settings`), and nothing else."""
+    return ActorSettings(env=dataclasses.asdict(cfg.env), steps_per_message=algorithm.steps_per_message(cfg),
+                         send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s,
+                         games=cfg.run.games_per_actor, arrays=BASE_ARRAYS + algorithm.arrays)
 
 
 def trunk(cfg: Config, spec: ObsSpec) -> dict:
@@ -61,7 +76,7 @@ ALGORITHMS = {
     "dqn": Algorithm("dqn", _q_network, dqn.DQNTrainer, "online", dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
                      lambda cfg: cfg.run.chunk_steps),
     "a3c": Algorithm("a3c", _lstm_network, a3c.A3CTrainer, "model", a3c.EPOCH_OBSERVATIONS, a3c.EVAL_OBSERVATIONS,
-                     lambda cfg: cfg.a3c.rollout_steps, games=16),  # thesis 5.4: "16 learning threads", each its own game
+                     lambda cfg: cfg.a3c.rollout_steps, games=16, arrays=("behaviour_logp", "lstm_h", "lstm_c")),  # thesis 5.4: "16 learning threads", each its own game
     # the uniform random policy, evaluated like a learned one each epoch: a baseline
     "random": Algorithm("random", _uniform, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
                         lambda cfg: cfg.run.chunk_steps),

@@ -15,7 +15,7 @@ from learner import optim
 from learner.ingest import Assembler
 from learner.replay import ReplayMemory
 from learner.trainer import Ingested, Progress, budget
-from protos import Message
+from learner.gate import Chunk
 from protos.experience import ObsSpec
 
 log = logging.getLogger("learner")
@@ -165,9 +165,8 @@ class DQNTrainer:
         start = self.anneal_start_frames
         return self.algo.epsilon(None if start < 0 else at.frames - start)
 
-    def ingest(self, msg: Message, at: Progress) -> Ingested:
-        n = self.assembler.add(msg)
-        return Ingested(n, self.assembler.drain_episodes())
+    def ingest(self, chunk: Chunk, at: Progress) -> Ingested:
+        return Ingested(*self.assembler.add(chunk))
 
     def may_ingest(self, at: Progress, live_actors: int) -> bool:
         ratio = self.d.replay_ratio

@@ -1,37 +1,30 @@
-"""DQN: validated experience chunks become replay transitions, one episode stream per actor
-(learner/streams.py); the learner keeps the ids of each actor's newest frames between chunks."""
+"""DQN: admitted experience chunks become replay transitions. The stream's tail (kept by the
+gate between chunks) is the ids of the newest `history` frames and the last transition's
+(slot, serial), so each transition links to the one before it in its episode (n-step returns)."""
 from __future__ import annotations
 
 import numpy as np
 
+from learner.gate import Chunk
 from learner.replay import ReplayMemory
-from learner.streams import EpisodeStreams
-from protos import Message
-from protos.experience import ObsSpec, check_experience
+from protos.experience import ObsSpec
 
 
-class Assembler(EpisodeStreams):
-    """DQN: chunks become replay transitions, each linked to the one before it in its episode
-    (n-step returns); the tail is the ids of the newest frames and the last transition's
-    (slot, serial)."""
-
-    def __init__(self, replay: ReplayMemory, spec: ObsSpec, max_open: int = 4096):
-        super().__init__(max_open)
+class Assembler:
+    def __init__(self, replay: ReplayMemory, spec: ObsSpec):
         self.replay, self.spec = replay, spec
 
-    def add(self, msg: Message) -> int:
-        """Insert one chunk; returns the transitions added. Raises ProtocolError on rejection."""
-        check_experience(msg, self.spec)
-        tail, step = self.continuing(msg)
-        m, a = msg.meta, msg.arrays
+    def add(self, chunk: Chunk) -> tuple:
+        """Insert one admitted chunk; returns (transitions added, the stream's new tail)."""
+        m, a = chunk.meta, chunk.arrays
         h, k = self.spec.history, self.spec.frames_per_step
         ids = self.replay.add_frames(a["frames"])
         pos, before = 0, None
-        if tail is None:
+        if chunk.tail is None:
             tail, pos = ids[:h].copy(), h
         else:
-            tail, before = tail
-        n = m["n_steps"]
+            tail, before = chunk.tail
+        n, step = m["n_steps"], chunk.step
         for i in range(n):
             last = i == n - 1
             terminal = bool(m["terminal"]) and last
@@ -45,5 +38,4 @@ class Assembler(EpisodeStreams):
             if before is not None:
                 self.replay.link(before, added)
             tail, before = nxt, added
-        self.advance(msg, (tail, before), step)
-        return n
+        return n, (tail, before)

@@ -1,8 +1,9 @@
 """A3C: experience chunks become rollouts with their observation stacks rebuilt.
 
-Each chunk is one rollout of `n_steps` agent steps. The learner keeps each actor's newest
-`history` frames between chunks (the frames are sent once), so it can rebuild the state before
-every step and, unless the rollout ended in a terminal, the state after it (for the bootstrap).
+Each chunk is one rollout of `n_steps` agent steps. The stream's tail (kept by the gate between
+chunks) is its newest `history` frames (the frames are sent once), so the state before every
+step can be rebuilt and, unless the rollout ended in a terminal, the state after it (for the
+bootstrap).
 """
 from __future__ import annotations
 
@@ -10,9 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.streams import EpisodeStreams
-from protos import Message, ProtocolError
-from protos.experience import ObsSpec, check_experience
+from learner.gate import Chunk
+from protos.experience import ObsSpec
 
 
 @dataclass
@@ -29,19 +29,14 @@ class Rollout:
     policy_version: int
 
 
-class RolloutAssembler(EpisodeStreams):
-    def __init__(self, spec: ObsSpec, max_open: int = 4096):
-        super().__init__(max_open)
+class RolloutAssembler:
+    def __init__(self, spec: ObsSpec):
         self.spec = spec
 
-    def add(self, msg: Message) -> Rollout:
-        check_experience(msg, self.spec)
-        a = msg.arrays
-        for name in ("behaviour_logp", "lstm_h", "lstm_c"):
-            if name not in a:
-                raise ProtocolError("missing_array", f"{name} is required for A3C rollouts")
-        tail, step = self.continuing(msg)
-        m, frames = msg.meta, a["frames"]
+    def add(self, chunk: Chunk) -> tuple:
+        """(the rollout of one admitted chunk, the stream's new tail: its newest `history` frames)."""
+        m, a = chunk.meta, chunk.arrays
+        frames, tail = a["frames"], chunk.tail
         h, k = self.spec.history, self.spec.frames_per_step
         if tail is None:
             tail, frames = frames[:h], frames[h:]
@@ -50,7 +45,6 @@ class RolloutAssembler(EpisodeStreams):
             tail = np.concatenate([tail, frames[pos:pos + k]])[-h:]
             states.append(tail)
             pos += k
-        self.advance(msg, tail.copy(), step)
         return Rollout(m["actor_id"], np.stack(states), a["actions"].astype(np.int64), a["rewards"].copy(),
                        a["behaviour_logp"].copy(), a["lstm_h"].copy(), a["lstm_c"].copy(),
-                       bool(m["terminal"]), bool(m["truncated"]), m["policy_version"])
+                       bool(m["terminal"]), bool(m["truncated"]), m["policy_version"]), tail.copy()

@@ -39,7 +39,10 @@ from learner.metrics import Reporter, Stats
 from learner.runstate import RunState
 from learner.telemetry import Telemetry
 from learner.trainer import Explores, Paced, Replays
+from learner.desk import Desk, Facts
+from learner.gate import Chunk, Gate
 from learner.wire import Wire
+from common.networks import to_arrays
 from protos.experience import ObsSpec
 
 log = logging.getLogger("learner")
@@ -71,8 +74,14 @@ class Learner:
         self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), algorithms.eval_size(cfg),
                                  cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate)
         self.hooks = list(hooks)
-        self.wire = Wire(self)
         s = cfg.service
+        self.wire = Wire(s)
+        self.gate = Gate(self.algorithm.rules(cfg, self.spec), self.actors)
+        settings = algorithms.actor_settings(cfg, self.algorithm)
+        self.desk = Desk(self.wire, self.actors, self.gate, self.rejected, {
+            "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
+            "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
+        self._published_updates = -1
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping = False
         self.finished = False  # the budget is spent: actors are told to leave
@@ -154,22 +163,32 @@ class Learner:
         self.evals.add(k)  # with --run.evaluate false the row is written at once, without eval figures
 
     # -- experience -------------------------------------------------------------------------
-    def ingest(self, msg) -> None:
-        """A validated chunk, taken by the trainer (ProtocolError: rejected whole)."""
-        got = self.trainer.ingest(msg, self.run_state.progress())
-        m = msg.meta
+    def ingest(self, chunk: Chunk) -> None:
+        """A chunk the gate admitted: the trainer applies it, then its stream moves on."""
+        got = self.trainer.ingest(chunk, self.run_state.progress())
+        summary = self.gate.applied(chunk, got.tail)
+        episodes = [] if summary is None else [summary]
         self.c["observations"] += got.transitions
-        self.c["frames"] += self._frames_played(m, len(msg.arrays["frames"]))
-        self.c["episodes"] += len(got.episodes)
-        self.stats.chunk(self.c["version"] - m["policy_version"], got.episodes)
+        self.c["frames"] += chunk.frames_played
+        self.c["episodes"] += len(episodes)
+        self.stats.chunk(chunk.lag, episodes)
 
-    def _frames_played(self, m: dict, sent: int) -> int:
-        """Frames the chunk's actions advanced (the time steps epsilon anneals over)."""
-        env = self.cfg.env
-        first = env.history * int(m["first"])  # a first stack is played (history - 1 frames) or padded (none)
-        most = m["n_steps"] * env.action_repeat + first
-        played = m.get("frames_played")
-        return played if played is not None and sent - first <= played <= most else sent + int(m["terminal"])
+    def facts(self) -> Facts:
+        return Facts(self.c["version"], self.epsilon, self.c["frames"], self.finished)
+
+    # -- weights ------------------------------------------------------------------------------
+    def weights_changed(self) -> bool:
+        return self.trainer.updates != self._published_updates
+
+    def publish(self) -> None:
+        """Broadcast the weights (a new version) and hand them to the hooks."""
+        version = self.run_state.next_version(self.trainer.updates)
+        meta = {"version": version, "epsilon": self.epsilon, "global_frames": self.c["frames"],
+                "algo": self.algorithm.name, "net": self.net}
+        self.wire.publish(meta, to_arrays(self.trainer.model))
+        self._published_updates = self.trainer.updates
+        for hook in self.hooks:
+            hook.on_weights(version, self.trainer.model)
 
     def may_ingest(self) -> bool:
         return self.paced is None or self.paced.may_ingest(self.run_state.progress(), self.live_actors)
@@ -204,9 +223,9 @@ class Learner:
     # -- the loop -----------------------------------------------------------------------------
     def run(self, max_seconds: float | None = None) -> dict:
         ctx = zmq.Context()
-        wire = self.wire
-        wire.bind(ctx)
-        wire.publish()
+        wire, desk = self.wire, self.desk
+        wire.bind(ctx, self.hooks)
+        self.publish()
         for hook in self.hooks:
             hook.start()
         telemetry = self.telemetry
@@ -226,12 +245,13 @@ class Learner:
                     telemetry.last_beat = now
                 if max_seconds is not None and now - started > max_seconds:
                     break
-                wire.serve_control()
-                ingested = wire.read_experience(most=8)
+                desk.serve_control(self.facts())
+                ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c["version"])
+                self.c["wire_bytes"] += wire.take_bytes_in()
                 self.update_epsilon()
                 trained = self.trainer.train(self.run_state.progress())
-                if now - last_pub >= r.publish_interval_s and wire.weights_changed():
-                    wire.publish()
+                if now - last_pub >= r.publish_interval_s and self.weights_changed():
+                    self.publish()
                     last_pub = now
                 if now - last_progress >= r.progress_interval_s:
                     row = self.report(reporter)
@@ -256,7 +276,7 @@ class Learner:
                 reporter.close()
             finally:
                 if self.finished:
-                    wire.farewell()
+                    desk.farewell(self.facts())
                 for hook in self.hooks:
                     hook.stop()
                 if telemetry is not None:

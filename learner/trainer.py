@@ -2,8 +2,8 @@
 of Acme's. Every trainer is a `Trainer`; the others are capabilities a trainer may have, and the
 service uses each only where the trainer has it (no no-op methods to fill in).
 
-A trainer reads the service's counters through `Progress` and never writes them; it reports
-what one chunk gave through `Ingested`.
+A trainer reads the service's counters through `Progress` and never writes them; it takes
+chunks the gate admitted, and reports what one gave through `Ingested`.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 from torch import nn
 
 from common.config import RunConfig
-from protos import Message
+from learner.gate import Chunk
 
 
 def budget(run: RunConfig, epoch_observations: int) -> int:
@@ -31,7 +31,7 @@ class Progress(NamedTuple):
 
 class Ingested(NamedTuple):
     transitions: int  # agent steps the chunk held (they count as observations)
-    episodes: list  # summaries of the episodes the chunk finished (score, raw_score, steps, ...)
+    tail: object  # what the trainer keeps of the chunk's stream for its next chunk (learner/gate.py)
 
 
 @runtime_checkable
@@ -39,8 +39,8 @@ class Trainer(Protocol):
     model: nn.Module  # the network actors act with (published as weights)
     updates: int  # optimizer steps so far
 
-    def ingest(self, msg: Message, at: Progress) -> Ingested:
-        """Take one validated experience chunk; raises protos.ProtocolError to reject it whole."""
+    def ingest(self, chunk: Chunk, at: Progress) -> Ingested:
+        """Take one chunk the gate admitted (learner/gate.py): it is applied whole, never refused."""
 
     def train(self, at: Progress) -> bool:
         """Do the updates that are due now; returns whether any was made."""

@@ -15,7 +15,7 @@ import msgpack
 import numpy as np
 
 from protos.messages import (
-    ACCEPTED_VERSIONS, DTYPES, KINDS_BY_VERSION, PROTOCOL_NAME, PROTOCOL_VERSION, KindSpec, Limits, newer, older,
+    ACCEPTED_VERSIONS, DTYPES, KINDS_BY_VERSION, PROTOCOL_NAME, PROTOCOL_VERSION, MAX_ID_BYTES, KindSpec, Limits, newer, older,
 )
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")
@@ -61,11 +61,13 @@ class ProtocolError(ValueError):
 
     def field(self, name: str, kind: str):
         """A field of the rejected message's meta if it was readable and of the type `kind`
-        ("uint" or "str"), else None: what an error reply can say about what it answers."""
+        ("uint", "id" or "str"), else None: what an error reply can say about what it answers."""
         meta = (self.header or {}).get("meta")
         value = meta.get(name) if isinstance(meta, dict) else None
         if kind == "uint":
             return value if type(value) is int and 0 <= value < _U64 else None
+        if kind == "id":  # a ZeroMQ identity: what a reply can be routed to, else no one
+            return value if type(value) is str and 1 <= len(value.encode("utf-8", "replace")) <= MAX_ID_BYTES else None
         return value[:128] if type(value) is str else None
 
 
@@ -125,70 +127,108 @@ def _as_bytes(frame) -> bytes:
 _PLAIN = (type(None), bool, int, float, str, bytes)
 
 
-def _check_plain(name: str, value, depth: int = 0) -> None:
-    """Nested metadata holds only plain msgpack values (no Timestamp or other extension)."""
+class _KeyedBadly(dict):
+    """A map whose keys are not all strings, as the header decoder gives it: its string keys
+    are kept (so a sender can still be named) and the schema check refuses it (`bad_field`)."""
+
+
+def _map(pairs: list) -> dict:
+    if all(type(k) is str for k, _ in pairs):
+        return dict(pairs)
+    return _KeyedBadly((k, v) for k, v in pairs if type(k) is str)
+
+
+def _check_plain(name: str, value, limits: Limits, depth: int = 0) -> None:
+    """Nested metadata holds only plain msgpack values (no Timestamp or other extension), with
+    string keys, strings and containers within the limits, nested at most 8 deep."""
     if depth > 8:
         raise ProtocolError("bad_field", f"{name} nests too deeply")
+    if isinstance(value, (dict, list)) and len(value) > limits.max_container_len:
+        raise ProtocolError("bad_field", f"{name} holds over {limits.max_container_len} entries")
     if isinstance(value, dict):
+        if type(value) is _KeyedBadly:
+            raise ProtocolError("bad_field", f"{name} has a key that is not a string")
         for k, v in value.items():
-            if type(k) is not str:
-                raise ProtocolError("bad_field", f"{name} has a non-string key")
-            _check_plain(name, v, depth + 1)
+            if len(k) > limits.max_str_len:
+                raise ProtocolError("bad_field", f"{name} has a key over {limits.max_str_len} characters")
+            _check_plain(f"{name}.{k[:32]}", v, limits, depth + 1)
     elif isinstance(value, list):
         for v in value:
-            _check_plain(name, v, depth + 1)
+            _check_plain(name, v, limits, depth + 1)
     elif type(value) not in _PLAIN:
-        raise ProtocolError("bad_field", f"{name} holds a {type(value).__name__}")
-
-
-def _no_ext(code, data):
-    raise ProtocolError("bad_header", "msgpack extension types are not allowed")
+        raise ProtocolError("bad_field", f"{name} holds a {type(value).__name__} (an extension type)")
+    elif type(value) in (str, bytes) and len(value) > limits.max_str_len:
+        raise ProtocolError("bad_field", f"{name} holds a {type(value).__name__} over {limits.max_str_len} long")
 
 
 def _unpack_header(frame: bytes, limits: Limits) -> dict:
+    """The header as sent. Extension types, maps with other keys than strings and containers
+    over the limit come back as they are, for the schema to refuse as `bad_field` (the sender
+    can still be named and answered); the frame's own bound keeps them small."""
     if len(frame) > limits.max_header_bytes:
         raise ProtocolError("oversized", f"header of {len(frame)} bytes")
     try:
         header = msgpack.unpackb(
-            frame, raw=False, strict_map_key=True, ext_hook=_no_ext, use_list=True,
+            frame, raw=False, strict_map_key=False, object_pairs_hook=_map, use_list=True, timestamp=0,
             max_str_len=limits.max_header_bytes, max_bin_len=limits.max_header_bytes,
-            max_array_len=limits.max_container_len, max_map_len=limits.max_container_len,
+            max_array_len=limits.max_header_bytes, max_map_len=limits.max_header_bytes,
         )
-    except ProtocolError:
-        raise
     except Exception as e:  # msgpack raises several types for garbage
         raise ProtocolError("bad_header", f"not msgpack ({type(e).__name__})") from None
-    if not isinstance(header, dict):
-        raise ProtocolError("bad_header", "header is not a map")
+    if type(header) is not dict:
+        raise ProtocolError("bad_header", "header is not a map with string keys")
     return header
 
 
 def _check_meta_value(name: str, kind_: str, value, limits: Limits):
     if kind_ == "uint":
         ok = type(value) is int and 0 <= value < _U64
+        want = "an integer in [0, 2^64)"
     elif kind_ == "int":
         ok = type(value) is int and -_U63 <= value < _U63
+        want = "an integer in [-2^63, 2^63)"
     elif kind_ == "float":
         ok = type(value) in (float, int) and math.isfinite(value)
+        want = "a finite number"
     elif kind_ == "bool":
         ok = type(value) is bool
+        want = "a boolean"
     elif kind_ == "str":
         ok = type(value) is str and len(value) <= limits.max_str_len
+        want = f"a string of at most {limits.max_str_len} characters"
+    elif kind_ == "id":
+        ok = type(value) is str and 1 <= len(value.encode("utf-8", "replace")) <= MAX_ID_BYTES
+        want = f"a string of 1 to {MAX_ID_BYTES} UTF-8 bytes (a ZeroMQ identity)"
     elif kind_ == "map":
-        ok = type(value) is dict and all(type(k) is str for k in value)
+        ok = isinstance(value, dict)
+        want = "a map"
     elif kind_ == "list":
         ok = type(value) is list
+        want = "a list"
     else:  # pragma: no cover - schema bug
-        ok = False
+        ok, want = False, kind_
     if not ok:
-        raise ProtocolError("bad_field", f"{name} must be {kind_}, got {type(value).__name__}")
+        raise ProtocolError("bad_field", f"{name} must be {want}, got {_describe(value)}")
     if kind_ in ("map", "list"):
-        _check_plain(name, value)
+        _check_plain(name, value, limits)
+
+
+def _describe(value) -> str:
+    """What a refused value was, for the error's detail."""
+    if type(value) is float:
+        return repr(value)  # nan, inf
+    if type(value) in (str, bytes):
+        return f"a {type(value).__name__} of length {len(value)}"
+    if type(value) is int:
+        return f"the integer {value}" if abs(value) < 10**30 else "a huge integer"
+    return f"a {type(value).__name__}"
 
 
 def _check_meta(spec: KindSpec, meta, limits: Limits) -> dict:
     if not isinstance(meta, dict):
         raise ProtocolError("bad_header", "meta is not a map")
+    if type(meta) is _KeyedBadly:
+        raise ProtocolError("bad_field", "meta has a key that is not a string")
     for name, (kind_, required) in spec.meta.items():
         if name not in meta:
             if required:
@@ -198,7 +238,7 @@ def _check_meta(spec: KindSpec, meta, limits: Limits) -> dict:
     unknown = set(meta) - set(spec.meta)
     if unknown and spec.open:  # fields of a newer peer: still bounded like the rest, then dropped
         for name in unknown:
-            _check_plain(str(name)[:64], meta[name])
+            _check_plain(str(name)[:64], meta[name], limits)
         return {k: v for k, v in meta.items() if k in spec.meta}
     if unknown:
         raise ProtocolError("unknown_field", ", ".join(sorted(map(str, unknown)))[:200])

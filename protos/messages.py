@@ -16,7 +16,10 @@ PROTOCOL_VERSION = 3  # 3: numbered chunks and absolute credit grants; errors wi
 ACCEPTED_VERSIONS = (2, 3)
 
 # Types a metadata field may have. "uint" is a non-negative int below 2**64 (msgpack's uint64).
-META_TYPES = ("uint", "int", "float", "bool", "str", "map", "list")
+META_TYPES = ("uint", "int", "float", "bool", "str", "id", "map", "list")
+# "id": an actor id, which is also its DEALER socket's identity: 1 to 255 UTF-8 bytes (ZeroMQ's
+# limit), so that every reply to it can be routed.
+MAX_ID_BYTES = 255
 
 DTYPES = ("uint8", "int32", "int64", "float32")
 
@@ -57,19 +60,19 @@ R, O = True, False  # required, optional
 KINDS: dict[str, KindSpec] = {
     # actor -> learner (control DEALER -> ROUTER): join the run.
     "hello": KindSpec(meta={
-        "actor_id": ("str", R), "host": ("str", R), "pid": ("uint", R), "role": ("str", R),
+        "actor_id": ("id", R), "host": ("str", R), "pid": ("uint", R), "role": ("str", R),
         "next_chunk": ("uint", R),  # the number the actor's next experience chunk will carry
     }),
     # learner -> actor: what the actor needs to play (protos/settings.py), the network to act
     # with, and where to connect. Open: an older actor ignores fields a newer learner adds.
     "welcome": KindSpec(meta={
-        "actor_id": ("str", R), "run_id": ("str", R), "algo": ("str", R),
+        "actor_id": ("id", R), "run_id": ("str", R), "algo": ("str", R),
         "settings": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
         "credit_upto": ("uint", O),  # experience chunks numbered below this may be sent
     }, open=True),
     # actor -> learner, about once a second: liveness and counters.
     "heartbeat": KindSpec(meta={
-        "actor_id": ("str", R), "frames": ("uint", R), "episodes": ("uint", R),
+        "actor_id": ("id", R), "frames": ("uint", R), "episodes": ("uint", R),
         "version": ("uint", R), "dropped": ("uint", R), "restarts": ("uint", O),
         "blocked_s": ("float", O), "rejected": ("uint", O),
     }),
@@ -80,7 +83,7 @@ KINDS: dict[str, KindSpec] = {
         "credit_upto": ("uint", R),  # the actor's current grant (repairs a lost credit)
     }),
     # actor -> learner: send me the current weights (join, or a missed broadcast).
-    "weights_request": KindSpec(meta={"actor_id": ("str", R), "have_version": ("uint", R)}),
+    "weights_request": KindSpec(meta={"actor_id": ("id", R), "have_version": ("uint", R)}),
     # learner -> actors (PUB, or ROUTER reply): a full parameter snapshot.
     "weights": KindSpec(
         meta={
@@ -92,7 +95,7 @@ KINDS: dict[str, KindSpec] = {
     # actor -> learner (PUSH -> PULL): a chunk of consecutive agent steps of one episode.
     "experience": KindSpec(
         meta={
-            "actor_id": ("str", R), "episode_id": ("uint", R), "seq": ("uint", R),
+            "actor_id": ("id", R), "episode_id": ("uint", R), "seq": ("uint", R),
             "first": ("bool", R), "terminal": ("bool", R), "truncated": ("bool", R),
             "n_steps": ("uint", R), "policy_version": ("uint", R),
             "chunk": ("uint", R),  # 0, 1, 2, ... over the actor's life, for flow control
@@ -213,30 +216,37 @@ REASONS = {
     # decoding (protos/codec.py): any socket
     "empty": ("no frames, or a ROUTER message with nothing after the identity", ANY),
     "bad_frame": ("a frame that is not bytes", ANY),
-    "bad_header": ("frame 0 is not a msgpack map, has an extension type, or is not a doomfleet header", ANY),
+    "bad_header": ("frame 0 is not msgpack, not a map with string keys, or not a doomfleet header; a meta that "
+                   "is not a map", ANY),
     "oversized": ("the header over 256 KiB, or an array or the message over the socket's byte limit", ANY),
     "wrong_version": ("`v` is not a version this side reads", ANY),
     "unknown_kind": ("`kind` is not a kind of that version", ANY),
     "unexpected_kind": ("a kind this socket does not take", ANY),
     "missing_field": ("a required field is absent (also: raw screens without a session)", ANY),
     "unknown_field": ("a field the kind does not have (closed kinds)", ANY),
-    "bad_field": ("a field of the wrong type or range, a map or list nested over 8 deep or with non-string keys, "
-                  "n_steps out of range, terminal and truncated together", ANY),
+    "bad_field": ("a field of the wrong type or range, a map or list nested over 8 deep, with a key that is not "
+                  "a string, an extension type, a string or container over 4,096 long; n_steps outside 1..steps_per_message, "
+                  "terminal and truncated together, a hello whose role is not actor", ANY),
     "bad_array": ("an array descriptor that is not [name, dtype, shape, codec], a bad or repeated name, "
                   "over 128 arrays", ANY),
     "bad_dtype": ("a dtype not listed, or not the one the kind's array has", ANY),
     "bad_shape": ("a shape with over 4 dimensions, or that does not fit the kind or the run", ANY),
     "bad_codec": ("a codec other than raw or lz4, or lz4 on an empty array", ANY),
-    "missing_array": ("a required array is absent (A3C: behaviour_logp, lstm_h, lstm_c)", ANY),
-    "unknown_array": ("an array the kind does not have", ANY),
+    "missing_array": ("a required array is absent: one the kind requires, one the learner's algorithm lists in "
+                      "settings.arrays, an act request with neither obs nor screens", ANY),
+    "unknown_array": ("an array the kind does not have, or one the learner's algorithm does not list in "
+                      "settings.arrays", ANY),
     "frame_count": ("a different number of array frames than descriptors", ANY),
     "bad_payload": ("an lz4 block that does not decompress to the declared size, or a raw frame of the wrong size",
                     ANY),
     # the learner (control and experience)
     "bad_identity": ("a control message whose actor_id is not its DEALER identity", CONTROL),
     "wrong_peer": ("with CURVE: a hello or chunk for an actor id registered by another key", CONTROL),
-    "unregistered": ("a chunk for an actor id that has not sent a hello to this learner", CONTROL),
+    "unregistered": ("a chunk or weights_request for an actor id that has not sent a hello to this learner (with "
+                     "CURVE: from this key)", CONTROL),
     "over_window": ("a chunk numbered at or above the credit the learner granted", CONTROL),
+    "repeated_chunk": ("a chunk numbered at or below one already read from its actor (numbers are never reused)",
+                       CONTROL),
     "bad_sequence": ("a chunk that does not continue its stream's open episode (first with seq not 0)", CONTROL),
     "bad_game": ("a chunk whose `game` is not below the run's settings.games", CONTROL),
     "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "

@@ -7,7 +7,8 @@ nothing of the learner's own configuration.
      "send_window": 2,              # experience chunks in flight before a credit comes back
      "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1)
      "game_timeout_s": 30.0,        # a game step that takes this long is killed and restarted
-     "games": 1}                    # games each actor process plays side by side (optional, default 1)
+     "games": 1,                    # games each actor process plays side by side (optional, default 1)
+     "arrays": ["frames", ...]}     # the arrays each chunk carries (optional: absent, by the network)
 
 The welcome's `net` field (beside `settings`) describes the network to act with.
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from protos.codec import ProtocolError
+from protos.messages import KINDS
 
 SETTINGS_VERSION = 1
 
@@ -40,6 +42,23 @@ OPTIONAL = {
 }
 
 
+# the arrays an experience chunk may carry (its schema, protos/messages.py): the required ones
+# (frames, actions, rewards, raw_rewards) first
+_SCHEMA = KINDS["experience"].arrays
+CHUNK_ARRAYS = tuple(sorted(_SCHEMA, key=lambda name: not _SCHEMA[name].required))
+REQUIRED_ARRAYS = tuple(name for name in CHUNK_ARRAYS if _SCHEMA[name].required)
+
+
+def _read_arrays(value) -> tuple | None:
+    if value is None:
+        return None
+    if (type(value) is not list or not all(type(v) is str for v in value) or len(set(value)) != len(value)
+            or not set(REQUIRED_ARRAYS) <= set(value) <= set(CHUNK_ARRAYS)):
+        raise ProtocolError("bad_settings", f"settings.arrays must list {', '.join(REQUIRED_ARRAYS)}, and may add "
+                            f"any of {', '.join(CHUNK_ARRAYS[len(REQUIRED_ARRAYS):])}, each once; got {value!r:.200}")
+    return tuple(value)
+
+
 @dataclass(frozen=True)
 class ActorSettings:
     env: dict
@@ -48,12 +67,16 @@ class ActorSettings:
     seed: int
     game_timeout_s: float
     games: int = 1
+    arrays: tuple | None = None  # None: as the network's head implies (protocol 3's first actors did so)
     version: int = SETTINGS_VERSION
 
     def to_wire(self) -> dict:
-        return {"version": self.version, "env": dict(self.env), "steps_per_message": self.steps_per_message,
-                "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s),
-                "games": self.games}
+        out = {"version": self.version, "env": dict(self.env), "steps_per_message": self.steps_per_message,
+               "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s),
+               "games": self.games}
+        if self.arrays is not None:
+            out["arrays"] = list(self.arrays)
+        return out
 
 
 def read_settings(data) -> tuple[ActorSettings, list]:
@@ -76,5 +99,6 @@ def read_settings(data) -> tuple[ActorSettings, list]:
         if type(v) is not kind or not lo <= v <= hi:
             raise ProtocolError("bad_settings", f"settings.{name} must be a {kind.__name__} in [{lo}, {hi}], got {v!r:.80}")
         values[name] = v
-    ignored = sorted(str(k)[:64] for k in data if k not in fields and k not in ("version", "env"))
+    values["arrays"] = _read_arrays(data.get("arrays"))
+    ignored = sorted(str(k)[:64] for k in data if k not in fields and k not in ("version", "env", "arrays"))
     return ActorSettings(env=dict(data["env"]), version=version, **values), ignored

@@ -171,7 +171,10 @@ class PolicyServer:
                 return [Item(ident, rid, stack, m["session"], greedy, eps, v)], []
             obs = msg.arrays.get("obs")
             s = self.spec
-            if obs is None or tuple(obs.shape[1:]) != (s.history, s.height, s.width):
+            if obs is None:
+                raise ProtocolError("missing_array", "an act request carries obs (preprocessed stacks) or screens "
+                                    "(raw screens of a session's step)")
+            if tuple(obs.shape[1:]) != (s.history, s.height, s.width):
                 raise ProtocolError("bad_shape", f"obs must be (n, {s.history}, {s.height}, {s.width}) uint8, "
                                     f"got {None if obs is None else tuple(obs.shape)}")
             if len(obs) < 1 or len(obs) > self.max_batch:

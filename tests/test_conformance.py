@@ -25,7 +25,7 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 DOC = os.path.join(ROOT, "protos", "PROTOCOL.md")
 V = 3
 WELCOME = {"actor_id", "run_id", "algo", "settings", "net", "ports", "version", "credit_upto"}
-SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games"}
+SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games", "arrays"}
 ENV = {"scenario", "screen", "downsample", "grayscale", "delta_frames", "history", "action_repeat", "frame_skip",
        "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "ammo_cost", "buttons"}
 
@@ -241,6 +241,8 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         assert set(welcome) == WELCOME, "the welcome holds what the document lists, no more"
         assert set(welcome["settings"]) == SETTINGS and set(welcome["settings"]["env"]) == ENV
         window, net = welcome["settings"]["send_window"], welcome["net"]
+        steps = welcome["settings"]["steps_per_message"]
+        assert welcome["settings"]["arrays"] == ["frames", "actions", "rewards", "raw_rewards"]  # a DQN learner's
         assert actor.upto == window  # next_chunk 0 + send_window
 
         # an idle learner publishes nothing: a joiner asks for its first copy
@@ -311,7 +313,20 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
             ("unknown_array", lambda m, a: (m, {**a, "extra": np.zeros(2, np.float32)}, V)),
             ("bad_value", lambda m, a: (m, {**a, "actions": np.full(2, 99, np.int32)}, V)),
             ("bad_value", lambda m, a: (m, {**a, "rewards": nan}, V)),
-            ("bad_value", lambda m, a: (m, {**a, "behaviour_logp": np.full(2, 0.5, np.float32)}, V)),
+            ("unknown_array", lambda m, a: (m, {**a, "behaviour_logp": np.full(2, -0.5, np.float32)}, V)),
+            ("unknown_array", lambda m, a: (m, {**a, "lstm_h": np.zeros((1, 4), np.float32)}, V)),  # not A3C's learner
+            # whatever is wrong inside the header, a sender that can be named is answered
+            ("bad_field", lambda m, a: ({**m, "episode": {1: 2}}, a, V)),  # a key that is not a string
+            ("bad_field", lambda m, a: ({**m, "episode": {"t": msgpack.ExtType(1, b"x")}}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "episode": {"t": msgpack.Timestamp(1)}}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "episode": {f"k{i}": i for i in range(5000)}}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "episode": {"note": "x" * 5000}}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "episode": {"k": list(range(5000))}}, a, V)),
+            ("bad_field", lambda m, a: ({**m, "n_steps": steps + 1},  # more than settings.steps_per_message
+                                        {**a, "actions": np.zeros(steps + 1, np.int32),
+                                         "rewards": np.zeros(steps + 1, np.float32),
+                                         "raw_rewards": np.zeros(steps + 1, np.float32)}, V)),
+            ("bad_value", lambda m, a: (m, {**a, "raw_rewards": nan}, V)),  # raw_rewards too must be finite
         ]
         for reason, make in cases:
             m, a, version = make(*base)
@@ -349,6 +364,18 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         actor.chunk(*base, number=upto + 5)
         credit, error = actor.answer()
         assert error["reason"] == "over_window" and credit["upto"] == upto
+        # a number already read: never applied again
+        actor.chunk(*base, number=actor.next_chunk - 1)
+        credit, error = actor.answer()
+        assert error["reason"] == "repeated_chunk" and credit["upto"] == upto
+        # weights newer than the learner's own are taken (at lag 0), not refused
+        m, a = episode(spec, rng, 2, terminal=True)
+        actor.chunk({**m, "policy_version": 10**12}, a)
+        assert actor.answer()[1] is None
+        # a meta that is not a map names no one: counted, and answered to nobody
+        actor.push.send_multipart([msgpack.packb({"p": "doomfleet", "v": V, "kind": "experience", "meta": [1],
+                                                  "arrays": []})])
+        assert not actor.control.poll(1000), "an answer to a chunk whose sender cannot be read"
 
         # an actor id that never said hello is refused, in this (non-CURVE) mode too
         ghost = Stranger(ctx, base_port, "ghost-1")
@@ -363,6 +390,19 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         ghost.control.send_multipart(pack("heartbeat", {**beat, "actor_id": "someone-else"}))
         _, error, _, _ = receive(ghost.control, ("error",))
         assert error["reason"] == "bad_identity" and error["kind"] == "heartbeat"
+        # weights only for a registered actor; only actors say hello
+        ghost.control.send_multipart(pack("weights_request", {"actor_id": "ghost-1", "have_version": 0}))
+        _, error, _, _ = receive(ghost.control, ("error", "weights"))
+        assert error["reason"] == "unregistered" and error["kind"] == "weights_request"
+        ghost.control.send_multipart(pack("hello", {"actor_id": "ghost-1", "host": "h", "pid": 1, "role": "learner",
+                                                    "next_chunk": 0}))
+        _, error, _, _ = receive(ghost.control, ("error", "welcome"))
+        assert error["reason"] == "bad_field" and error["kind"] == "hello"
+        # a header the control socket cannot read is still answered (by the ROUTER identity)
+        ghost.control.send_multipart([msgpack.packb({"p": "doomfleet", "v": V, "kind": "heartbeat", "meta": [1],
+                                                     "arrays": []})])
+        _, error, _, _ = receive(ghost.control, ("error",))
+        assert error["reason"] == "bad_header"
 
         # version 2, read for one release and answered in kind
         old = Stranger(ctx, base_port, "old-peer")
@@ -385,6 +425,9 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         client.send_multipart(pack("act", {"request_id": 79}, {"obs": obs}, version=99))
         _, error, _, _ = receive(client, ("error",))
         assert error["reason"] == "wrong_version" and error["request_id"] == 79
+        client.send_multipart(pack("act", {"request_id": 80}))
+        _, error, _, _ = receive(client, ("error",))
+        assert error["reason"] == "missing_array" and error["request_id"] == 80
         for kind, meta in actor.seen + ghost.seen:
             assert kind != "error" or meta["reason"] in REASONS, meta
     finally:

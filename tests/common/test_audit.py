@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from common.audit import RECORD, AuditLog, check_replay, digest, read_audits
+from feeding import Fed
 from learner.ingest import Assembler
 from learner.replay import ReplayMemory
 from protos import decode, encode
@@ -47,7 +48,7 @@ def play(audit, rng, actor_id, episode, steps, chunk_steps=3, terminal=True):
 def filled(tmp_path):
     rng = np.random.default_rng(3)
     replay = ReplayMemory(1000, SPEC.history, (SPEC.height, SPEC.width), SPEC.frames_per_step)
-    asm = Assembler(replay, SPEC)
+    asm = Fed(Assembler(replay, SPEC), SPEC)
     a, b = AuditLog(str(tmp_path), "actor-a"), AuditLog(str(tmp_path), "actor-b")
     # actor-a plays two episodes, one after the other; actor-b's chunks arrive between theirs
     streams = [play(a, rng, "actor-a", 11, 10) + play(a, rng, "actor-a", 33, 5),

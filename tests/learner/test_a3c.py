@@ -12,6 +12,7 @@ from actor.policy import Policy
 from common.config import A3CConfig, EnvConfig
 from common.networks import to_arrays
 from learner.a3c import A3C
+from feeding import RECURRENT, Fed
 from learner.rollouts import RolloutAssembler
 from protos import ProtocolError, decode, encode
 
@@ -63,7 +64,8 @@ def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learn
         frames, actions, logps, h, c, last, stacks = play(env, policy, 5)
     finally:
         env.close()
-    assembler = RolloutAssembler(dataclasses.replace(env.obs_spec(), lstm_layers=1, lstm_size=32))
+    spec = dataclasses.replace(env.obs_spec(), lstm_layers=1, lstm_size=32)
+    assembler = Fed(RolloutAssembler(spec), spec, RECURRENT)
     rollout = assembler.add(chunk("a", 1, 0, True, frames, actions, logps, h, c, terminal=last.terminal))
     assert np.array_equal(rollout.states[:len(actions)], np.stack(stacks))  # the stacks the actor saw
     with torch.no_grad():
@@ -87,7 +89,7 @@ def test_games_of_one_actor_are_separate_streams_recomputed_as_the_batched_actor
     policy = Policy(dict(NET, head="lstm_actor_critic", lstm_size=32), seed=0, games=2)
     policy.load(1, to_arrays(learner.model))
     spec = dataclasses.replace(envs[0].obs_spec(), lstm_layers=1, lstm_size=32)
-    asm = RolloutAssembler(spec)
+    asm = Fed(RolloutAssembler(spec), spec, RECURRENT)
     log = {g: {"frames": [env.reset()], "actions": [], "logp": [], "state": policy.state_arrays(g)}
            for g, env in enumerate(envs)}
     try:
@@ -118,7 +120,7 @@ def test_games_of_one_actor_are_separate_streams_recomputed_as_the_batched_actor
 
 
 def test_second_rollout_continues_from_the_previous_frames_and_the_sent_state(learner):
-    asm = RolloutAssembler(learner_spec())
+    asm = Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT)
     rng = np.random.default_rng(0)
     f0 = rng.integers(0, 255, (6 + 6 * 2, 60, 80), dtype=np.uint8)
     f1 = rng.integers(0, 255, (6 * 2, 60, 80), dtype=np.uint8)
@@ -139,7 +141,7 @@ def test_second_rollout_continues_from_the_previous_frames_and_the_sent_state(le
 
 
 def test_terminal_rollout_has_no_state_after_it_and_no_bootstrap(learner):
-    asm = RolloutAssembler(learner_spec())
+    asm = Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT)
     rng = np.random.default_rng(1)
     z = np.zeros((1, 32), np.float32)
     frames = rng.integers(0, 255, (6 + 6 * 1, 60, 80), dtype=np.uint8)  # 2 steps, the last terminal
@@ -160,7 +162,7 @@ def learner_spec():
 def test_an_update_moves_the_policy_towards_a_rewarded_action(correction):
     torch.manual_seed(0)
     a3c = A3C(A3CConfig(lstm_size=32, lr=1e-3, correction=correction, entropy_beta=0.0), NET, budget=10**9)
-    asm = RolloutAssembler(learner_spec())
+    asm = Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT)
     rng = np.random.default_rng(2)
     frames = rng.integers(0, 255, (6 + 6 * 4, 60, 80), dtype=np.uint8)  # terminal: none after the last step
     z = np.zeros((1, 32), np.float32)
@@ -201,7 +203,7 @@ def test_a_batch_of_rollouts_is_the_sum_of_its_rollouts(correction):
     """--a3c.batch_rollouts: rollouts of different lengths (one ends in a terminal) padded into
     one forward pass give each rollout's own numbers, and the loss is the sum of theirs."""
     a3c = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
-    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(4),
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(4),
                                [(5, False), (2, True), (3, False)])
     with torch.no_grad():
         logits, values = a3c._forward(rollouts)
@@ -228,7 +230,8 @@ def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
     at = Progress(observations=0, frames=0, version=0)
     for i in range(7):
         frames = rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8)
-        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), at).transitions == 5
+        fed = Fed(lambda c: trainer.ingest(c, at), learner_spec(), RECURRENT)
+        assert fed.add(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z)) == 5
         trainer.train(at)
     assert trainer.updates == 2 and len(trainer.pending) == 1
 
@@ -246,7 +249,8 @@ def test_rollouts_before_learning_starts_are_counted_and_dropped():
     for i, seen in enumerate([0, 5, 10, 15]):  # observations the run had counted before each rollout
         frames = rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8)
         at = Progress(observations=seen, frames=seen, version=0)
-        assert trainer.ingest(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z), at).transitions == 5
+        fed = Fed(lambda c: trainer.ingest(c, at), learner_spec(), RECURRENT)
+        assert fed.add(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z)) == 5
         trainer.train(at)
     assert trainer.metrics()["charts/rollouts_before_learning"] == 2
     assert trainer.updates == 1 and not trainer.pending  # the two from 10 on made one batch
@@ -254,7 +258,7 @@ def test_rollouts_before_learning_starts_are_counted_and_dropped():
 
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
 def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(correction):
-    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(6),
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(6),
                                [(5, False), (2, True), (5, False)])
     torch.manual_seed(0)
     exact = A3C(A3CConfig(lstm_size=32, correction=correction, exact_recompute=True), NET, budget=100)
@@ -274,7 +278,7 @@ def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(co
 def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation_1(correction):
     from learner.a3c_losses import a3c_loss
 
-    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(7),
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(7),
                                [(5, False), (3, True)])
     torch.manual_seed(0)
     plain = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
@@ -299,7 +303,7 @@ def test_input_statistics_see_each_rollouts_frames_and_not_the_padding():
     """--a3c.normalize_input: a batch of rollouts of different lengths is padded to the longest
     for its forward pass; the statistics count the rollouts' states alone."""
     a3c = A3C(A3CConfig(lstm_size=32, normalize_input=True), NET, budget=100)
-    rollouts = random_rollouts(RolloutAssembler(learner_spec()), np.random.default_rng(5),
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(5),
                                [(5, False), (2, True), (3, False)])
     a3c.update(rollouts, 0)
     states = np.concatenate([r.states for r in rollouts]).astype(np.float64) / 255.0

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from feeding import Fed
 from learner.ingest import Assembler
 from learner.replay import ReplayMemory
 from protos import ProtocolError, decode, encode
@@ -37,7 +38,7 @@ def all_transitions(replay):
 def make(history=3, per_step=3, capacity=100, frame_capacity=None, n_actions=4):
     spec = ObsSpec(H, W, history, per_step, n_actions)
     replay = ReplayMemory(capacity, history, (H, W), per_step, seed=0, frame_capacity=frame_capacity)
-    return Assembler(replay, spec), replay
+    return Fed(Assembler(replay, spec), spec), replay
 
 
 def test_next_state_is_the_stack_after_the_action():

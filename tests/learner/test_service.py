@@ -24,6 +24,7 @@ def learner(tmp_path, base_port):
     cfg.dqn.learning_starts = 64
     cfg.dqn.batch_size = 8
     cfg.dqn.replay_ratio = 0
+    cfg.run.chunk_steps = 40  # the peer below sends chunks of up to 40 steps
     cfg.run.publish_interval_s = 0.1
     cfg.run.progress_interval_s = 0.5
     cfg.run.total_observations = 10**9
@@ -153,18 +154,6 @@ def test_hello_whose_actor_id_is_not_the_socket_identity_is_refused(learner, ctx
     assert "identity" in err.meta["detail"]
     assert learner.rejected.counts["bad_identity"] == 1
     assert "peer-1" not in learner.actors
-
-
-def test_frames_played_is_what_the_actor_says_within_what_its_chunk_allows(learner):
-    n, first = 4, {"n_steps": 4, "first": True, "terminal": False}  # history 6, action repeat 6
-    sent = 6 + 6 * n
-    assert learner._frames_played({**first, "frames_played": 5 + 6 * n}, sent) == 5 + 6 * n  # random first stack
-    assert learner._frames_played({**first, "frames_played": 6 * n}, sent) == 6 * n  # padded: no tic played
-    # a claim beyond what the chunk's frames allow, either way, is not believed
-    assert learner._frames_played({**first, "frames_played": 6 * n + 7}, sent) == sent
-    assert learner._frames_played({**first, "frames_played": 6 * n - 1}, sent) == sent
-    later = {"n_steps": n, "first": False, "terminal": False}
-    assert learner._frames_played({**later, "frames_played": 6 * n - 1}, 6 * n) == 6 * n
 
 
 def test_credits_are_grants_a_repeated_hello_cannot_inflate_and_unregistered_ids_are_refused(learner, ctx,

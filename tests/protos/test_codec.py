@@ -268,7 +268,7 @@ def test_oversized_header_is_rejected():
 def test_overlong_containers_in_header_are_rejected():
     meta, _ = _sample("welcome")
     meta["settings"] = {f"k{i}": i for i in range(50)}
-    assert _reason(encode("welcome", meta), limits=Limits(max_container_len=10)) == "bad_header"
+    assert _reason(encode("welcome", meta), limits=Limits(max_container_len=10)) == "bad_field"
 
 
 # --------------------------------------------------------------------------------------------
@@ -278,12 +278,12 @@ def test_overlong_containers_in_header_are_rejected():
 def test_ext_type_in_meta_is_rejected():
     meta, _ = _sample("welcome")
     meta["settings"] = {"x": msgpack.ExtType(42, b"payload")}
-    assert _reason(encode("welcome", meta)) == "bad_header"
+    assert _reason(encode("welcome", meta)) == "bad_field"
 
 
 def test_ext_type_as_header_value_is_rejected():
     frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(kind=msgpack.ExtType(1, b"")))
-    assert _reason(frames) == "bad_header"
+    assert _reason(frames) == "unknown_kind"  # a kind that is not a string is no kind
 
 
 def test_ext_type_as_whole_header_is_rejected():
@@ -367,14 +367,35 @@ def test_largest_uint_is_accepted():
 
 def test_overlong_str_field_is_rejected():
     meta, _ = _sample("hello")
-    meta["actor_id"] = "x" * 101
+    meta["host"] = "x" * 101
     assert _reason(encode("hello", meta), limits=Limits(max_str_len=100)) == "bad_field"
+
+
+@pytest.mark.parametrize("actor_id", ["", "x" * 256, "é" * 128])
+def test_an_actor_id_is_a_zeromq_identity_of_1_to_255_bytes(actor_id):
+    meta, _ = _sample("hello")
+    meta["actor_id"] = actor_id
+    assert _reason(encode("hello", meta)) == "bad_field"
+    meta["actor_id"] = "x" * 255
+    assert decode(encode("hello", meta)).meta["actor_id"] == meta["actor_id"]
+
+
+def test_nested_strings_and_containers_keep_the_limits_and_the_sender_stays_named():
+    """A string, key or container over the limit inside a map is a bad field, not a bad
+    header: the error can still name the actor id and the chunk."""
+    meta, arrays = _sample("experience")
+    for episode in ({"note": "x" * 5000}, {"x" * 5000: 1}, {"k": list(range(5000))},
+                    {f"k{i}": i for i in range(5000)}, {"k": msgpack.ExtType(1, b"")}, {1: 2}):
+        with pytest.raises(ProtocolError) as info:
+            decode(encode("experience", {**meta, "episode": episode}, arrays))
+        assert info.value.reason == "bad_field", episode
+        assert info.value.field("actor_id", "id") == meta["actor_id"] and info.value.field("chunk", "uint") is not None
 
 
 def test_map_with_int_keys_is_rejected():
     meta, _ = _sample("welcome")
     meta["ports"] = {1: 5556}
-    assert _reason(encode("welcome", meta)) == "bad_header"  # msgpack's strict_map_key
+    assert _reason(encode("welcome", meta)) == "bad_field"
 
 
 # --------------------------------------------------------------------------------------------

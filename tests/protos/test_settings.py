@@ -66,3 +66,24 @@ def test_games_is_optional_and_one_when_a_learner_does_not_send_it():
     assert got.games == 1 and ignored == []
     got, _ = read_settings(dict(GOOD.to_wire(), games=4))
     assert got.games == 4
+
+
+def test_the_documents_env_table_lists_every_env_setting_with_its_default():
+    """PROTOCOL.md's `settings.env` table is EnvConfig: the same fields, in order, at the same
+    defaults, so a stranger's actor reads the types and ranges there."""
+    import dataclasses
+    import os
+    import re
+
+    from common.config import EnvConfig
+
+    text = open(os.path.join(os.path.dirname(__file__), "..", "..", "protos", "PROTOCOL.md")).read()
+    table = text[text.index("`settings.env` (the fields of"):]
+    table = table[:table.index("\n\n", table.index("|---|"))]
+    rows = re.findall(r"^\| `([a-z_]+)` \|[^|]*\|[^|]*\|([^|]+)\|$", table, re.M)
+    fields = dataclasses.fields(EnvConfig)
+    assert [name for name, _ in rows] == [f.name for f in fields]
+    for (name, default), f in zip(rows, fields):
+        want = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        shown = default.strip().strip("`")
+        assert shown == (str(want).lower() if isinstance(want, bool) else str(want)), name
