@@ -48,12 +48,18 @@ def rows(root):
     return metrics_rows(runs[0]) if runs else []
 
 
+def settled(after_cut, n=3):
+    """The observations the learner counted, once n metrics rows written since the cut (0.5 s
+    apart) show the same count: what was queued before the cut has been read. None before."""
+    counts = [r["charts/observations"] for r in after_cut[-n:]]
+    return counts[0] if len(counts) == n and len(set(counts)) == 1 else None
+
+
 def worker_pids(pid):
     """The actor's worker processes: the children that run a game engine."""
     def runs_game(p):
         return any(b"vizdoom" in open(f"/proc/{c}/cmdline", "rb").read() for c in children(p))
     return [p for p in children(pid) if runs_game(p)]
-
 
 
 def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, actor_host):
@@ -73,9 +79,11 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
         (worker,) = worker_pids(actor.pid)
         rss_before = memory_kb(worker)["rss"]
         sh("ip", "link", "set", link, "down")
-        time.sleep(2)  # what was already queued at the learner drains, and a metrics row is written
-        cut_at = rows(root)[-1]["charts/observations"]
-        time.sleep(8)  # 10 s down in all
+        down_at, written = time.monotonic(), len(rows(root))
+        cut_at = wait_until(lambda: settled(rows(root)[written:]), 30, "the learner to read what was already queued")
+        wait_until(lambda: rows(root)[-1]["charts/actors"] == 0, 20, "the learner to see the actor go silent")
+        # the rest of the 10 s the link stays down is the fault under test, not a wait for anything
+        time.sleep(max(0.0, down_at + 10 - time.monotonic()))
         during = rows(root)[-1]
         assert during["charts/observations"] == cut_at  # nothing gets through a cut link
         assert during["charts/actors"] == 0  # the learner saw the actor go silent
