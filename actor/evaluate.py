@@ -185,7 +185,7 @@ def run(args) -> int:
         pass
     t0 = time.time()
     try:
-        cfg = Config.from_dict(load_json(o.config))
+        cfg = Config.from_dict(load_json(o.config), only_known=True)
         algo, weights, net = "random", None, None
         if o.checkpoint and not o.random:
             algo, net, weights = network_weights(load_file(o.checkpoint))

@@ -99,7 +99,7 @@ def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = Non
     from common.checkpoint import load_file, network_weights
 
     algo, net, weights = network_weights(load_file(checkpoint))
-    cfg = Config.from_dict(load_json(config or run_config_of(checkpoint)))
+    cfg = Config.from_dict(load_json(config or run_config_of(checkpoint)), only_known=True)
     fps = 35.0 / cfg.env.frame_skip  # Doom runs 35 tics per second
     sink = VideoSink(out, fps)
     env = DoomEnv(cfg.env, seed)

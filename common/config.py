@@ -118,7 +118,7 @@ class A3CConfig:
 class RunConfig:
     """The run: budget, seeds, where things go."""
 
-    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), or random: no training, the uniform random policy evaluated each epoch as a baseline", ["dqn", "a3c", "random"])
+    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), random (no training: the uniform random policy evaluated each epoch as a baseline), or one registered in learner/algos/registry.py")
     seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
     epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the algorithm's (thesis 5.4: 5*10^4 for DQN, 8*10^5 for A3C)", min=0)
@@ -176,17 +176,46 @@ class Config:
     service: ServiceConfig = field(default_factory=ServiceConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
+    def __getattr__(self, name: str):
+        """A section added with add_section (an algorithm's own), made at its first use."""
+        cls = SECTIONS.get(name) if not name.startswith("_") else None
+        if cls is None:
+            raise AttributeError(name)
+        self.__dict__[name] = section = cls()
+        return section
+
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        out.update({name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS if name not in out})
+        return out
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Config":
+    def from_dict(cls, data: dict, only_known: bool = False) -> "Config":
+        """only_known: sections this process does not know are left out (an evaluator of a run
+        whose algorithm registered a section of its own needs the game's sections only)."""
         cfg = cls()
+        if only_known and isinstance(data, dict):
+            data = {k: v for k, v in data.items() if k in SECTIONS}
         merge(cfg, data, "")
         return cfg
 
 
 SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)}
+
+
+def add_section(name: str, cls) -> None:
+    """A config section beyond the ones above (an algorithm's own hyperparameters,
+    learner/algos/registry.py): `[name]` in a TOML file, `--name.field` flags, `cfg.name`."""
+    if name in SECTIONS and SECTIONS[name] is not cls:
+        raise ValueError(f"a config section [{name}] exists already")
+    SECTIONS[name] = cls
+
+
+def remove_section(name: str) -> None:
+    """Undo add_section (the built-in sections stay)."""
+    if name in (f.name for f in dataclasses.fields(Config)):
+        raise ValueError(f"[{name}] is a built-in section")
+    SECTIONS.pop(name, None)
 
 
 def _coerce(name: str, f: dataclasses.Field, value):
@@ -271,9 +300,10 @@ def _add_field(group, flag: str, dest: str, f: dataclasses.Field) -> None:
     group.add_argument(flag, **kw)
 
 
-def add_flags(parser, sections=tuple(SECTIONS)) -> None:
-    """One `--section.field` flag per config field; help from the field's metadata."""
-    for section in sections:
+def add_flags(parser, sections=None) -> None:
+    """One `--section.field` flag per config field (of every section, unless named); help from
+    the field's metadata."""
+    for section in sections or tuple(SECTIONS):
         cls = SECTIONS[section]
         group = parser.add_argument_group(f"[{section}]", (cls.__doc__ or "").strip())
         for f in dataclasses.fields(cls):

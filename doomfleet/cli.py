@@ -14,7 +14,7 @@ from common.cores import available_cores
 from common.logs import setup_logging
 from common.options import KeysOptions, ServeOptions, TrainOptions
 from doomfleet import audit, play, report, serve
-from learner import algorithms
+from learner.algos import registry as algorithms
 from learner import cli as learner_cli
 
 

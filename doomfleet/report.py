@@ -9,7 +9,7 @@ import sys
 
 from common.config import add_options, read_options
 from common.options import ReportOptions
-from learner.epochs import read_rows
+from learner.run.epochs import read_rows
 
 PANELS = [("train/score_mean", "training score (episodes during the epoch)"),
           ("eval/score_mean", "evaluation score (frozen weights)"),

@@ -12,8 +12,9 @@ from common.config import Config, ConfigError, add_flags, flags_to_dict, load_to
 from common.logs import add_log_level, setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
 from common.stopping import stop_on_signals
-from learner import algorithms, rundir
-from learner.evaluations import random_baseline
+from learner.algos import registry
+from learner.run import rundir
+from learner.run.evaluations import random_baseline
 from learner.service import Learner
 
 log = logging.getLogger("learner")
@@ -63,7 +64,7 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
         from serving.hook import PolicyHook
         from serving.server import PolicyServer
 
-        net, _ = algorithms.of(cfg).network(cfg, spec)
+        net, _ = registry.of(cfg).network(cfg, spec)
         server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
         hooks = (PolicyHook(server, cfg.service.port + 3),)
     return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside)
@@ -75,7 +76,7 @@ def run(args, children=None, beside=None) -> int:
     `beside(cfg)`: how many actor processes they start on this host (their cores are theirs)."""
     try:
         cfg = resolve_config(args)
-        algorithm = algorithms.of(cfg)
+        algorithm = registry.of(cfg)
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         resume = resumed_run(args)
         if resume:
@@ -116,7 +117,7 @@ def run(args, children=None, beside=None) -> int:
 
 def _baseline(cfg: Config, run_dir: str) -> int:
     """An algorithm that trains nothing (the random policy): each epoch is an evaluation."""
-    size = algorithms.eval_size(cfg)
+    size = registry.eval_size(cfg)
     log.info("run directory %s: %s-policy baseline, %d epochs of %d evaluation observations", run_dir,
              cfg.run.algo, cfg.run.epochs, size)
     rc = random_baseline(cfg, run_dir, size, should_stop=stop_on_signals())

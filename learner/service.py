@@ -1,18 +1,18 @@
 """The learner service: one process, one loop, three sockets, composed of parts that each keep
 their own state:
 
-- the algorithm's trainer (learner/algorithms.py, learner/trainer.py),
+- the sockets (learner/wire.py), what is answered on them (learner/desk.py), and the gate every
+  chunk passes before the trainer sees it (learner/gate.py),
+- the algorithm's record and trainer (learner/algos/: registry.py, base.py, a folder each),
 - the actor table (learner/actors.py): registration, liveness, credits, actors.json,
-- the run state (learner/runstate.py): counters, checkpoints and replay snapshots, versions,
-- the running figures and their reports (learner/metrics.py), epochs and their evaluations
-  (learner/epochs.py, learner/evaluations.py),
-- hooks that run beside the loop and take each weights broadcast (the policy service).
+- the run (learner/run/): counters, checkpoints and replay snapshots, versions (runstate.py),
+  the running figures and their reports (metrics.py), epochs and their evaluations
+  (epochs.py, evaluations.py),
+- hooks that run beside the loop and take each weights broadcast (the policy service;
+  learner/hooks.py).
 
-Sockets: control (ROUTER, `port`): hello -> welcome, heartbeat -> status, weights_request ->
-weights; experience (PULL, `port+1`): actors' chunks, validated, then handed to the trainer;
-weights (PUB, `port+2`): versioned snapshots when the weights changed, at most every
-`publish_interval_s` (PUB/SUB drops messages for slow joiners, so status replies announce the
-current version and an actor that is behind asks for a snapshot on the control socket).
+Each turn of the loop answers control messages, reads chunks through the gate, trains, and
+publishes weights when they changed (at most every `publish_interval_s`; docs/architecture.md).
 
 A trainer that sets the pace (DQN's replay ratio) stops the loop reading experience while it
 is ahead on data: no credits go back, so the actors wait (never an unbounded queue).
@@ -31,18 +31,19 @@ from common.config import EVAL_SEED, Config
 from common.cores import available_cores
 from common.heap import keep_freed_memory
 from common.logs import Rejections
-from learner import algorithms
+from common.networks import to_arrays
 from learner.actors import ActorTable
-from learner.epochs import EpochLog, write_train
-from learner.evaluations import Evaluations
-from learner.metrics import Reporter, Stats
-from learner.runstate import RunState
-from learner.telemetry import Telemetry
-from learner.trainer import Explores, Paced, Replays
+from learner.algos import registry
+from learner.algos.base import Explores, Paced, Replays
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
+from learner.hooks import Hook
+from learner.run.epochs import EpochLog, write_train
+from learner.run.evaluations import Evaluations
+from learner.run.metrics import Reporter, Stats
+from learner.run.runstate import RunState
+from learner.telemetry import Telemetry
 from learner.wire import Wire
-from common.networks import to_arrays
 from protos.experience import ObsSpec
 
 log = logging.getLogger("learner")
@@ -50,12 +51,12 @@ log = logging.getLogger("learner")
 
 class Learner:
     def __init__(self, cfg: Config, run_dir: str, spec: ObsSpec, action_names: list, resume: bool = False,
-                 hooks: tuple = (), beside: int = 0):
+                 hooks: tuple[Hook, ...] = (), beside: int = 0):
         """beside: actor processes on this host (`doomfleet train`'s); with --run.torch_threads 0
         the learner's torch threads take only the cores they leave (at least 1), since a thread
         more than the cores is a thread that waits at every parallel op for one descheduled."""
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
-        self.algorithm = algorithms.of(cfg)
+        self.algorithm = registry.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
         torch.set_num_threads(cfg.run.torch_threads or max(1, available_cores() - beside))
         if cfg.run.keep_heap and not keep_freed_memory():
@@ -71,13 +72,14 @@ class Learner:
         self.live_actors = 0  # as of the last report: the pace's slack (a chunk per actor) need not be exact
         self.rejected = Rejections(log, "message")
         self.epoch_log = EpochLog(run_dir)
-        self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), algorithms.eval_size(cfg),
-                                 cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate)
+        self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), registry.eval_size(cfg),
+                                 cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate,
+                                 epsilon=self.algorithm.eval_epsilon(cfg))
         self.hooks = list(hooks)
         s = cfg.service
         self.wire = Wire(s)
         self.gate = Gate(self.algorithm.rules(cfg, self.spec), self.actors)
-        settings = algorithms.actor_settings(cfg, self.algorithm)
+        settings = registry.actor_settings(cfg, self.algorithm)
         self.desk = Desk(self.wire, self.actors, self.gate, self.rejected, {
             "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
             "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
@@ -141,7 +143,7 @@ class Learner:
 
     # -- epochs (5.4) -------------------------------------------------------------------------
     def epochs_due(self) -> None:
-        while self.c["observations"] >= (self.c["epoch"] + 1) * algorithms.epoch_size(self.cfg):
+        while self.c["observations"] >= (self.c["epoch"] + 1) * registry.epoch_size(self.cfg):
             self._end_epoch()
 
     def _end_epoch(self) -> None:
@@ -197,7 +199,7 @@ class Learner:
     def metrics_row(self, reporter: Reporter) -> dict:
         row = {"time/elapsed_s": self.run_state.elapsed_s(),
                "charts/frames": self.c["frames"], "charts/observations": self.c["observations"],
-               "charts/budget": algorithms.run_budget(self.cfg), "charts/updates": self.trainer.updates,
+               "charts/budget": registry.run_budget(self.cfg), "charts/updates": self.trainer.updates,
                **reporter.rates_of(self.c["frames"], self.trainer.updates),
                "charts/episodes": self.c["episodes"], "charts/epoch": self.c["epoch"],
                "charts/epochs": self.cfg.run.epochs, "charts/epsilon": self.epsilon,
@@ -234,7 +236,7 @@ class Learner:
             telemetry.ready = True  # bound, and the first weights are out
         reporter = Reporter(self.run_dir, self.epoch_log)
         started = last_pub = last_progress = last_ckpt = time.monotonic()
-        budget, r = algorithms.run_budget(self.cfg), self.cfg.run
+        budget, r = registry.run_budget(self.cfg), self.cfg.run
         log.info("learner %s listening on %s:%d (experience %d, weights %d)", self.run_state.run_id,
                  self.cfg.service.host, self.cfg.service.port, self.cfg.service.port + 1, self.cfg.service.port + 2)
         row = {}

@@ -18,7 +18,7 @@ def from_checkpoint(checkpoint: str, config_path: str, cfg=None, seed: int = 0):
 
     state = load_file(checkpoint)
     algo, net, weights = network_weights(state)
-    run = Config.from_dict(load_json(config_path))
+    run = Config.from_dict(load_json(config_path), only_known=True)
     server = PolicyServer(run.env, algo, net, button_names(run.env), cfg, seed=seed)
     server.set_weights(int(state.get("counters", {}).get("version", 0)), weights)
     return server

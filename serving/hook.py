@@ -1,5 +1,5 @@
 """The policy service beside a learner: its own socket, thread and model copy, plugged into the
-learner's loop as a hook (learner/hooks.py names what a hook offers). The learner hands it each
+learner's loop as a hook (it implements learner/hooks.py's Hook). The learner hands it each
 weights broadcast; the hook answers clients on port P+3 meanwhile."""
 from __future__ import annotations
 

@@ -160,7 +160,7 @@ def test_a3c_actors_stream_rollouts_and_the_learner_applies_them_then_resumes(tm
     assert last["charts/observations"] >= 1500 and last["charts/rejected"] == 0
     assert last["charts/updates"] >= 1500 // 5  # one update per rollout of 5 steps (fewer steps at episode ends)
     assert "losses/entropy" in last and "losses/value_loss" in last and "entropy" in r.stderr
-    assert 0.0 <= last["policy/log_ratio_abs"] <= last["policy/log_ratio_max"]
+    assert 0.0 <= last["offpolicy/log_ratio_abs"] <= last["offpolicy/log_ratio_max"]
     assert "charts/policy_lag_p90" in last
     assert any((x["charts/actor_version_min"] or 0) > 1 for x in first if x["charts/actors"] == 2)
     r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "1700", "--workers", "2"],

@@ -3,7 +3,7 @@ import json
 import subprocess
 import sys
 
-from learner.epochs import EpochLog
+from learner.run.epochs import EpochLog
 
 
 def make_run(folder, algo, scores):

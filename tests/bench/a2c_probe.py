@@ -26,8 +26,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from actor.env import DoomEnv  # noqa: E402
 from common.acting import acting_for  # noqa: E402
 from common.config import Config, ConfigError, load_toml, merge  # noqa: E402
-from learner.a3c import A3C, describe  # noqa: E402
-from learner.rollouts import Rollout  # noqa: E402
+from learner.algos.a3c.trainer import A3C, describe  # noqa: E402
+from learner.algos.a3c.rollouts import Rollout  # noqa: E402
 
 
 def settings(path: str, overrides: list) -> Config:

@@ -35,7 +35,7 @@ from harness import report  # noqa: E402
 from actor.env import DoomEnv  # noqa: E402
 from common.acting import acting_for  # noqa: E402
 from common.scenario import obs_spec  # noqa: E402
-from learner.algorithms import ALGORITHMS  # noqa: E402
+from learner.algos.registry import ALGORITHMS  # noqa: E402
 
 RESET, STEP, BYE = b"r", b"s", b"b"
 WAYS = ("game", "local", "batched", "central")

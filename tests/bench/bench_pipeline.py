@@ -147,9 +147,9 @@ def _bare_torch_step():
 def _learner_step():
     """The learner's own update path: replay sampling, the DQN update, clipping, target sync."""
     from common.config import Config
-    from learner.dqn import DQN
-    from learner.ingest import Assembler
-    from learner.replay import ReplayMemory
+    from learner.algos.dqn.trainer import DQN
+    from learner.algos.dqn.assembler import Assembler
+    from learner.algos.dqn.replay import ReplayMemory
     from protos import decode, encode
     from protos.experience import ObsSpec
 
@@ -192,8 +192,8 @@ def a3c_updates_side_by_side(seconds: float, batch: int, rounds: int = 4) -> lis
     import torch
 
     from common.config import A3CConfig
-    from learner.a3c import A3C
-    from learner.rollouts import RolloutAssembler
+    from learner.algos.a3c.trainer import A3C
+    from learner.algos.a3c.rollouts import RolloutAssembler
     from protos import decode, encode
     from protos.experience import ObsSpec
 

@@ -24,9 +24,9 @@ from harness import report  # noqa: E402
 
 from common.config import A3CConfig, Config  # noqa: E402
 from common.heap import keep_freed_memory  # noqa: E402
-from learner.a3c import A3C  # noqa: E402
-from learner.dqn import DQN  # noqa: E402
-from learner.rollouts import Rollout  # noqa: E402
+from learner.algos.a3c.trainer import A3C  # noqa: E402
+from learner.algos.dqn.trainer import DQN  # noqa: E402
+from learner.algos.a3c.rollouts import Rollout  # noqa: E402
 
 NET = {"arch": "mnih2013", "history": 4, "height": 60, "width": 80, "n_actions": 3}
 

@@ -7,8 +7,8 @@ import pytest
 
 from common.audit import RECORD, AuditLog, check_replay, digest, read_audits
 from feeding import Fed
-from learner.ingest import Assembler
-from learner.replay import ReplayMemory
+from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.replay import ReplayMemory
 from protos import decode, encode
 from protos.experience import ObsSpec
 

@@ -179,7 +179,7 @@ def test_wrong_type_is_an_error(section, key, value):
 
 
 @pytest.mark.parametrize("section,key,value", [
-    ("net", "arch", "resnet"), ("env", "reward_clip", "clip"), ("run", "algo", "ppo"),
+    ("net", "arch", "resnet"), ("env", "reward_clip", "clip"), ("a3c", "correction", "retrace"),
     ("dqn", "loss", "l1"),
 ])
 def test_bad_choice_is_an_error(section, key, value):

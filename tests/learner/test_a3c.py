@@ -11,9 +11,9 @@ from actor.env import DoomEnv
 from actor.policy import Policy
 from common.config import A3CConfig, EnvConfig
 from common.networks import to_arrays
-from learner.a3c import A3C
+from learner.algos.a3c.trainer import A3C
 from feeding import RECURRENT, Fed
-from learner.rollouts import RolloutAssembler
+from learner.algos.a3c.rollouts import RolloutAssembler
 from protos import ProtocolError, decode, encode
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
@@ -77,7 +77,7 @@ def test_learner_recomputes_exactly_the_probabilities_the_actor_acted_with(learn
     doubting = dataclasses.replace(rollout, behaviour_logp=rollout.behaviour_logp - 1.0)
     assert torch.allclose(learner.losses([doubting])["log_ratio"], torch.ones(len(actions)), atol=1e-5)
     metrics = learner.update(rollout, 0)
-    assert metrics["policy/log_ratio_abs"] == metrics["policy/log_ratio_max"] == 0.0
+    assert metrics["offpolicy/log_ratio_abs"] == metrics["offpolicy/log_ratio_max"] == 0.0
 
 
 def test_games_of_one_actor_are_separate_streams_recomputed_as_the_batched_actor_acted(learner):
@@ -219,8 +219,8 @@ def test_a_batch_of_rollouts_is_the_sum_of_its_rollouts(correction):
 
 def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
     from common.config import Config
-    from learner.a3c import A3CTrainer
-    from learner.trainer import Progress
+    from learner.algos.a3c.trainer import A3CTrainer
+    from learner.algos.base import Progress
 
     cfg = Config()
     cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=3)
@@ -238,8 +238,8 @@ def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
 
 def test_rollouts_before_learning_starts_are_counted_and_dropped():
     from common.config import Config
-    from learner.a3c import A3CTrainer
-    from learner.trainer import Progress
+    from learner.algos.a3c.trainer import A3CTrainer
+    from learner.algos.base import Progress
 
     cfg = Config()
     cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=2, learning_starts=10)
@@ -276,7 +276,7 @@ def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(co
 
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
 def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation_1(correction):
-    from learner.a3c_losses import a3c_loss
+    from learner.algos.a3c.losses import a3c_loss
 
     rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(7),
                                [(5, False), (3, True)])

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from learner.a3c_losses import a3c_loss, n_step_returns, vtrace
+from learner.algos.a3c.losses import a3c_loss, n_step_returns
+from learner.algos.a3c.vtrace import vtrace
 
 
 def test_n_step_returns_bootstrap_unless_terminal():

@@ -3,8 +3,8 @@ per message, network descriptions, and that every trainer has the roles the serv
 import pytest
 
 from common.config import Config, ConfigError
-from learner import algorithms
-from learner.trainer import Explores, Paced, Replays, Trainer
+from learner.algos import registry
+from learner.algos.base import Explores, Paced, Replays, Trainer
 from protos.experience import ObsSpec
 
 SPEC = ObsSpec(60, 80, 6, 6, 3)
@@ -12,56 +12,56 @@ SPEC = ObsSpec(60, 80, 6, 6, 3)
 
 def test_dqn_epochs_and_evaluations_are_the_thesis_s():
     c = Config()
-    assert algorithms.epoch_size(c) == 50_000 and algorithms.eval_size(c) == 10_000  # 5.4, DQN
+    assert registry.epoch_size(c) == 50_000 and registry.eval_size(c) == 10_000  # 5.4, DQN
 
 
 def test_a3c_epochs_and_evaluations_are_the_thesis_s_longer_ones():
     c = Config()
     c.run.algo = "a3c"
-    assert algorithms.epoch_size(c) == 800_000 and algorithms.eval_size(c) == 100_000  # 5.4
-    assert algorithms.run_budget(c) == 20 * 800_000
+    assert registry.epoch_size(c) == 800_000 and registry.eval_size(c) == 100_000  # 5.4
+    assert registry.run_budget(c) == 20 * 800_000
     c.run.epoch_observations, c.run.eval_observations = 300, 60
-    assert algorithms.epoch_size(c) == 300 and algorithms.eval_size(c) == 60
+    assert registry.epoch_size(c) == 300 and registry.eval_size(c) == 60
 
 
 def test_default_budget_is_epochs_times_epoch_observations():
     c = Config()
-    assert algorithms.run_budget(c) == 20 * 50_000
+    assert registry.run_budget(c) == 20 * 50_000
     c.run.total_observations = 123
-    assert algorithms.run_budget(c) == 123
+    assert registry.run_budget(c) == 123
 
 
 def test_steps_per_message_are_a3c_rollouts_or_dqn_chunks():
     c = Config.from_dict({"run": {"algo": "a3c"}})
-    assert algorithms.of(c).steps_per_message(c) == 5
-    assert algorithms.of(Config()).steps_per_message(Config()) == 8
+    assert registry.of(c).steps_per_message(c) == 5
+    assert registry.of(Config()).steps_per_message(Config()) == 8
 
 
 def test_an_unknown_algorithm_is_a_clear_error():
-    with pytest.raises(ConfigError, match="unknown algorithm 'ppo'; known: dqn, a3c, random"):
-        algorithms.get("ppo")
+    with pytest.raises(ConfigError, match=r"unknown algorithm 'ppo' \(--run.algo\); known: dqn, a3c, random"):
+        registry.get("ppo")
 
 
 def test_network_descriptions_name_their_head():
     c = Config()
-    net, spec = algorithms.of(c).network(c, SPEC)
+    net, spec = registry.of(c).network(c, SPEC)
     assert net == {"arch": "mnih2013", "head": "q", "history": 6, "height": 60, "width": 80, "n_actions": 3}
     assert spec == SPEC
     c.run.algo, c.a3c.lstm_size = "a3c", 32
-    net, spec = algorithms.of(c).network(c, SPEC)
+    net, spec = registry.of(c).network(c, SPEC)
     assert net["head"] == "lstm_actor_critic" and net["lstm_size"] == 32
     assert (spec.lstm_layers, spec.lstm_size) == (1, 32)
     c.run.algo, c.dqn.dueling = "dqn", True
-    assert algorithms.of(c).network(c, SPEC)[0]["head"] == "dueling"
+    assert registry.of(c).network(c, SPEC)[0]["head"] == "dueling"
     c.run.algo = "random"  # a baseline never has weights: its network is the plain one
-    assert algorithms.of(c).network(c, SPEC)[0]["head"] == "q"
+    assert registry.of(c).network(c, SPEC)[0]["head"] == "q"
 
 
 @pytest.mark.parametrize("name,roles", [("dqn", {Explores, Paced, Replays}), ("a3c", set())])
 def test_each_trainer_has_the_roles_it_claims_and_no_others(name, roles):
     c = Config()
     c.run.algo, c.a3c.lstm_size, c.dqn.replay_capacity = name, 16, 100
-    algorithm = algorithms.of(c)
+    algorithm = registry.of(c)
     net, spec = algorithm.network(c, SPEC)
     trainer = algorithm.trainer(c, net, spec)
     assert isinstance(trainer, Trainer)
@@ -70,4 +70,11 @@ def test_each_trainer_has_the_roles_it_claims_and_no_others(name, roles):
 
 
 def test_the_baseline_trains_nothing():
-    assert not algorithms.get("random").trains and algorithms.get("dqn").trains
+    assert not registry.get("random").trains and registry.get("dqn").trains
+
+
+def test_the_welcome_lists_the_arrays_each_algorithm_takes():
+    c = Config()
+    assert registry.actor_settings(c, registry.get("dqn")).arrays == ("frames", "actions", "rewards", "raw_rewards")
+    assert registry.actor_settings(c, registry.get("a3c")).arrays[4:] == ("behaviour_logp", "lstm_h", "lstm_c")
+    assert registry.get("dqn").eval_epsilon(c) == c.dqn.eval_epsilon  # thesis 5.4's 0.05

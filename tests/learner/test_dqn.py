@@ -5,8 +5,9 @@ import torch
 
 from common.config import Config
 from feeding import Fed
-from learner.dqn import DQN, dqn_loss, td_targets
-from learner.optim import clip_gradients
+from learner.algos.dqn.losses import dqn_loss, td_targets
+from learner.algos.dqn.trainer import DQN
+from learner.algos.optim import clip_gradients
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
 
@@ -96,7 +97,7 @@ def test_target_network_syncs_every_period():
 
 
 def test_double_dqn_targets_let_the_online_network_pick_and_the_target_network_value():
-    from learner.dqn import double_td_targets
+    from learner.algos.dqn.losses import double_td_targets
 
     online = torch.tensor([[1.0, 3.0, 2.0], [0.5, -1.0, 0.0], [9.0, 0.0, 1.0]])
     target = torch.tensor([[5.0, 1.0, 4.0], [2.0, 2.0, 2.0], [0.0, 7.0, 8.0]])
@@ -171,8 +172,8 @@ def test_an_n_step_batch_bootstraps_with_each_transitions_own_discount():
 
 
 def test_the_trainer_trains_on_n_step_returns_when_asked():
-    from learner.dqn import DQNTrainer
-    from learner.trainer import Progress
+    from learner.algos.dqn.trainer import DQNTrainer
+    from learner.algos.base import Progress
     from protos import decode, encode
     from protos.experience import ObsSpec
 

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from learner.epochs import EVAL_KEYS, EpochLog, read_eval, read_rows, write_train
-from learner.evaluations import Evaluations
+from learner.run.epochs import EVAL_KEYS, EpochLog, read_eval, read_rows, write_train
+from learner.run.evaluations import Evaluations
 
 
 def eval_file(path, **over):

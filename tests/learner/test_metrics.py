@@ -2,7 +2,7 @@
 and the train half of an epoch's row."""
 import pytest
 
-from learner.metrics import Stats
+from learner.run.metrics import Stats
 
 
 def test_figures_of_the_last_hundred_episodes_and_the_lags():

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from feeding import Fed
-from learner.ingest import Assembler
-from learner.replay import ReplayMemory
+from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.replay import ReplayMemory
 from protos import ProtocolError, decode, encode
 from protos.experience import ObsSpec
 

@@ -3,7 +3,7 @@ checkpoints with a replay snapshot beside them, and background writes of a copy.
 import numpy as np
 import torch
 
-from learner.runstate import RunState
+from learner.run.runstate import RunState
 
 
 def test_versions_go_up_and_survive_a_restart_even_past_the_last_checkpoint(tmp_path):

@@ -1,20 +1,20 @@
-"""DQN (thesis 4.1, 5.3, 5.4): pure loss functions, the update step, and the trainer the
-learner service drives (replay memory, replay ratio, epsilon schedule)."""
+"""DQN (thesis 4.1, 5.3, 5.4): the update step, and the trainer the learner service drives
+(replay memory, replay ratio, epsilon schedule). The losses are in losses.py."""
 from __future__ import annotations
 
 import json
 import logging
 
 import torch
-import torch.nn.functional as F
 
 from common.config import Config, ConfigError, DQNConfig
 from common.networks import build_network
 from common.schedules import linear
-from learner import optim
-from learner.ingest import Assembler
-from learner.replay import ReplayMemory
-from learner.trainer import Ingested, Progress, budget
+from learner.algos import optim
+from learner.algos.base import Ingested, Progress, budget
+from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.losses import dqn_loss, double_td_targets, td_targets
+from learner.algos.dqn.replay import ReplayMemory
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -29,30 +29,6 @@ def describe(net: dict, cfg: DQNConfig) -> dict:
     "normalize_input" only when it is on, so the thesis's description stays as it was."""
     net = {**net, "head": "dueling" if cfg.dueling else "q"}
     return {**net, "normalize_input": True} if cfg.normalize_input else net
-
-
-def td_targets(next_q_target: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor,
-               gamma) -> torch.Tensor:
-    """r + gamma * max_a' Q_target(s', a'), without the bootstrap at a terminal state (a
-    truncated state is not terminal and is bootstrapped). For n-step returns r is the
-    discounted sum and gamma a tensor of each transition's gamma^k."""
-    return rewards + gamma * (1.0 - terminals.float()) * next_q_target.max(dim=1).values
-
-
-def double_td_targets(next_q_online: torch.Tensor, next_q_target: torch.Tensor, rewards: torch.Tensor,
-                      terminals: torch.Tensor, gamma) -> torch.Tensor:
-    """r + gamma * Q_target(s', argmax_a' Q_online(s', a')): the online network picks the next
-    action and the target network values it (van Hasselt et al. 2016), which curbs the max
-    operator's overestimation."""
-    best = next_q_online.argmax(dim=1, keepdim=True)
-    return rewards + gamma * (1.0 - terminals.float()) * next_q_target.gather(1, best).squeeze(1)
-
-
-def dqn_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor, kind: str = "mse") -> torch.Tensor:
-    chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
-    if kind == "huber":
-        return F.smooth_l1_loss(chosen, targets)
-    return 0.5 * F.mse_loss(chosen, targets)
 
 
 class DQN:

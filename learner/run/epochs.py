@@ -21,7 +21,7 @@ import os
 import re
 
 from common.files import write_json
-from learner.rundir import line_start
+from learner.run.rundir import line_start
 
 log = logging.getLogger("learner")
 

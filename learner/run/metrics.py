@@ -7,8 +7,8 @@ import collections
 
 import numpy as np
 
-from learner.progress import Rates, lag_percentiles, progress_line, show
-from learner.rundir import MetricsWriter
+from learner.run.progress import Rates, lag_percentiles, progress_line, show
+from learner.run.rundir import MetricsWriter
 
 
 class Stats:

@@ -1,5 +1,6 @@
-"""What the learner service asks of an algorithm's trainer: small role interfaces in the manner
-of Acme's. Every trainer is a `Trainer`; the others are capabilities a trainer may have, and the
+"""What the learner service asks of an algorithm: its record (`Algorithm`, one per folder of
+the wing, listed in registry.py) and its trainer's small role interfaces, in the manner of
+Acme's. Every trainer is a `Trainer`; the others are capabilities a trainer may have, and the
 service uses each only where the trainer has it (no no-op methods to fill in).
 
 A trainer reads the service's counters through `Progress` and never writes them; it takes
@@ -7,12 +8,14 @@ chunks the gate admitted, and reports what one gave through `Ingested`.
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Callable, NamedTuple, Protocol, runtime_checkable
 
 from torch import nn
 
-from common.config import RunConfig
-from learner.gate import Chunk
+from common.config import Config, RunConfig
+from learner.gate import BASE_ARRAYS, Chunk, Rules
+from protos.experience import ObsSpec
 
 
 def budget(run: RunConfig, epoch_observations: int) -> int:
@@ -83,3 +86,39 @@ class Replays(Protocol):
 
     def restore_replay(self, arrays: dict) -> int:
         """Load arrays saved by replay_arrays (ValueError if they do not fit); returns the size."""
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """What the rest of the system needs of an algorithm: the network actors act with (its
+    description, whose head fixes the acting rule, common/acting.py), the trainer the learner
+    service drives, which of the trainer's state dicts holds the acting network in a
+    checkpoint, the thesis's epoch and evaluation sizes, the agent steps per experience
+    message, the arrays a chunk carries, and how it is evaluated."""
+
+    name: str
+    network: Callable[[Config, ObsSpec], tuple]  # -> (network description, experience spec)
+    trainer: Callable[[Config, dict, ObsSpec], Trainer] | None  # None: nothing trains
+    policy_key: str | None  # the trainer state dict that holds the acting network
+    epoch_observations: int  # thesis 5.4
+    eval_observations: int  # thesis 5.4
+    steps_per_message: Callable[[Config], int]
+    games: int | None = None  # games `doomfleet train` plays at once, --run.games_per_actor to a process; None: a process per core
+    arrays: tuple = ()  # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays)
+    eval_epsilon: Callable[[Config], float] = lambda cfg: 0.0  # exploration of an epsilon-greedy head while evaluated
+    config: tuple | None = None  # (section name, dataclass): a section of its own beyond common/config.py's
+
+    @property
+    def trains(self) -> bool:
+        return self.trainer is not None
+
+    def rules(self, cfg: Config, spec: ObsSpec) -> Rules:
+        """What the gate admits for this algorithm (learner/gate.py)."""
+        return Rules(spec, BASE_ARRAYS + self.arrays, cfg.run.games_per_actor, self.steps_per_message(cfg),
+                     cfg.env.action_repeat)
+
+
+def trunk(cfg: Config, spec: ObsSpec) -> dict:
+    """The description of the convolutional trunk over the run's observations (thesis 4.1)."""
+    return {"arch": cfg.net.arch, "history": spec.history, "height": spec.height, "width": spec.width,
+            "n_actions": spec.n_actions}

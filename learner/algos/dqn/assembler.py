@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from learner.gate import Chunk
-from learner.replay import ReplayMemory
+from learner.algos.dqn.replay import ReplayMemory
 from protos.experience import ObsSpec
 
 

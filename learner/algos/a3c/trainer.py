@@ -20,10 +20,11 @@ import torch
 from common.config import A3CConfig, Config
 from common.networks import build_network
 from common.schedules import linear
-from learner import optim
-from learner.a3c_losses import a3c_loss, n_step_returns, vtrace
-from learner.rollouts import Rollout, RolloutAssembler
-from learner.trainer import Ingested, Progress, budget as run_budget
+from learner.algos import optim
+from learner.algos.a3c.losses import a3c_loss, n_step_returns
+from learner.algos.a3c.rollouts import Rollout, RolloutAssembler
+from learner.algos.a3c.vtrace import vtrace
+from learner.algos.base import Ingested, Progress, budget as run_budget
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -140,7 +141,7 @@ class A3C:
                 "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr,
                 # the actors' policy against the learner's, over the batch's actions: about 0 when
                 # the learner recomputes what the actors computed and the weights have not moved since
-                "policy/log_ratio_abs": float(log_ratio.abs().mean()), "policy/log_ratio_max": float(log_ratio.abs().max())}
+                "offpolicy/log_ratio_abs": float(log_ratio.abs().mean()), "offpolicy/log_ratio_max": float(log_ratio.abs().max())}
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}

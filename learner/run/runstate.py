@@ -15,8 +15,8 @@ import time
 
 from common import checkpoint
 from common.files import atomic_write
-from learner.background import BackgroundWriter
-from learner.trainer import Progress
+from learner.run.background import BackgroundWriter
+from learner.algos.base import Progress
 
 log = logging.getLogger("learner")
 

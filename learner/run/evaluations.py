@@ -15,7 +15,7 @@ import sys
 import time
 
 from common.config import EVAL_SEED
-from learner.epochs import EPOCH_FILE, EpochLog, read_eval, write_train
+from learner.run.epochs import EPOCH_FILE, EpochLog, read_eval, write_train
 
 log = logging.getLogger("learner")
 
@@ -27,9 +27,11 @@ class Evaluations:
     evaluation into the epoch's row."""
 
     def __init__(self, epoch_log: EpochLog, config_path: str, observations: int, seed: int, enabled: bool,
-                 random_policy: bool = False, command: tuple = EVALUATE):
+                 random_policy: bool = False, command: tuple = EVALUATE, epsilon: float | None = None):
+        """epsilon: an epsilon-greedy head's exploration while evaluated (the algorithm's;
+        None: the evaluator's default)."""
         self.log, self.config_path, self.command = epoch_log, config_path, list(command)
-        self.observations, self.seed, self.enabled = observations, seed, enabled
+        self.observations, self.seed, self.enabled, self.epsilon = observations, seed, enabled, epsilon
         self.random_policy = random_policy
         self.queue: list = []  # epochs whose evaluation has not started
         self.proc = None
@@ -65,6 +67,8 @@ class Evaluations:
             return
         cmd = self.command + ["--config", self.config_path, "--observations", str(self.observations),
                               "--seed", str(self.seed), "--out", out]
+        if self.epsilon is not None:
+            cmd += ["--epsilon", str(self.epsilon)]
         ckpt = train.get("checkpoint")
         cmd += ["--random"] if self.random_policy or not ckpt else ["--checkpoint", ckpt]
         logf = open(os.path.join(self.log.folder, f"epoch_{epoch:04d}.eval.log"), "w")
