@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from common.config import ConfigError, add_options, read_options
+from common.config import ConfigError
+from common.flags import add_options, read_options
 from common.logs import add_log_level, setup_logging
 from common.options import ActorOptions
 from common.sockets import parse_address

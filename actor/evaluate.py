@@ -24,7 +24,8 @@ import vizdoom as vzd
 
 from actor.env import DoomEnv
 from actor.policy import Policy
-from common.config import EVAL_SEED, Config, ConfigError, EnvConfig, add_options, load_json, read_options
+from common.config import EVAL_SEED, Config, ConfigError, EnvConfig, load_json
+from common.flags import add_options, read_options
 from common.files import write_json
 from common.networks import build_network, to_arrays
 from common.options import EvaluateOptions

@@ -11,7 +11,8 @@ import numpy as np
 
 from actor.env import DoomEnv
 from actor.evaluate import make_eval_policy, play
-from common.config import Config, ConfigError, add_options, load_json, read_options
+from common.config import Config, ConfigError, load_json
+from common.flags import add_options, read_options
 from common.options import WatchOptions
 
 

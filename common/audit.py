@@ -19,6 +19,8 @@ import struct
 
 import numpy as np
 
+from common.replay_format import ReplayCounters
+
 RECORD = np.dtype([("episode", "<u8"), ("step", "<u4"), ("flags", "<u4"), ("digest", "V16")])
 TERMINAL, TRUNCATED = 1, 2
 _TAIL = struct.Struct("<qf??")
@@ -91,8 +93,8 @@ def check_replay(snapshot: dict, audits: dict) -> dict:
       unheld_episodes: recorded episodes of which nothing is held. Both are what was in flight
       (or not yet acknowledged) when an actor or the learner died: a stream loses its end only.
     """
-    c = np.asarray(snapshot["counters"])
-    next_frame_id, size, frame_capacity = int(c[0]), int(c[1]), int(c[5])
+    c = ReplayCounters.of(snapshot)
+    next_frame_id, size, frame_capacity = c.next_frame_id, c.size, c.frame_capacity
     frames = snapshot["frames"]
     oldest = next_frame_id - frame_capacity
     out = dict(transitions=size, checked=0, expired=0, matched=0, corrupted=0, foreign=0, duplicated=0,

@@ -17,7 +17,7 @@ import sys
 
 from common.audit import check_replay, read_audits
 from common.checkpoint import CheckpointError, replay_snapshot
-from common.config import add_options, read_options
+from common.flags import add_options, read_options
 from common.options import AuditOptions
 
 FAILURES = ("corrupted", "foreign", "duplicated", "holes")

@@ -9,7 +9,8 @@ import sys
 from actor import cli as actor_cli
 from actor import evaluate, watch
 from common import security
-from common.config import PolicyConfig, add_options, read_options
+from common.config import PolicyConfig
+from common.flags import add_options, read_options
 from common.cores import available_cores
 from common.logs import setup_logging
 from common.options import KeysOptions, ServeOptions, TrainOptions

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import sys
 
-from common.config import EVAL_EPSILON, ConfigError, add_options, read_options
+from common.config import EVAL_EPSILON, ConfigError
+from common.flags import add_options, read_options
 from common.options import PlayOptions
 from doomfleet_client import PolicyClient, PolicyServerError
 

@@ -7,7 +7,7 @@ import json
 import os
 import sys
 
-from common.config import add_options, read_options
+from common.flags import add_options, read_options
 from common.options import ReportOptions
 from learner.run.epochs import read_rows
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 
 from common import security
-from common.config import ConfigError, PolicyConfig, read_options
+from common.config import ConfigError, PolicyConfig
+from common.flags import read_options
 from common.options import ServeOptions
 
 

@@ -8,7 +8,8 @@ import signal
 import subprocess
 
 from common.checkpoint import CheckpointError
-from common.config import Config, ConfigError, add_flags, flags_to_dict, load_toml, merge
+from common.config import Config, ConfigError, load_toml, merge
+from common.flags import add_flags, flags_to_dict
 from common.logs import add_log_level, setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
 from common.stopping import stop_on_signals

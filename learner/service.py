@@ -91,7 +91,7 @@ class Learner:
         self.update_epsilon()
         if resume:
             self._restore(self.run_state.load_latest())
-            self.evals.pending_from_disk(self.c["epoch"])
+            self.evals.pending_from_disk(self.c.epoch)
 
     c = property(lambda self: self.run_state.c)  # the run's counters
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory
@@ -102,7 +102,7 @@ class Learner:
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"algo": self.trainer.state_dict(), "counters": dict(self.c), "run_id": self.run_state.run_id,
+        return {"algo": self.trainer.state_dict(), "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
                 "net": dict(self.net), "algo_name": self.algorithm.name, "policy_key": self.algorithm.policy_key,
                 "torch_rng": torch.get_rng_state()}
 
@@ -120,7 +120,7 @@ class Learner:
         self._restore_replay(state)
         self.update_epsilon()
         log.info("resumed %s at %d observations, %d updates, weights v%d", self.run_state.run_id,
-                 self.c["observations"], self.trainer.updates, self.c["version"])
+                 self.c.observations, self.trainer.updates, self.c.version)
 
     def _restore_replay(self, state: dict) -> None:
         """The replay snapshot the checkpoint names, if asked for. One that is missing, corrupt
@@ -143,24 +143,24 @@ class Learner:
 
     # -- epochs (5.4) -------------------------------------------------------------------------
     def epochs_due(self) -> None:
-        while self.c["observations"] >= (self.c["epoch"] + 1) * registry.epoch_size(self.cfg):
+        while self.c.observations >= (self.c.epoch + 1) * registry.epoch_size(self.cfg):
             self._end_epoch()
 
     def _end_epoch(self) -> None:
         """Keep the epoch's checkpoint and queue its evaluation. The train half of its row is
         written first: a restart from an earlier checkpoint ends the epoch again, and rewrites it."""
-        k = self.c["epoch"] + 1
-        figures = {"observations": self.c["observations"], "frames": self.c["frames"],
+        k = self.c.epoch + 1
+        figures = {"observations": self.c.observations, "frames": self.c.frames,
                    "updates": self.trainer.updates, "elapsed_s": self.run_state.elapsed_s(), **self.stats.take_epoch(),
-                   "charts/epsilon": self.epsilon, "charts/weights_version": self.c["version"],
+                   "charts/epsilon": self.epsilon, "charts/weights_version": self.c.version,
                    "checkpoint": os.path.join(self.run_state.ckpt_dir, f"epoch_{k:04d}.pt")}
         figures.update({key: v for key, v in self.trainer.metrics().items() if key.startswith("losses/")})
         write_train(self.epoch_log, k, figures)
-        self.c["epoch"] = k
+        self.c.epoch = k
         self.save_checkpoint(name=f"epoch_{k:04d}.pt")
         score = figures["train/score_mean"]
         log.info("epoch %d/%d ended at %d observations (%d frames), train score %s over %d episodes", k,
-                 self.cfg.run.epochs, self.c["observations"], self.c["frames"],
+                 self.cfg.run.epochs, self.c.observations, self.c.frames,
                  "n/a" if score is None else f"{score:.2f}", figures["train/episodes"])
         self.evals.add(k)  # with --run.evaluate false the row is written at once, without eval figures
 
@@ -170,13 +170,13 @@ class Learner:
         got = self.trainer.ingest(chunk, self.run_state.progress())
         summary = self.gate.applied(chunk, got.tail)
         episodes = [] if summary is None else [summary]
-        self.c["observations"] += got.transitions
-        self.c["frames"] += chunk.frames_played
-        self.c["episodes"] += len(episodes)
+        self.c.observations += got.transitions
+        self.c.frames += chunk.frames_played
+        self.c.episodes += len(episodes)
         self.stats.chunk(chunk.lag, episodes)
 
     def facts(self) -> Facts:
-        return Facts(self.c["version"], self.epsilon, self.c["frames"], self.finished)
+        return Facts(self.c.version, self.epsilon, self.c.frames, self.finished)
 
     # -- weights ------------------------------------------------------------------------------
     def weights_changed(self) -> bool:
@@ -185,7 +185,7 @@ class Learner:
     def publish(self) -> None:
         """Broadcast the weights (a new version) and hand them to the hooks."""
         version = self.run_state.next_version(self.trainer.updates)
-        meta = {"version": version, "epsilon": self.epsilon, "global_frames": self.c["frames"],
+        meta = {"version": version, "epsilon": self.epsilon, "global_frames": self.c.frames,
                 "algo": self.algorithm.name, "net": self.net}
         self.wire.publish(meta, to_arrays(self.trainer.model))
         self._published_updates = self.trainer.updates
@@ -198,14 +198,14 @@ class Learner:
     # -- metrics ------------------------------------------------------------------------------
     def metrics_row(self, reporter: Reporter) -> dict:
         row = {"time/elapsed_s": self.run_state.elapsed_s(),
-               "charts/frames": self.c["frames"], "charts/observations": self.c["observations"],
+               "charts/frames": self.c.frames, "charts/observations": self.c.observations,
                "charts/budget": registry.run_budget(self.cfg), "charts/updates": self.trainer.updates,
-               **reporter.rates_of(self.c["frames"], self.trainer.updates),
-               "charts/episodes": self.c["episodes"], "charts/epoch": self.c["epoch"],
+               **reporter.rates_of(self.c.frames, self.trainer.updates),
+               "charts/episodes": self.c.episodes, "charts/epoch": self.c.epoch,
                "charts/epochs": self.cfg.run.epochs, "charts/epsilon": self.epsilon,
-               "charts/weights_version": self.c["version"], **self.actors.figures(), **self.stats.figures(),
+               "charts/weights_version": self.c.version, **self.actors.figures(), **self.stats.figures(),
                "charts/rejected": self.rejected.total, "policy/rejected": 0,
-               "charts/wire_bytes": self.c["wire_bytes"], "charts/checkpoint_failures": self.run_state.writer.failures}
+               "charts/wire_bytes": self.c.wire_bytes, "charts/checkpoint_failures": self.run_state.writer.failures}
         for hook in self.hooks:
             row.update(hook.metrics())
         row.update(self.trainer.metrics())
@@ -217,9 +217,9 @@ class Learner:
         if self.telemetry is not None:
             self.telemetry.publish(row)
         self.live_actors = row["charts/actors"]
-        reporter.report(row, self.c["observations"])
+        reporter.report(row, self.c.observations)
         self.actors.prune()
-        self.actors.write(os.path.join(self.run_dir, "actors.json"), self.c["version"])
+        self.actors.write(os.path.join(self.run_dir, "actors.json"), self.c.version)
         return row
 
     # -- the loop -----------------------------------------------------------------------------
@@ -241,15 +241,15 @@ class Learner:
                  self.cfg.service.host, self.cfg.service.port, self.cfg.service.port + 1, self.cfg.service.port + 2)
         row = {}
         try:
-            while not self.stopping and self.c["observations"] < budget:
+            while not self.stopping and self.c.observations < budget:
                 now = time.monotonic()
                 if telemetry is not None:
                     telemetry.last_beat = now
                 if max_seconds is not None and now - started > max_seconds:
                     break
                 desk.serve_control(self.facts())
-                ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c["version"])
-                self.c["wire_bytes"] += wire.take_bytes_in()
+                ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c.version)
+                self.c.wire_bytes += wire.take_bytes_in()
                 self.update_epsilon()
                 trained = self.trainer.train(self.run_state.progress())
                 if now - last_pub >= r.publish_interval_s and self.weights_changed():
@@ -270,7 +270,7 @@ class Learner:
         finally:
             if telemetry is not None:
                 telemetry.ready = False  # stopping: no new actors
-            self.finished = self.c["observations"] >= budget
+            self.finished = self.c.observations >= budget
             self.run_state.bank_time()
             try:
                 self.save_checkpoint(final=True)

@@ -121,7 +121,7 @@ def test_a_registered_algorithm_learns_from_a_real_actor(tinypg, tmp_path, base_
     actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
                               "--workers", "1"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     try:
-        wait_until(lambda: learner.trainer.updates >= 20 and learner.c["episodes"] >= 1, 120,
+        wait_until(lambda: learner.trainer.updates >= 20 and learner.c.episodes >= 1, 120,
                    "20 updates of the registered algorithm from the actor's chunks")
     finally:
         actor.terminate()

@@ -241,7 +241,7 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         assert set(welcome) == WELCOME, "the welcome holds what the document lists, no more"
         assert set(welcome["settings"]) == SETTINGS and set(welcome["settings"]["env"]) == ENV
         window, net = welcome["settings"]["send_window"], welcome["net"]
-        steps = welcome["settings"]["steps_per_message"]
+        per_message = welcome["settings"]["steps_per_message"]
         assert welcome["settings"]["arrays"] == ["frames", "actions", "rewards", "raw_rewards"]  # a DQN learner's
         assert actor.upto == window  # next_chunk 0 + send_window
 
@@ -322,17 +322,17 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
             ("bad_field", lambda m, a: ({**m, "episode": {f"k{i}": i for i in range(5000)}}, a, V)),
             ("bad_field", lambda m, a: ({**m, "episode": {"note": "x" * 5000}}, a, V)),
             ("bad_field", lambda m, a: ({**m, "episode": {"k": list(range(5000))}}, a, V)),
-            ("bad_field", lambda m, a: ({**m, "n_steps": steps + 1},  # more than settings.steps_per_message
-                                        {**a, "actions": np.zeros(steps + 1, np.int32),
-                                         "rewards": np.zeros(steps + 1, np.float32),
-                                         "raw_rewards": np.zeros(steps + 1, np.float32)}, V)),
+            ("bad_field", lambda m, a: ({**m, "n_steps": per_message + 1},  # more than settings.steps_per_message
+                                        {**a, "actions": np.zeros(per_message + 1, np.int32),
+                                         "rewards": np.zeros(per_message + 1, np.float32),
+                                         "raw_rewards": np.zeros(per_message + 1, np.float32)}, V)),
             ("bad_value", lambda m, a: (m, {**a, "raw_rewards": nan}, V)),  # raw_rewards too must be finite
         ]
         for reason, make in cases:
             m, a, version = make(*base)
             c = actor.chunk(m, a, version=version)
             credit, error = actor.answer()
-            assert error is not None, f"no error for a chunk that should be refused with {reason}"
+            assert error is not None, f"no error for a chunk that should be refused with {reason}: {m}"
             assert error["reason"] == reason and reason in REASONS, (reason, error)
             assert error["kind"] == "experience" and error["chunk"] == c and error["detail"]
             assert credit["upto"] == c + 1 + window

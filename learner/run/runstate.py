@@ -13,15 +13,39 @@ import logging
 import os
 import time
 
+from dataclasses import asdict, dataclass, fields
+
 from common import checkpoint
 from common.files import atomic_write
-from learner.run.background import BackgroundWriter
+from common.replay_format import ReplayCounters
 from learner.algos.base import Progress
+from learner.run.background import BackgroundWriter
 
 log = logging.getLogger("learner")
 
 PUBLISHED_VERSION = "weights_version"  # file in the run directory: the last version broadcast
-COUNTERS = ("frames", "observations", "episodes", "version", "elapsed_s", "wire_bytes", "epoch")
+
+
+@dataclass
+class RunCounters:
+    """The run's counters, saved in every checkpoint (`counters`, by name) and resumed."""
+
+    frames: int = 0  # game frames the actors' steps played (epsilon anneals over these)
+    observations: int = 0  # agent steps received (budgets and epochs count these)
+    episodes: int = 0  # episodes finished
+    version: int = 0  # the last weights version published
+    elapsed_s: float = 0.0  # seconds trained, across restarts
+    wire_bytes: int = 0  # experience bytes read
+    epoch: int = 0  # epochs ended
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def restore(self, saved: dict) -> None:
+        """The counters a checkpoint saved; one added since it was written keeps its default."""
+        for f in fields(self):
+            if f.name in saved:
+                setattr(self, f.name, type(f.default)(saved[f.name]))
 
 
 class RunState:
@@ -30,37 +54,36 @@ class RunState:
         self.run_id = os.path.basename(run_dir.rstrip("/"))
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         self.keep = keep_checkpoints
-        self.c = {k: 0 for k in COUNTERS}
+        self.c = RunCounters()
         self.writer = BackgroundWriter()
-        self._since = time.monotonic()  # wall time since then is not yet in c["elapsed_s"]
+        self._since = time.monotonic()  # wall time since then is not yet in c.elapsed_s
 
     # -- counters ---------------------------------------------------------------------------
     def progress(self) -> Progress:
-        return Progress(self.c["observations"], self.c["frames"], self.c["version"])
+        return Progress(self.c.observations, self.c.frames, self.c.version)
 
     def elapsed_s(self) -> float:
-        return self.c["elapsed_s"] + time.monotonic() - self._since
+        return self.c.elapsed_s + time.monotonic() - self._since
 
     def bank_time(self) -> None:
         """Fold the wall time since the last call into the counters (before a checkpoint)."""
         now = time.monotonic()
-        self.c["elapsed_s"] += now - self._since
+        self.c.elapsed_s += now - self._since
         self._since = now
 
     def restore(self, counters: dict) -> None:
         """Counters of a checkpoint; one added since it was written starts at its default.
         Versions published after it was written go on counting up."""
-        for k in COUNTERS:
-            self.c[k] = type(self.c[k])(counters.get(k, self.c[k]))
-        self.c["version"] = max(self.c["version"], self.read_published_version())
+        self.c.restore(counters)
+        self.c.version = max(self.c.version, self.read_published_version())
         self._since = time.monotonic()
 
     # -- weights versions -------------------------------------------------------------------
     def next_version(self, updates: int) -> int:
         """The version of a new broadcast: above every earlier one, and at least the updates."""
-        self.c["version"] = max(self.c["version"] + 1, updates)
+        self.c.version = max(self.c.version + 1, updates)
         self._note_published_version()
-        return self.c["version"]
+        return self.c.version
 
     def read_published_version(self) -> int:
         try:
@@ -73,13 +96,13 @@ class RunState:
         """A hint for a restarted learner (not fsynced: losing it only means actors see a lower
         version once, which they handle)."""
         try:
-            atomic_write(os.path.join(self.run_dir, PUBLISHED_VERSION), str(self.c["version"]))
+            atomic_write(os.path.join(self.run_dir, PUBLISHED_VERSION), str(self.c.version))
         except OSError as e:
             log.debug("cannot note the published version: %s", e)
 
     # -- checkpoints ------------------------------------------------------------------------
     def periodic_name(self, updates: int) -> str:
-        return f"ckpt_{self.c['observations']:012d}_{updates:010d}_{time.time_ns() // 10**6}.pt"
+        return f"ckpt_{self.c.observations:012d}_{updates:010d}_{time.time_ns() // 10**6}.pt"
 
     def save(self, name: str, state: dict, arrays: dict | None = None, final: bool = False,
              background: bool = False) -> str:
@@ -108,7 +131,7 @@ class RunState:
                 if f.startswith("replay_") and f.endswith(".npz") and f != snapshot:
                     os.unlink(os.path.join(self.ckpt_dir, f))
         log.info("%scheckpoint %s%s", "final " if final else "", path,
-                 f" with the replay memory ({int(arrays['counters'][1])} transitions)" if snapshot else "")
+                 f" with the replay memory ({ReplayCounters.of(arrays).size} transitions)" if snapshot else "")
 
     def load_latest(self) -> dict:
         return checkpoint.load_latest(self.ckpt_dir)

@@ -6,9 +6,8 @@ import json
 
 import pytest
 
-from common.config import (
-    Config, ConfigError, add_flags, flags_to_dict, load_json, load_toml, merge,
-)
+from common.config import Config, ConfigError, load_json, load_toml, merge
+from common.flags import add_flags, flags_to_dict
 
 
 def _parser():
@@ -305,3 +304,36 @@ def test_options_beyond_the_thesis_default_to_the_thesis():
     assert c.env.first_stack == "random" and c.env.reward_scale == 1.0
     assert c.dqn.n_step == 1 and not c.dqn.double and not c.dqn.dueling and c.dqn.optimizer == "rmsprop"
     assert c.dqn.loss == "mse" and c.a3c.optimizer == "rmsprop" and not c.dqn.normalize_input and not c.a3c.normalize_input
+
+
+def test_an_added_section_is_a_table_flags_and_an_attribute_and_goes_again():
+    """An algorithm's own section (learner/algos/registry.py registers it): [name] in a file,
+    --name.field flags, cfg.name, in the written config; removed, a file naming it is refused."""
+    import argparse
+    import dataclasses
+
+    from common.config import add_section, opt, remove_section
+
+    @dataclasses.dataclass
+    class Extra:
+        """an extra section"""
+        rate: float = opt(0.5, "a rate", min=0.0, max=1.0)
+
+    add_section("extra", Extra)
+    try:
+        cfg = Config.from_dict({"extra": {"rate": 0.25}})
+        assert cfg.extra.rate == 0.25 and cfg.to_dict()["extra"] == {"rate": 0.25}
+        assert Config().extra.rate == 0.5
+        parser = argparse.ArgumentParser()
+        add_flags(parser)
+        merge(cfg, flags_to_dict(parser.parse_args(["--extra.rate", "0.75"])), "flag ")
+        assert cfg.extra.rate == 0.75
+        with pytest.raises(ConfigError, match="extra.rate must be between 0.0 and 1.0"):
+            Config.from_dict({"extra": {"rate": 2.0}})
+    finally:
+        remove_section("extra")
+    with pytest.raises(ConfigError, match=r"unknown section \[extra\]"):
+        Config.from_dict({"extra": {"rate": 0.25}})
+    assert Config.from_dict({"extra": {"rate": 0.25}}, only_known=True).to_dict().keys() == Config().to_dict().keys()
+    with pytest.raises(ValueError):
+        remove_section("dqn")

@@ -48,7 +48,7 @@ def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path, norma
     first = Learner(make_cfg(tmp_path, normalize_input), run_dir, SPEC, ["a", "b", "c"])
     for i in range(5):
         first.trainer.algo.update(batch(i), observations=12_000 + i)
-    first.c.update(frames=80_000, observations=13_000, episodes=42, version=5)
+    first.c.restore(dict(frames=80_000, observations=13_000, episodes=42, version=5))
     first.trainer.anneal_start_frames = 60_000
     first.update_epsilon()
     first.save_checkpoint()
@@ -92,16 +92,16 @@ def test_a_background_checkpoint_holds_the_state_of_the_moment_it_was_taken(tmp_
     first = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
     for i in range(3):
         first.trainer.algo.update(batch(i), observations=12_000 + i)
-    first.c.update(observations=13_000, version=3)
+    first.c.restore(dict(observations=13_000, version=3))
     taken = {k: v.clone() for k, v in first.trainer.algo.online.state_dict().items()}
     first.save_checkpoint(background=True)
     for i in range(3, 6):  # meanwhile, on the loop
         first.trainer.algo.update(batch(i), observations=13_000 + i)
-    first.c.update(observations=14_000)
+    first.c.restore(dict(observations=14_000))
     first.run_state.writer.wait()
     assert first.run_state.writer.failures == 0
     second = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"], resume=True)
-    assert second.c["observations"] == 13_000 and second.trainer.algo.updates == 3
+    assert second.c.observations == 13_000 and second.trainer.algo.updates == 3
     assert tensors_equal(second.trainer.algo.online.state_dict(), taken)
 
 

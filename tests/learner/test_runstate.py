@@ -3,6 +3,7 @@ checkpoints with a replay snapshot beside them, and background writes of a copy.
 import numpy as np
 import torch
 
+from common.replay_format import ReplayCounters
 from learner.run.runstate import RunState
 
 
@@ -12,21 +13,22 @@ def test_versions_go_up_and_survive_a_restart_even_past_the_last_checkpoint(tmp_
     assert rs.next_version(updates=50) == 51
     again = RunState(str(tmp_path))
     again.restore({"version": 7, "observations": 100})  # an older checkpoint's counters
-    assert again.c["version"] == 51 and again.c["observations"] == 100 and again.c["epoch"] == 0
+    assert again.c.version == 51 and again.c.observations == 100 and again.c.epoch == 0
     assert again.progress() == (100, 0, 51)
 
 
 def test_elapsed_time_is_banked_into_the_counters(tmp_path):
     rs = RunState(str(tmp_path))
-    rs.c["elapsed_s"] = 10.0
+    rs.c.elapsed_s = 10.0
     assert rs.elapsed_s() >= 10.0
     rs.bank_time()
-    assert rs.c["elapsed_s"] >= 10.0 and rs.elapsed_s() - rs.c["elapsed_s"] < 0.5
+    assert rs.c.elapsed_s >= 10.0 and rs.elapsed_s() - rs.c.elapsed_s < 0.5
 
 
 def test_a_checkpoint_with_its_replay_snapshot_and_only_the_latest_snapshot_kept(tmp_path):
     rs = RunState(str(tmp_path), keep_checkpoints=2)
-    arrays = {"frames": np.arange(12, dtype=np.uint8).reshape(3, 4), "counters": np.array([3, 2])}
+    counters = ReplayCounters(next_frame_id=3, size=2, cursor=2, added=2, capacity=10, frame_capacity=3, history=1)
+    arrays = {"frames": np.arange(12, dtype=np.uint8).reshape(3, 4), "counters": counters.to_array()}
     for i in range(3):
         rs.save(rs.periodic_name(updates=i), {"w": torch.full((2,), float(i))}, arrays)
     state = rs.load_latest()

@@ -129,7 +129,7 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
     push.send_multipart(chunk(1, 1, False, 40, rng, truncated=True))
     push.send_multipart([b"not a message"])  # rejected, counted, harmless
     assert wait_for(lambda: learner.trainer.updates > 5)
-    assert len(learner.replay) == 80 and learner.c["episodes"] == 1
+    assert len(learner.replay) == 80 and learner.c.episodes == 1
     assert learner.rejected.total == 1
     grants = []
     while s.poll(200):  # a credit back for each chunk read: send_window (2) beyond it

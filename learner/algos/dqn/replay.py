@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.replay_format import ARRAYS, LINKS, ReplayCounters
+
 
 class ReplayMemory:
     def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int,
@@ -145,27 +147,24 @@ class ReplayMemory:
         return last, returns, discounts
 
     # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
-    ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
-              "terminals": np.bool_, "truncations": np.bool_, "origins": np.uint64}
-    LINKS = {"serials": np.int64, "next_slots": np.int64, "next_serials": np.int64}  # absent before n-step
+    ARRAYS, LINKS = ARRAYS, LINKS  # the snapshot's format (common/replay_format.py)
 
     def snapshot(self) -> dict:
         """Plain numpy arrays of the whole memory (frames still in the ring only)."""
         used = min(self.next_frame_id, self.frame_capacity)
         out = {k: getattr(self, k)[:self.size] for k in {**self.ARRAYS, **self.LINKS}}
         out["frames"] = self.frames[:used]
-        out["counters"] = np.array([self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
-                                    self.frame_capacity, self.history], np.int64)
+        out["counters"] = ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
+                                         self.frame_capacity, self.history).to_array()
         return out
 
     def restore(self, snap: dict) -> None:
         """Load a snapshot after checking that it fits this memory exactly and is internally
         consistent; raises ValueError (and leaves the memory untouched) otherwise."""
         try:
-            c = np.asarray(snap["counters"])
-            if c.dtype != np.int64 or c.shape != (7,):
-                raise ValueError("counters")
-            next_frame_id, size, cursor, added, capacity, frame_capacity, history = (int(x) for x in c)
+            c = ReplayCounters.of(snap)
+            next_frame_id, size, cursor, added = c.next_frame_id, c.size, c.cursor, c.added
+            capacity, frame_capacity, history = c.capacity, c.frame_capacity, c.history
             if (capacity, frame_capacity, history) != (self.capacity, self.frame_capacity, self.history):
                 raise ValueError(f"it was taken of a memory of {capacity} transitions, {frame_capacity} frames and "
                                  f"history {history}; this one has {self.capacity}, {self.frame_capacity}, {self.history}")
