@@ -6,7 +6,7 @@ import re
 
 import zmq
 
-from common.security import CLIENTS, ClientKeys, ServerKeys, as_client, as_server
+from common.security import ACTORS, ClientKeys, ServerKeys, as_client, as_server
 
 _ADDR = re.compile(r"^tcp://(?P<host>[^:/]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
@@ -21,7 +21,7 @@ def parse_address(address: str) -> tuple[str, int]:
 
 def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
           rcvhwm: int = 1000, sndhwm: int = 1000, curve: ServerKeys | None = None,
-          domain: str = CLIENTS) -> zmq.Socket:
+          domain: str = ACTORS) -> zmq.Socket:
     """A bound socket that refuses messages over max_bytes (peers sending them are dropped);
     with `curve`, a CURVE server (the context's authenticator decides who may connect, by the
     socket's ZAP `domain`: common.security.ACTORS or CLIENTS)."""

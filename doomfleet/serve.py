@@ -40,7 +40,7 @@ def run(args) -> int:
         ctx = zmq.Context.instance()
         keys = security.server_keys(o.keys) if o.keys else None
         auth = security.authenticator(ctx, keys) if keys else None
-        sock = bound(ctx, zmq.ROUTER, o.host, o.port, max_bytes=(policy.max_message_mb << 20) + (1 << 20), curve=keys)
+        sock = bound(ctx, zmq.ROUTER, o.host, o.port, max_bytes=(policy.max_message_mb << 20) + (1 << 20), curve=keys, domain=security.CLIENTS)
     except (CheckpointError, ValueError, OSError, security.KeysError) as e:
         print(f"cannot serve: {e}", file=sys.stderr)
         return 2

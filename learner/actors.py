@@ -48,7 +48,8 @@ class ActorTable:
             log.info("actor %s joined from %s (pid %d)", actor_id, host, pid)
         upto = None if next_chunk is None else max(next_chunk + window, (old or {}).get("credit_upto") or 0)
         # chunks numbered below next_chunk were sent before this hello: none may come again
-        last = None if next_chunk is None else max(next_chunk - 1, (old or {}).get("last_read", -1))
+        last_before = (old or {}).get("last_read")
+        last = None if next_chunk is None else max(next_chunk - 1, -1 if last_before is None else last_before)
         self.actors[actor_id] = {"seen": time.monotonic(), "host": host, "pid": pid, "frames": 0, "version": 0,
                                  "joined": (old or {}).get("joined", time.time()), "key": key, "credits": 0,
                                  "credit_upto": upto, "last_read": last, "window": window, "over_window": 0,
@@ -77,6 +78,10 @@ class ActorTable:
         (numbers are never reused)."""
         last = self.actors[actor_id].get("last_read")
         return chunk is not None and last is not None and chunk <= last
+
+    def protocol(self, actor_id: str) -> int:
+        """The protocol version the actor's hello spoke (its chunks must speak it too)."""
+        return self.actors[actor_id]["protocol"]
 
     def last_read(self, actor_id: str) -> int | None:
         return self.actors[actor_id].get("last_read")

@@ -21,6 +21,8 @@ from protos import ProtocolError
 
 log = logging.getLogger("learner")
 
+MAX_CHUNK = 2**63  # chunk numbers stay below it, so every grant (number + 1 + window) fits a uint64
+
 
 @dataclass(frozen=True)
 class Facts:
@@ -69,6 +71,8 @@ class Desk:
             if m["role"] != "actor":
                 raise ProtocolError("bad_field", f"role {m['role'][:64]!r}: only actors say hello to a learner "
                                     "(role \"actor\"); policy clients use the policy port", kind=kind)
+            if m.get("next_chunk", 0) >= MAX_CHUNK:  # grants beyond it would not fit a uint64
+                raise ProtocolError("bad_field", f"next_chunk must be below 2^63, got {m['next_chunk']}", kind=kind)
             if self.actors.hello(m["actor_id"], m["host"], m["pid"], r.key, m.get("next_chunk"), self.window,
                                  r.version):
                 raise ProtocolError("wrong_peer", "this actor id was registered by another key", kind=kind)

@@ -7,6 +7,7 @@ in this order, and the first rule broken names the refusal:
 
 1. registered: the actor id sent a `hello` to this learner          `unregistered`
 2. owner: with CURVE, from the key that registered the id            `wrong_peer`
+   ... and in the protocol version its hello spoke                  `wrong_version`
 3. window: numbered below the credit granted                         `over_window`
 4. fresh: numbered above every chunk already read from this actor    `repeated_chunk`
 5. game: below the run's `settings.games`                            `bad_game`
@@ -131,6 +132,10 @@ class Gate:
                                     "send one and wait for the welcome")
             if not v.named:
                 raise ProtocolError("wrong_peer", f"chunk for actor {who} from a key that did not register it")
+            spoke = self.actors.protocol(v.actor_id)
+            if msg.version != spoke:
+                raise ProtocolError("wrong_version", f"actor {who} registered speaking version {spoke}: its chunks "
+                                    f"must be version {spoke}, this one is {msg.version}")
             if not v.inside:
                 raise ProtocolError("over_window", f"chunk {number} is at or above the credit granted "
                                     f"({self.actors.upto(v.actor_id)}): wait for a credit")

@@ -133,7 +133,12 @@ class Wire:
     def reply(self, ident: bytes, kind: str, meta: dict, version: int = PROTOCOL_VERSION) -> None:
         """A message to one control peer (dropped if it is gone or its queue is full: it asks again)."""
         try:
-            self.control.send_multipart([ident] + encode(kind, meta, version=version), zmq.NOBLOCK)
+            frames = encode(kind, meta, version=version)
+        except (OverflowError, TypeError, ValueError) as e:  # a reply that cannot be said: a bug, not a crash
+            log.error("cannot encode a %s reply: %s", kind, e)
+            return
+        try:
+            self.control.send_multipart([ident] + frames, zmq.NOBLOCK)
         except zmq.ZMQError:
             pass
 

@@ -219,7 +219,8 @@ REASONS = {
     "bad_header": ("frame 0 is not msgpack, not a map with string keys, or not a doomfleet header; a meta that "
                    "is not a map", ANY),
     "oversized": ("the header over 256 KiB, or an array or the message over the socket's byte limit", ANY),
-    "wrong_version": ("`v` is not a version this side reads", ANY),
+    "wrong_version": ("`v` is not a version this side reads, or a chunk in another version than its actor's hello",
+                      ANY),
     "unknown_kind": ("`kind` is not a kind of that version", ANY),
     "unexpected_kind": ("a kind this socket does not take", ANY),
     "missing_field": ("a required field is absent (also: raw screens without a session)", ANY),

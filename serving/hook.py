@@ -7,6 +7,7 @@ import threading
 
 import zmq
 
+from common.security import CLIENTS
 from common.sockets import bound
 from serving.server import PolicyServer
 
@@ -21,7 +22,7 @@ class PolicyHook:
     def bind(self, ctx: zmq.Context, host: str, curve=None) -> None:
         """Bind on the learner's context (its CURVE authenticator guards this socket too)."""
         self.sock = bound(ctx, zmq.ROUTER, host, self.port, max_bytes=self.server.limits.max_message_bytes + (1 << 20),
-                          curve=curve)
+                          curve=curve, domain=CLIENTS)
 
     def _run(self) -> None:
         try:  # (torch's thread count is the learner's: set_num_threads would change it process-wide)

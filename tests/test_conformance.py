@@ -398,6 +398,10 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
                                                     "next_chunk": 0}))
         _, error, _, _ = receive(ghost.control, ("error", "welcome"))
         assert error["reason"] == "bad_field" and error["kind"] == "hello"
+        ghost.control.send_multipart(pack("hello", {"actor_id": "ghost-1", "host": "h", "pid": 1, "role": "actor",
+                                                    "next_chunk": 2**64 - 1}))  # its grants would not fit a uint64
+        _, error, _, _ = receive(ghost.control, ("error", "welcome"))
+        assert error["reason"] == "bad_field" and "next_chunk" in error["detail"]
         # a header the control socket cannot read is still answered (by the ROUTER identity)
         ghost.control.send_multipart([msgpack.packb({"p": "doomfleet", "v": V, "kind": "heartbeat", "meta": [1],
                                                      "arrays": []})])

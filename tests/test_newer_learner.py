@@ -17,17 +17,17 @@ NEWER_LEARNER = textwrap.dedent("""
     from learner import wire
     from learner.cli import main
 
-    on_control = wire.Wire._reply
+    reply = wire.Wire.reply
 
-    def newer_reply(self, ident, kind, meta, arrays=None, **kw):
+    def newer_reply(self, ident, kind, meta, **kw):
         if kind == "welcome":
             meta = dict(meta, compression="zstd")  # a new top-level field
             s = dict(meta["settings"], frame_budget=7)  # a new actor setting
             s["env"] = dict(s["env"], crop_top=12)  # a new game setting
             meta["settings"] = s
-        return on_control(self, ident, kind, meta, arrays, **kw)
+        return reply(self, ident, kind, meta, **kw)
 
-    wire.Wire._reply = newer_reply
+    wire.Wire.reply = newer_reply
     sys.exit(main(sys.argv[1:]))
 """)
 

@@ -9,7 +9,7 @@ Files in the run directory:
   once both halves exist; `tb/`: TensorBoard scalars (`charts/`, `losses/`, `train/`, `eval/`).
 
 A learner stopped before an epoch's evaluation finished starts it again on resume
-(learner/evaluations.py runs the evaluations).
+(learner/run/evaluations.py runs the evaluations).
 """
 from __future__ import annotations
 

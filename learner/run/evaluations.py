@@ -1,6 +1,6 @@
 """The evaluations of epochs (thesis 5.4): one evaluator process at a time plays the frozen
 weights of each epoch that ended, with its own games, and talks to no learner; each finished
-evaluation turns into the epoch's row (learner/epochs.py).
+evaluation turns into the epoch's row (learner/run/epochs.py).
 
 The evaluator is the public command `doomfleet evaluate` (actor/evaluate.py), started as a
 process: the learner imports nothing of the actor.

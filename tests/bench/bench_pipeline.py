@@ -147,24 +147,26 @@ def _bare_torch_step():
 def _learner_step():
     """The learner's own update path: replay sampling, the DQN update, clipping, target sync."""
     from common.config import Config
-    from learner.algos.dqn.trainer import DQN
     from learner.algos.dqn.assembler import Assembler
     from learner.algos.dqn.replay import ReplayMemory
+    from learner.algos.dqn.trainer import DQN
+    from learner.gate import Gate, Rules
     from protos import decode, encode
     from protos.experience import ObsSpec
 
     dqn = DQN(Config(), {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7})
     replay = ReplayMemory(10_000, 6, (60, 80), 6)
-    asm = Assembler(replay, ObsSpec(60, 80, 6, 6, 7))
+    spec = ObsSpec(60, 80, 6, 6, 7)
+    gate, asm = Gate(Rules(spec, steps_per_message=100, action_repeat=6)), Assembler(replay, spec)
     rng = np.random.default_rng(0)
     for e in range(20):
         n = 100
         meta = {"actor_id": "a", "episode_id": e, "seq": 0, "first": True, "terminal": False, "truncated": True,
                 "n_steps": n, "policy_version": 0, "chunk": e}
-        asm.add(decode(encode("experience", meta, {
+        gate.through(decode(encode("experience", meta, {
             "frames": rng.integers(0, 255, (6 + 6 * n, 60, 80), dtype=np.uint8),
             "actions": rng.integers(0, 7, n).astype(np.int32),
-            "rewards": np.zeros(n, np.float32), "raw_rewards": np.zeros(n, np.float32)})))
+            "rewards": np.zeros(n, np.float32), "raw_rewards": np.zeros(n, np.float32)})), asm.add)
     return lambda: dqn.update(replay.sample(64), 0)
 
 
@@ -192,24 +194,27 @@ def a3c_updates_side_by_side(seconds: float, batch: int, rounds: int = 4) -> lis
     import torch
 
     from common.config import A3CConfig
-    from learner.algos.a3c.trainer import A3C
     from learner.algos.a3c.rollouts import RolloutAssembler
+    from learner.algos.a3c.trainer import A3C
+    from learner.gate import BASE_ARRAYS, Gate, Rules
     from protos import decode, encode
     from protos.experience import ObsSpec
 
     torch.set_num_threads(1)
     net = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 7}
-    asm = RolloutAssembler(ObsSpec(60, 80, 6, 6, 7, 1, 256))
+    spec = ObsSpec(60, 80, 6, 6, 7, 1, 256)
+    gate = Gate(Rules(spec, BASE_ARRAYS + ("behaviour_logp", "lstm_h", "lstm_c"), steps_per_message=5, action_repeat=6))
+    asm = RolloutAssembler(spec)
     rng = np.random.default_rng(0)
     rollouts = []
     for i in range(batch):
         meta = {"actor_id": f"a{i}", "episode_id": i, "seq": 0, "first": True, "terminal": False,
                 "truncated": False, "n_steps": 5, "policy_version": 0, "chunk": i}
-        rollouts.append(asm.add(decode(encode("experience", meta, {
+        rollouts.append(gate.through(decode(encode("experience", meta, {
             "frames": rng.integers(0, 255, (6 + 6 * 5, 60, 80), dtype=np.uint8),
             "actions": rng.integers(0, 7, 5).astype(np.int32), "rewards": np.zeros(5, np.float32),
             "raw_rewards": np.zeros(5, np.float32), "behaviour_logp": np.full(5, -1.9, np.float32),
-            "lstm_h": np.zeros((1, 256), np.float32), "lstm_c": np.zeros((1, 256), np.float32)}))))
+            "lstm_h": np.zeros((1, 256), np.float32), "lstm_c": np.zeros((1, 256), np.float32)})), asm.add))
     learners = {exact: A3C(A3CConfig(exact_recompute=exact), net, budget=10**9) for exact in (True, False)}
     rows = []
     for b in (1, batch):

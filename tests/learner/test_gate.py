@@ -111,6 +111,21 @@ def test_a_hello_forbids_numbers_below_its_next_chunk():
     admitted(Gate(DQN, actors), chunk(number=5))
 
 
+def test_wrong_version_a_chunk_in_another_version_than_its_actors_hello():
+    """A version-3 actor cannot leave flow control by sending version-2 chunks (no numbers)."""
+    actors = table("a")
+    assert reason(Message("experience", chunk().meta, chunk().arrays, version=2), actors=actors) == "wrong_version"
+    actors.hello("b", "host", 1, None, next_chunk=None, window=2, protocol=2)
+    admitted(Gate(DQN, actors), Message("experience", chunk(actor="b").meta, chunk().arrays, version=2))
+
+
+def test_a_hello_in_another_version_re_registers_without_harm():
+    actors = ActorTable(10.0)
+    actors.hello("a", "host", 1, None, next_chunk=None, window=2, protocol=2)  # version 2: no numbers
+    actors.hello("a", "host", 1, None, next_chunk=5, window=2, protocol=3)
+    assert actors.upto("a") == 7 and actors.last_read("a") == 4 and actors.protocol("a") == 3
+
+
 def test_bad_game():
     assert reason(_with(chunk(), game=DQN.games)) == "bad_game"
     admitted(Gate(DQN), _with(chunk(), game=DQN.games - 1))
