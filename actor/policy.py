@@ -28,7 +28,8 @@ class Policy:
     def chunk_arrays(self, asked: tuple | None) -> tuple:
         """The arrays each chunk carries: what the learner's settings list (settings.arrays),
         or, from a learner that lists none, the base four and a recurrent policy's three more.
-        ValueError if this policy cannot give one of them."""
+        ValueError if this policy cannot give one of them. Listing behaviour_logp makes an
+        epsilon-greedy policy compute it (wants_logp)."""
         if asked is None:
             return REQUIRED_ARRAYS + (("behaviour_logp", "lstm_h", "lstm_c") if self.recurrent else ())
         if not self.recurrent and {"lstm_h", "lstm_c"} & set(asked):

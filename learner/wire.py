@@ -35,7 +35,6 @@ class Received:
     error: ProtocolError | None
     key: str | None  # the sender's CURVE public key (None without CURVE)
     ident: bytes = b""  # the control socket's routing identity
-    nbytes: int = 0
 
     @property
     def version(self) -> int:
@@ -118,10 +117,9 @@ class Wire:
         n = 0
         while n < most and go_on() and self.pull.poll(0, zmq.POLLIN):
             frames, key = recv_with_peer(self.pull)
-            nbytes = sum(len(f) for f in frames)
-            self.bytes_in += nbytes
+            self.bytes_in += sum(len(f) for f in frames)
             msg, error = _decoded(frames, self.limits, "experience")
-            yield Received(msg, error, key, nbytes=nbytes)
+            yield Received(msg, error, key)
             n += 1
 
     def take_bytes_in(self) -> int:

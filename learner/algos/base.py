@@ -112,9 +112,14 @@ class Algorithm:
     def trains(self) -> bool:
         return self.trainer is not None
 
+    @property
+    def chunk_arrays(self) -> tuple:
+        """Every array a chunk carries for it (the gate's rules, the welcome's settings.arrays)."""
+        return BASE_ARRAYS + self.arrays
+
     def rules(self, cfg: Config, spec: ObsSpec) -> Rules:
         """What the gate admits for this algorithm (learner/gate.py)."""
-        return Rules(spec, BASE_ARRAYS + self.arrays, cfg.run.games_per_actor, self.steps_per_message(cfg),
+        return Rules(spec, self.chunk_arrays, cfg.run.games_per_actor, self.steps_per_message(cfg),
                      cfg.env.action_repeat)
 
 

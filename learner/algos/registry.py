@@ -13,7 +13,6 @@ import dataclasses
 from common.config import Config, ConfigError, add_section, remove_section
 from learner.algos import a3c, dqn
 from learner.algos.base import Algorithm, budget, trunk
-from learner.gate import BASE_ARRAYS
 from protos.settings import ActorSettings
 
 
@@ -71,4 +70,4 @@ def actor_settings(cfg: Config, algorithm: Algorithm) -> ActorSettings:
     """What an actor needs to play and stream (a welcome's `settings`), and nothing else."""
     return ActorSettings(env=dataclasses.asdict(cfg.env), steps_per_message=algorithm.steps_per_message(cfg),
                          send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s,
-                         games=cfg.run.games_per_actor, arrays=BASE_ARRAYS + algorithm.arrays)
+                         games=cfg.run.games_per_actor, arrays=algorithm.chunk_arrays)
