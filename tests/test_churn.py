@@ -60,6 +60,11 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                 learner_kills += 1
                 learner = subprocess.Popen([sys.executable, "-m", "learner", "--resume", run_dir, *addr],
                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                # kills go on for 10 s once the resumed learner reports (on a slow day it takes
+                # longer than the loop has left to come up, and then no actor it knew is killed)
+                seen = len(rows(run_dir))
+                wait_until(lambda: len(rows(run_dir)) > seen + 2, 120, "the resumed learner's rows")
+                end = max(end, time.time() + 10)
         # the killed actors were replaced, and the replacements hold current weights
         killed_at = len(rows(run_dir))
 
