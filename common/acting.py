@@ -57,7 +57,7 @@ class QActing:
             actions = self._rng.integers(self.n_actions, size=n)
             return Step(actions, np.full(n, -np.log(self.n_actions), np.float32) if logp else None)
         with torch.inference_mode():
-            q = self.model(torch.from_numpy(np.ascontiguousarray(stacks)))
+            q = self.model(_on(self.model, stacks)).float().cpu()
         best = q.argmax(1).numpy().astype(np.int64)
         actions = best.copy()
         if explore.any():
@@ -90,15 +90,23 @@ class LSTMActing:
         n = len(stacks)
         state = self.model.initial_state(n) if state is None else state
         with torch.inference_mode():
-            logits, values, new_state = self.model(torch.from_numpy(np.ascontiguousarray(stacks))[None], state)
-            log_probs = torch.log_softmax(logits[0], -1)
+            logits, values, new_state = self.model(_on(self.model, stacks)[None], state)
+            # sampled on the CPU, whatever the model's device: one random stream for every device
+            log_probs = torch.log_softmax(logits[0].float(), -1).cpu()
             probs = log_probs.exp()
             actions = torch.multinomial(probs, 1, generator=self._gen)[:, 0]
             if greedy is not None and np.any(greedy):
                 actions = torch.where(torch.from_numpy(np.asarray(greedy, bool)), probs.argmax(-1), actions)
             logp = log_probs.gather(1, actions[:, None])[:, 0]
-        out = {"probs": probs.numpy().astype(np.float32), "value": values[0].numpy().astype(np.float32)} if outputs else {}
+        out = {"probs": probs.numpy().astype(np.float32), "value": values[0].float().cpu().numpy()} if outputs else {}
         return Step(actions.numpy().astype(np.int64), logp.numpy().astype(np.float32), out, new_state)
+
+
+def _on(model: torch.nn.Module, stacks: np.ndarray) -> torch.Tensor:
+    """Observation stacks as a tensor on the model's device (no copy on the CPU)."""
+    x = torch.from_numpy(np.ascontiguousarray(stacks))
+    device = next(model.parameters()).device
+    return x if device.type == "cpu" else x.to(device, non_blocking=False)
 
 
 ACTING = {"q": QActing, "dueling": QActing, "lstm_actor_critic": LSTMActing}  # by the network description's head

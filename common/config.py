@@ -84,6 +84,7 @@ class DQNConfig:
     normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (as --a3c.normalize_input; not in the thesis); the target network gets them with its weights")
     optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --dqn.rmsprop_*) or adam (Kingma & Ba 2015, --dqn.adam_eps; not in the thesis)", ["rmsprop", "adam"])
     adam_eps: float = opt(1.5e-4, "Adam's epsilon (Rainbow's 1.5e-4)", min=0.0)
+    replay_device: str = opt("host", "where the replay's uint8 frame ring lives: host (numpy, in the learner's memory) or learner (a tensor on --run.device: sampling a batch is one gather there and only indices cross to the GPU; it needs replay_capacity * frames per step * 1.25 * 4.8 KB of GPU memory)", ["host", "learner"])
     replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
 
 
@@ -135,6 +136,9 @@ class RunConfig:
     games_per_actor: int = opt(1, "games each actor process plays side by side, their observation stacks stepped through one batched forward pass (thesis: one game per actor thread); each game is its own episode stream; the basic and deathmatch_a3c presets play 4", min=1, max=64)
     game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = the cores it may use (its CPU affinity and container quota; torch's own default counts the host's cores), less one for each actor doomfleet train starts beside it, at least 1. Actors and evaluators use 1 each", min=0, max=1024)
+    device: str = opt("auto", "where the learner computes (its networks, optimizer, updates, and the policy service beside it): auto = CUDA when this torch sees a GPU, else the CPU (the log says which); cpu; cuda or cuda:N (an error at once where there is none). Actors always act on the CPU")
+    amp: bool = opt(False, "on CUDA: the update's forward passes in bfloat16 autocast, TF32 matrix products and cuDNN's autotuned kernels (losses and optimizer state stay float32); the CPU keeps exact float32 whatever this says")
+    prefetch: str = opt("auto", "DQN: sample the next batch and start its copy to the device while the current update runs: auto = on a CUDA device only (on the CPU it would only move the same work around), on, off", ["auto", "on", "off"])
     keep_heap: bool = opt(True, "the learner keeps the memory torch frees for its next batch instead of handing it back to the kernel (glibc's malloc thresholds raised), so the next update of the same shapes does not fault its pages in again; false = the C library's defaults")
 
 

@@ -38,12 +38,12 @@ class InputNorm(nn.Module):
         n, raw = frames.shape[0], frames.float()
         mean = raw.sum(0).double().div_(255.0 * n)
         var = (raw * raw).sum(0).double().div_(255.0 ** 2 * n).sub_(mean * mean).clamp_(min=0.0)
-        count = float(self.count)
+        count = self.count  # a tensor on the frames' device: no wait for a GPU here
         total = count + n
         delta = mean - self.mean.double()
         self.var.copy_((self.var.double() * count + var * n + delta * delta * (count * n / total)) / total)
         self.mean.add_((delta * (n / total)).float())
-        self.count.fill_(total)
+        self.count.copy_(total)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """uint8 stacks -> clip((frames / 255 - mean) / sqrt(var + 1e-5), -5, 5), as one scale
@@ -139,7 +139,7 @@ class RecurrentActorCritic(nn.Module):
         self.lstm_size = lstm_size
 
     def initial_state(self, batch: int = 1) -> tuple:
-        z = torch.zeros(batch, self.lstm_size)
+        z = torch.zeros(batch, self.lstm_size, device=self.policy.weight.device)
         return z, z.clone()
 
     def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None):

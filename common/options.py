@@ -33,7 +33,8 @@ class TrainOptions:
     """`doomfleet train`: the actors started beside the learner."""
 
     workers: int = opt(0, "actor processes to start; 0 = the algorithm's: one per core for dqn; for a3c 16 games, "
-                       "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes", min=0, max=4096)
+                       "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes; with the "
+                       "learner on a GPU, one per core but one for either", min=0, max=4096)
     pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
                           "updates, so the learner goes first when both want a core; 0 = the same priority", min=0, max=19)
@@ -51,6 +52,7 @@ class ServeOptions:
     keys: str = opt("", "CURVE: the learner key folder (OUT/learner); only its authorized clients get in")
     insecure: bool = opt(False, "allow a non-loopback --host without --keys (a trusted network only)")
     torch_threads: int = opt(1, "torch threads for the forward pass", min=1, max=1024)
+    device: str = opt("cpu", "where the forward passes run: cpu (the default: a few clients' batches answer sooner there than after a copy to a GPU and back); cuda or cuda:N (an error at once where there is none); auto = CUDA when this torch sees a GPU. A checkpoint of any device serves on any")
     seed: int = opt(0, "seed of the served policy's sampling and exploration")
 
 

@@ -100,14 +100,19 @@ def main(argv=None) -> int:
 
 
 def actor_processes(cfg, workers: int = 0) -> int:
-    """The actor processes `doomfleet train` starts beside its learner: `workers` if given, else
-    enough for the algorithm's games at --run.games_per_actor each, else one per core. A baseline
-    trains nothing and plays only in its evaluations: none."""
+    """The actor processes `doomfleet train` starts beside its learner: `workers` if given; for a
+    learner on a GPU, one per core but one (the core that feeds the GPU); else enough for the
+    algorithm's games at --run.games_per_actor each, else one per core. A baseline trains
+    nothing and plays only in its evaluations: none."""
+    from common.devices import resolve
+
     algorithm = algorithms.of(cfg)
     if not algorithm.trains:
         return 0
     if workers:
         return workers
+    if resolve(cfg.run.device).cuda:
+        return max(1, available_cores() - 1)
     if algorithm.games:
         return -(-algorithm.games // cfg.run.games_per_actor)
     return available_cores()

@@ -16,6 +16,7 @@ def run(args) -> int:
 
     from actor.watch import run_config_of
     from common.checkpoint import CheckpointError, latest_file
+    from common.devices import resolve
     from common.sockets import bound
     from common.stopping import stop_on_signals
     from serving import from_checkpoint
@@ -23,6 +24,7 @@ def run(args) -> int:
     try:
         o = read_options(args, ServeOptions, checkpoint=args.checkpoint)
         policy = read_options(args, PolicyConfig)
+        device = resolve(o.device, "--device")
     except ConfigError as e:
         print(f"doomfleet serve: {e}", file=sys.stderr)
         return 2
@@ -36,7 +38,7 @@ def run(args) -> int:
         return 2
     try:
         ckpt = latest_file(o.checkpoint)  # a run directory or checkpoints folder: its latest checkpoint
-        server = from_checkpoint(ckpt, o.config or run_config_of(ckpt), policy, seed=o.seed)
+        server = from_checkpoint(ckpt, o.config or run_config_of(ckpt), policy, seed=o.seed, device=device.device)
         ctx = zmq.Context.instance()
         keys = security.server_keys(o.keys) if o.keys else None
         auth = security.authenticator(ctx, keys) if keys else None
@@ -49,7 +51,8 @@ def run(args) -> int:
         return 2
     stop = stop_on_signals()
     torch.set_num_threads(o.torch_threads)
-    print(f"serving {server.algo} policy v{server.version} of {o.checkpoint} on tcp://{o.host}:{o.port}",
+    print(f"serving {server.algo} policy v{server.version} of {o.checkpoint} on tcp://{o.host}:{o.port} "
+          f"({device.why})",
           file=sys.stderr, flush=True)
     server.serve(sock, stop)
     sock.close(linger=0)

@@ -8,6 +8,7 @@ import signal
 import subprocess
 
 from common.checkpoint import CheckpointError
+from common import devices
 from common.config import Config, ConfigError, load_toml, merge
 from common.flags import add_flags, flags_to_dict
 from common.logs import add_log_level, setup_logging
@@ -66,7 +67,8 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
         from serving.server import PolicyServer
 
         net, _ = registry.of(cfg).network(cfg, spec)
-        server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed)
+        server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed,
+                              device=devices.resolve(cfg.run.device).device)
         hooks = (PolicyHook(server, cfg.service.port + 3),)
     return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside)
 
@@ -78,6 +80,7 @@ def run(args, children=None, beside=None) -> int:
     try:
         cfg = resolve_config(args)
         algorithm = registry.of(cfg)
+        devices.resolve(cfg.run.device)  # a device this host lacks: said now, before a run directory is made
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         resume = resumed_run(args)
         if resume:

@@ -26,6 +26,7 @@ import time
 import torch
 import zmq
 
+from common import devices
 from common.checkpoint import CheckpointError
 from common.config import EVAL_SEED, Config
 from common.cores import available_cores
@@ -59,6 +60,10 @@ class Learner:
         self.algorithm = registry.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
         torch.set_num_threads(cfg.run.torch_threads or max(1, available_cores() - beside))
+        self.device = devices.resolve(cfg.run.device)
+        devices.enable_fast_math(self.device, cfg.run.amp)
+        log.info("learner on %s%s", self.device.why, ", --run.amp: bfloat16 autocast and TF32" if self.device.cuda and cfg.run.amp
+                 else " (--run.amp applies on CUDA only: float32 here)" if cfg.run.amp else "")
         if cfg.run.keep_heap and not keep_freed_memory():
             log.info("--run.keep_heap: this C library has no glibc mallopt; its own allocator stays")
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
@@ -102,7 +107,8 @@ class Learner:
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"algo": self.trainer.state_dict(), "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
+        # every tensor on the CPU: a GPU run's checkpoint resumes and serves on a CPU-only host
+        return {"algo": devices.to_host(self.trainer.state_dict()), "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
                 "net": dict(self.net), "algo_name": self.algorithm.name, "policy_key": self.algorithm.policy_key,
                 "torch_rng": torch.get_rng_state()}
 

@@ -61,8 +61,11 @@ class Item:
 
 class PolicyServer:
     def __init__(self, env: EnvConfig, algo: str, net: dict, action_names: list, cfg: PolicyConfig | None = None,
-                 seed: int = 0):
+                 seed: int = 0, device: torch.device | None = None):
+        """device: where the forward passes run (the learner's --run.device beside a learner,
+        `doomfleet serve --device` alone); the CPU by default."""
         cfg = cfg or PolicyConfig()
+        self.device = torch.device("cpu") if device is None else device
         self.env, self.algo, self.net, self.action_names = env, algo, dict(net), list(action_names)
         self.spec = obs_spec(env)
         self.max_batch, self.max_wait = cfg.max_batch, cfg.max_wait_ms / 1000.0
@@ -80,8 +83,9 @@ class PolicyServer:
 
     # -- weights --------------------------------------------------------------------------
     def set_weights(self, version: int, state_dict: dict) -> None:
-        """New weights, from any thread: copied now, loaded into a model when the next request
-        needs them (a learner broadcasting twice a second pays only for the copy)."""
+        """New weights, from any thread: copied now (on their own device: a GPU learner's stay on
+        the GPU), loaded into a model when the next request needs them (a learner broadcasting
+        twice a second pays only for the copy)."""
         copy = {k: v.detach().clone() for k, v in state_dict.items()}
         with self._lock:
             self._pending, self.version = copy, version
@@ -91,7 +95,7 @@ class PolicyServer:
             pending, version = self._pending, self.version
             self._pending = None
         if pending is not None:
-            model = build_network(self.net).eval()
+            model = build_network(self.net).to(self.device).eval()
             model.load_state_dict(pending)
             self.model, self._model_version = model, version
             self.acting.model = model

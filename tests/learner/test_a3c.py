@@ -274,6 +274,48 @@ def test_the_one_pass_update_is_the_step_by_step_update_but_for_the_last_bits(co
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6, msg=k)
 
 
+def one_rollout_targets(cfg, r, logits, values):
+    """(value targets, policy-gradient advantages or None) of one rollout by the one-rollout
+    functions, the reference the learner's batched sweep is held to: logits (T, A), values
+    (T + 1 or T,)."""
+    from learner.algos.a3c.losses import n_step_returns
+    from learner.algos.a3c.vtrace import vtrace
+
+    t_len = len(r.actions)
+    bootstrap = torch.zeros(()) if r.terminal else values[t_len]
+    rewards = torch.from_numpy(r.rewards)
+    if cfg.correction != "vtrace":
+        return n_step_returns(rewards, bootstrap, r.terminal, cfg.gamma), None
+    target_logp = torch.log_softmax(logits, -1).gather(1, torch.from_numpy(r.actions)[:, None]).squeeze(1)
+    vt = vtrace(torch.from_numpy(r.behaviour_logp), target_logp, rewards, values[:t_len], bootstrap, r.terminal,
+                cfg.gamma, cfg.vtrace_rho_bar, cfg.vtrace_c_bar)
+    return vt["vs"], vt["advantages"]
+
+
+@pytest.mark.parametrize("correction", ["none", "vtrace"])
+def test_the_batched_update_takes_each_rollouts_own_targets(correction):
+    """The update's loss over a batch (one sweep for all rollouts' targets) is a3c_loss over
+    the targets each rollout gets alone from n_step_returns or vtrace."""
+    from learner.algos.a3c.losses import a3c_loss
+
+    a3c = A3C(A3CConfig(lstm_size=32, correction=correction), NET, budget=100)
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), np.random.default_rng(8),
+                               [(5, False), (1, True), (4, True), (5, False)])
+    with torch.no_grad():
+        logits, values = a3c._forward(rollouts)
+        parts = [one_rollout_targets(a3c.cfg, r, logits[:len(r.actions), b], values[:len(r.states), b])
+                 for b, r in enumerate(rollouts)]
+        returns = torch.cat([p[0] for p in parts])
+        pg = None if correction == "none" else torch.cat([p[1] for p in parts])
+        want = a3c_loss(torch.cat([logits[:len(r.actions), b] for b, r in enumerate(rollouts)]),
+                        torch.cat([values[:len(r.actions), b] for b, r in enumerate(rollouts)]),
+                        torch.cat([torch.from_numpy(r.actions) for r in rollouts]), returns,
+                        a3c.cfg.entropy_beta, a3c.cfg.value_coef, pg)
+        got = a3c.losses(rollouts)
+    for term in ("loss", "policy_loss", "value_loss", "entropy"):
+        torch.testing.assert_close(got[term], want[term], rtol=1e-6, atol=1e-6)
+
+
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
 def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation_1(correction):
     from learner.algos.a3c.losses import a3c_loss
@@ -286,7 +328,8 @@ def test_normalized_advantages_weigh_the_policy_gradient_at_mean_0_and_deviation
     norm = A3C(A3CConfig(lstm_size=32, correction=correction, normalize_advantages=True), NET, budget=100)
     with torch.no_grad():
         logits, values = plain._forward(rollouts)
-        parts = [plain._targets(r, logits[:len(r.actions), b], values[:len(r.states), b]) for b, r in enumerate(rollouts)]
+        parts = [one_rollout_targets(plain.cfg, r, logits[:len(r.actions), b], values[:len(r.states), b])
+                 for b, r in enumerate(rollouts)]
         lg = torch.cat([logits[:len(r.actions), b] for b, r in enumerate(rollouts)])
         v = torch.cat([values[:len(r.actions), b] for b, r in enumerate(rollouts)])
         returns = torch.cat([p[0] for p in parts])

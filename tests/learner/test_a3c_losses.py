@@ -78,3 +78,31 @@ def test_vtrace_on_policy_equals_n_step_returns():
     r, v, boot = torch.tensor(rng.normal(size=4)), torch.tensor(rng.normal(size=4)), torch.tensor(0.7)
     got = vtrace(lp, lp, r, v, boot, terminal=False, gamma=0.95)
     assert torch.allclose(got["vs"], n_step_returns(r, boot, terminal=False, gamma=0.95))
+
+
+def test_the_batched_sweeps_give_each_rollouts_own_returns_and_vtrace():
+    """n_step_returns_batch and vtrace_batch over rollouts of lengths 1..6, some terminal,
+    padded with garbage: each column's real steps are the one-rollout functions' numbers, bit
+    for bit, and the padding reads 0."""
+    from learner.algos.a3c.losses import n_step_returns_batch
+    from learner.algos.a3c.vtrace import vtrace_batch
+
+    rng = np.random.default_rng(3)
+    lengths, terminal = [6, 1, 3, 6, 2], [False, True, True, False, False]
+    T, B = max(lengths), len(lengths)
+    garbage = lambda: torch.from_numpy(rng.normal(size=(T, B)).astype(np.float32)) * 100
+    rewards, values, mu, pi = garbage(), garbage(), garbage() / 100, garbage() / 100
+    boot = torch.from_numpy(rng.normal(size=B).astype(np.float32))
+    for b, (n, term) in enumerate(zip(lengths, terminal)):
+        rewards[n:, b] = values[n:, b] = mu[n:, b] = pi[n:, b] = float("nan") if b % 2 else 1e9
+    boot_b = torch.where(torch.tensor(terminal), 0.0, boot)
+    lens, terms = torch.tensor(lengths), torch.tensor(terminal)
+    returns = n_step_returns_batch(rewards, boot_b, lens, 0.9)
+    vt = vtrace_batch(mu, pi, rewards, values, boot_b, lens, terms, 0.9, 1.0, 0.8)
+    for b, (n, term) in enumerate(zip(lengths, terminal)):
+        want = n_step_returns(rewards[:n, b], boot[b], term, 0.9)
+        assert torch.equal(returns[:n, b], want) and torch.equal(returns[n:, b], torch.zeros(T - n))
+        one = vtrace(mu[:n, b], pi[:n, b], rewards[:n, b], values[:n, b], boot[b], term, 0.9, 1.0, 0.8)
+        for key in ("vs", "advantages", "rhos"):
+            assert torch.equal(vt[key][:n, b], one[key]), (b, key)
+            assert torch.equal(vt[key][n:, b], torch.zeros(T - n)), (b, key)

@@ -11,11 +11,28 @@ import torch
 
 def n_step_returns(rewards: torch.Tensor, bootstrap: torch.Tensor, terminal: bool, gamma: float) -> torch.Tensor:
     """R_t = r_t + gamma * R_{t+1}, with R_T = V(s_T), or 0 after a terminal step."""
-    ret = torch.zeros((), dtype=rewards.dtype) if terminal else bootstrap.detach().reshape(())
+    ret = torch.zeros((), dtype=rewards.dtype, device=rewards.device) if terminal else bootstrap.detach().reshape(())
     out = torch.empty_like(rewards)
     for t in range(len(rewards) - 1, -1, -1):
         ret = rewards[t] + gamma * ret
         out[t] = ret
+    return out
+
+
+def n_step_returns_batch(rewards: torch.Tensor, bootstrap: torch.Tensor, lengths: torch.Tensor,
+                         gamma: float) -> torch.Tensor:
+    """n_step_returns of B rollouts at once: rewards (T, B) padded past each rollout's length
+    (lengths (B,)), bootstrap (B,) each rollout's V(s_T), 0 after a terminal. One backward
+    sweep over the time steps for the whole batch (a few kernels a step on a GPU, not a few per
+    rollout and step); entries past a rollout's end are 0. Per rollout, the numbers are
+    n_step_returns's."""
+    steps = torch.arange(rewards.shape[0], device=rewards.device)[:, None]
+    inside, last = steps < lengths, steps == lengths - 1
+    out = torch.zeros_like(rewards)
+    ret = torch.zeros_like(bootstrap)
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        ret = torch.where(inside[t], rewards[t] + gamma * torch.where(last[t], bootstrap, ret), ret)
+        out[t] = torch.where(inside[t], ret, out[t])
     return out
 
 

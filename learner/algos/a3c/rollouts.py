@@ -48,3 +48,24 @@ class RolloutAssembler:
         return Rollout(m["actor_id"], np.stack(states), a["actions"].astype(np.int64), a["rewards"].copy(),
                        a["behaviour_logp"].copy(), a["lstm_h"].copy(), a["lstm_c"].copy(),
                        bool(m["terminal"]), bool(m["truncated"]), m["policy_version"]), tail.copy()
+
+
+def host_batch(rollouts: list) -> dict:
+    """A batch of rollouts as one host array per key, for one copy each to the learner's
+    device: the states one after the other (sum of T + 1 or T, history, h, w), the LSTM states
+    (B, size), the per-step arrays padded to the longest rollout (T, B), each rollout's length
+    and terminal flag (B,), and `order`: the places of the real steps in the batch's (B, T)
+    layout, rollout after rollout."""
+    longest, n = max(len(r.actions) for r in rollouts), len(rollouts)
+    rewards = np.zeros((longest, n), np.float32)
+    actions = np.zeros((longest, n), np.int64)
+    behaviour = np.zeros((longest, n), np.float32)
+    for i, r in enumerate(rollouts):
+        t = len(r.actions)
+        rewards[:t, i], actions[:t, i], behaviour[:t, i] = r.rewards, r.actions, r.behaviour_logp
+    return {"states": np.concatenate([r.states for r in rollouts]),
+            "lstm_h": np.concatenate([r.lstm_h for r in rollouts]), "lstm_c": np.concatenate([r.lstm_c for r in rollouts]),
+            "rewards": rewards, "actions": actions, "behaviour_logp": behaviour,
+            "lengths": np.array([len(r.actions) for r in rollouts], np.int64),
+            "terminal": np.array([r.terminal for r in rollouts], np.bool_),
+            "order": np.concatenate([i * longest + np.arange(len(r.actions)) for i, r in enumerate(rollouts)])}

@@ -17,14 +17,16 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from common import devices
 from common.config import A3CConfig, Config
 from common.networks import build_network
 from common.schedules import linear
 from learner.algos import optim
-from learner.algos.a3c.losses import a3c_loss, n_step_returns
-from learner.algos.a3c.rollouts import Rollout, RolloutAssembler
-from learner.algos.a3c.vtrace import vtrace
+from learner.algos.a3c.losses import a3c_loss, n_step_returns_batch
+from learner.algos.a3c.rollouts import Rollout, RolloutAssembler, host_batch
+from learner.algos.a3c.vtrace import vtrace_batch
 from learner.algos.base import Ingested, Progress, budget as run_budget
+from learner.algos.feed import ToDevice
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -47,10 +49,17 @@ def normalized(x: torch.Tensor) -> torch.Tensor:
 
 
 class A3C:
-    def __init__(self, cfg: A3CConfig, net: dict, budget: int, seed: int = 1):
+    def __init__(self, cfg: A3CConfig, net: dict, budget: int, seed: int = 1,
+                 device: devices.Resolved | None = None, amp: bool = False):
+        """device: where the network, the optimizer and the update live (--run.device); amp:
+        --run.amp (bfloat16 autocast, CUDA only)."""
         self.cfg, self.budget = cfg, budget
+        self.resolved = device or devices.resolve("cpu")
+        self.device = self.resolved.device
+        self.to_device = ToDevice(self.device)
+        self.amp = amp and self.resolved.cuda
         torch.manual_seed(seed)
-        self.model = build_network(describe(net, cfg))
+        self.model = build_network(describe(net, cfg)).to(self.device)  # built on the CPU: the same start on every device
         self.optimizer = optim.make(self.model.parameters(), cfg)
         self.updates = 0
 
@@ -67,68 +76,72 @@ class A3C:
         logits, values = self._forward([rollout])
         return logits[:len(rollout.actions), 0], values[:len(rollout.states), 0]
 
-    def _forward(self, rollouts: list, frames: torch.Tensor | None = None):
+    def _forward(self, rollouts: list, b: dict | None = None):
         """Logits (T + 1, B, A) and values (T + 1, B) of rollouts padded to the longest; each
         starts from its own stored LSTM state. Padding past a rollout's end is never read.
-        frames: the rollouts' states one after the other, if the caller has them already.
-        The trunk sees only the real frames (a learned policy's rollouts on `basic` are half
-        padding), unless --a3c.exact_recompute steps it through time as the actor did."""
-        h = torch.from_numpy(np.concatenate([r.lstm_h for r in rollouts]))
-        c = torch.from_numpy(np.concatenate([r.lstm_c for r in rollouts]))
-        if not self.cfg.exact_recompute:
-            frames = torch.from_numpy(np.concatenate([r.states for r in rollouts])) if frames is None else frames
-            return self.model.sequences(frames, [len(r.states) for r in rollouts], (h, c))
-        longest = max(len(r.states) for r in rollouts)
-        states = np.zeros((longest, len(rollouts), *rollouts[0].states.shape[1:]), np.uint8)
-        for b, r in enumerate(rollouts):
-            states[:len(r.states), b] = r.states
-        logits, values, _ = self.model(torch.from_numpy(states), (h, c))
-        return logits, values
-
-    def _targets(self, r: Rollout, logits: torch.Tensor, values: torch.Tensor):
-        """Returns (value targets) and policy-gradient advantages (None: R - V) of one rollout;
-        logits (T, A) and values (T + 1 or T,)."""
-        t_len = len(r.actions)
-        bootstrap = torch.zeros(()) if r.terminal else values[t_len].detach()
-        rewards = torch.from_numpy(r.rewards)
-        if self.cfg.correction == "vtrace":
-            actions = torch.from_numpy(r.actions)
-            target_logp = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1).detach()
-            vt = vtrace(torch.from_numpy(r.behaviour_logp), target_logp, rewards, values[:t_len].detach(), bootstrap,
-                        r.terminal, self.cfg.gamma, self.cfg.vtrace_rho_bar, self.cfg.vtrace_c_bar)
-            return vt["vs"], vt["advantages"]
-        return n_step_returns(rewards, bootstrap, r.terminal, self.cfg.gamma), None
+        b: the batch's tensors on the device (host_batch). The trunk sees only the real frames
+        (a learned policy's rollouts on `basic` are half padding), unless
+        --a3c.exact_recompute steps it through time as the actor did."""
+        b = self.to_device(host_batch(rollouts)) if b is None else b
+        state = (b["lstm_h"], b["lstm_c"])
+        with devices.autocast(self.resolved, self.amp):
+            if not self.cfg.exact_recompute:
+                logits, values = self.model.sequences(b["states"], [len(r.states) for r in rollouts], state)
+            else:
+                longest = max(len(r.states) for r in rollouts)
+                states = np.zeros((longest, len(rollouts), *rollouts[0].states.shape[1:]), np.uint8)
+                for i, r in enumerate(rollouts):
+                    states[:len(r.states), i] = r.states
+                logits, values, _ = self.model(torch.from_numpy(states).to(self.device), state)
+        return logits.float(), values.float()
 
     def losses(self, rollouts: list) -> dict:
-        """The A3C loss terms of rollouts, summed over all their steps (a3c_loss)."""
-        frames = torch.from_numpy(np.concatenate([r.states for r in rollouts]))
+        """The A3C loss terms of rollouts, summed over all their steps (a3c_loss). The whole
+        batch is one copy to the device, one trunk pass, one LSTM call over the padded
+        sequences and one backward sweep for the targets; the steps are then taken rollout
+        after rollout, as they were sent."""
+        b = self.to_device(host_batch(rollouts))
         if self.cfg.normalize_input:  # the rollouts' own frames, not the batch's padding
-            self.model.trunk.observe(frames)
-        logits, values = self._forward(rollouts, frames)
-        parts = {"logits": [], "values": [], "actions": [], "returns": [], "pg": []}
-        for b, r in enumerate(rollouts):
-            t_len = len(r.actions)
-            returns, pg = self._targets(r, logits[:t_len, b], values[:len(r.states), b])
-            parts["logits"].append(logits[:t_len, b])
-            parts["values"].append(values[:t_len, b])
-            parts["actions"].append(torch.from_numpy(r.actions))
-            parts["returns"].append(returns)
-            parts["pg"].append(pg)
-        pg_adv = None if self.cfg.correction != "vtrace" else torch.cat(parts["pg"])
+            self.model.trunk.observe(b["states"])
+        logits, values = self._forward(rollouts, b)
+        steps = b["rewards"].shape[0]
+        lengths, terminal = b["lengths"], b["terminal"]
+        logits, values = logits[:steps + 1], values[:steps + 1]
+        # V(s_T) of each rollout (its state after the last step), 0 after a terminal
+        last = lengths.clamp(max=values.shape[0] - 1)[None]
+        bootstrap = torch.where(terminal, 0.0, values.detach().gather(0, last)[0])
+        logits, values = logits[:steps], values[:steps]
+        if self.cfg.correction == "vtrace":
+            target_logp = torch.log_softmax(logits, -1).gather(2, b["actions"][..., None]).squeeze(2).detach()
+            vt = vtrace_batch(b["behaviour_logp"], target_logp, b["rewards"], values.detach(), bootstrap, lengths,
+                              terminal, self.cfg.gamma, self.cfg.vtrace_rho_bar, self.cfg.vtrace_c_bar)
+            returns, pg_adv = vt["vs"], vt["advantages"]
+        else:
+            returns, pg_adv = n_step_returns_batch(b["rewards"], bootstrap, lengths, self.cfg.gamma), None
+        order = b["order"]  # each rollout's steps, rollout after rollout: (B, T) flattened, padding left out
+
+        def taken(x):
+            return x.transpose(0, 1).reshape(-1, *x.shape[2:]).index_select(0, order)
+
+        logits, values, actions, returns = taken(logits), taken(values), taken(b["actions"]), taken(returns)
+        pg_adv = None if pg_adv is None else taken(pg_adv)
         if self.cfg.normalize_advantages:
             if pg_adv is None:
-                pg_adv = (torch.cat(parts["returns"]) - torch.cat(parts["values"])).detach()
+                pg_adv = (returns - values).detach()
             pg_adv = normalized(pg_adv)
-        logits, actions = torch.cat(parts["logits"]), torch.cat(parts["actions"])
-        out = a3c_loss(logits, torch.cat(parts["values"]), actions, torch.cat(parts["returns"]),
-                       self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+        out = a3c_loss(logits, values, actions, returns, self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
         with torch.no_grad():  # log pi/mu of each action taken: how far the learner's policy is from the actor's
-            target = torch.log_softmax(logits, -1).gather(1, actions.long()[:, None]).squeeze(1)
-            out["log_ratio"] = target - torch.from_numpy(np.concatenate([r.behaviour_logp for r in rollouts]))
+            target = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1)
+            out["log_ratio"] = target - taken(b["behaviour_logp"])
         return out
 
     def update(self, rollouts, observations: int) -> dict:
-        """One RMSProp step from one rollout or a list of them."""
+        """One RMSProp step from one rollout or a list of them; its figures as floats."""
+        return {k: float(v) for k, v in self.step(rollouts, observations).items()}
+
+    def step(self, rollouts, observations: int) -> dict:
+        """One step; its figures stay tensors on the device (read when a metrics row asks: on a
+        GPU, reading one waits for the update)."""
         rollouts = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
         out = self.losses(rollouts)
         lr = self.learning_rate(observations)
@@ -136,12 +149,12 @@ class A3C:
         self.updates += 1
         n = float(sum(len(r.actions) for r in rollouts))
         log_ratio = out["log_ratio"]
-        return {"losses/policy_loss": float(out["policy_loss"].detach()) / n,
-                "losses/value_loss": float(out["value_loss"].detach()) / n,
-                "losses/entropy": float(out["entropy"].detach()) / n, "charts/learning_rate": lr,
+        return {"losses/policy_loss": out["policy_loss"].detach() / n,
+                "losses/value_loss": out["value_loss"].detach() / n,
+                "losses/entropy": out["entropy"].detach() / n, "charts/learning_rate": lr,
                 # the actors' policy against the learner's, over the batch's actions: about 0 when
                 # the learner recomputes what the actors computed and the weights have not moved since
-                "offpolicy/log_ratio_abs": float(log_ratio.abs().mean()), "offpolicy/log_ratio_max": float(log_ratio.abs().max())}
+                "offpolicy/log_ratio_abs": log_ratio.abs().mean(), "offpolicy/log_ratio_max": log_ratio.abs().max()}
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}
@@ -155,7 +168,8 @@ class A3C:
 class A3CTrainer:
     def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
         self.cfg = cfg.a3c
-        self.algo = A3C(cfg.a3c, net, run_budget(cfg.run, EPOCH_OBSERVATIONS), cfg.run.seed)
+        self.algo = A3C(cfg.a3c, net, run_budget(cfg.run, EPOCH_OBSERVATIONS), cfg.run.seed,
+                        devices.resolve(cfg.run.device), cfg.run.amp)
         self.assembler = RolloutAssembler(spec)
         self.last_losses: dict = {}
         self.stale = 0  # rollouts dropped for policy lag
@@ -183,13 +197,14 @@ class A3CTrainer:
         trained = False
         while len(self.pending) >= self.cfg.batch_rollouts:
             batch, self.pending = self.pending[:self.cfg.batch_rollouts], self.pending[self.cfg.batch_rollouts:]
-            self.last_losses = self.algo.update(batch, at.observations)
+            self.last_losses = self.algo.step(batch, at.observations)
             trained = True
         return trained
 
     def metrics(self) -> dict:
         return {"charts/rollouts_dropped_for_lag": self.stale, "charts/rollouts_before_learning": self.unlearned,
-                **self.last_losses}
+                "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
+                **{k: float(v) for k, v in self.last_losses.items()}}
 
     def state_dict(self) -> dict:
         return self.algo.state_dict()

@@ -24,7 +24,7 @@ def vtrace(behaviour_logp: torch.Tensor, target_logp: torch.Tensor, rewards: tor
             discounts[-1] = 0.0
         next_values = torch.cat([values[1:], bootstrap.reshape(1)])
         deltas = rhos * (rewards + discounts * next_values - values)
-        acc = torch.zeros((), dtype=values.dtype)
+        acc = torch.zeros((), dtype=values.dtype, device=values.device)
         vs_minus_v = torch.empty_like(values)
         for t in range(len(rewards) - 1, -1, -1):
             acc = deltas[t] + discounts[t] * cs[t] * acc
@@ -33,3 +33,29 @@ def vtrace(behaviour_logp: torch.Tensor, target_logp: torch.Tensor, rewards: tor
         next_vs = torch.cat([vs[1:], bootstrap.reshape(1)])
         advantages = rhos * (rewards + discounts * next_vs - values)
     return {"vs": vs, "advantages": advantages, "rhos": rhos}
+
+
+def vtrace_batch(behaviour_logp: torch.Tensor, target_logp: torch.Tensor, rewards: torch.Tensor, values: torch.Tensor,
+                 bootstrap: torch.Tensor, lengths: torch.Tensor, terminal: torch.Tensor, gamma: float,
+                 rho_bar: float = 1.0, c_bar: float = 1.0) -> dict:
+    """vtrace of B rollouts at once: every tensor but the last three (T, B), padded past each
+    rollout's length (lengths (B,)); bootstrap (B,) each rollout's V(s_T); terminal (B,) bool.
+    One backward sweep over the time steps for the whole batch. Entries past a rollout's end
+    are 0; per rollout, the numbers are vtrace's."""
+    with torch.no_grad():
+        steps = torch.arange(rewards.shape[0], device=rewards.device)[:, None]
+        inside, last = steps < lengths, steps == lengths - 1
+        ratios = torch.exp(target_logp - behaviour_logp)
+        rhos, cs = ratios.clamp(max=rho_bar), ratios.clamp(max=c_bar)
+        discounts = torch.where(last & terminal, 0.0, gamma).to(rewards.dtype)
+        next_values = torch.where(last, bootstrap, torch.cat([values[1:], values[-1:]]))
+        deltas = rhos * (rewards + discounts * next_values - values)
+        acc = torch.zeros_like(bootstrap)
+        vs_minus_v = torch.zeros_like(values)
+        for t in range(rewards.shape[0] - 1, -1, -1):
+            acc = torch.where(inside[t], deltas[t] + discounts[t] * cs[t] * torch.where(last[t], 0.0, acc), 0.0)
+            vs_minus_v[t] = acc
+        vs = torch.where(inside, values + vs_minus_v, 0.0)
+        next_vs = torch.where(last, bootstrap, torch.cat([vs[1:], vs[-1:]]))
+        advantages = torch.where(inside, rhos * (rewards + discounts * next_vs - values), 0.0)
+    return {"vs": vs, "advantages": advantages, "rhos": torch.where(inside, rhos, 0.0)}

@@ -31,7 +31,7 @@ class ReplayMemory:
         # Each transition adds frames_per_step frames and each episode `history` more; the slack
         # keeps the frames of the oldest transitions alive in the common case.
         self.frame_capacity = frame_capacity or capacity * frames_per_step * 5 // 4 + 64 * history
-        self.frames = np.zeros((self.frame_capacity, *frame_shape), np.uint8)
+        self.frames = self._alloc_frames((self.frame_capacity, *frame_shape))
         self.next_frame_id = 0
         self.state_ids = np.zeros((capacity, history), np.int64)
         self.next_ids = np.zeros((capacity, history), np.int64)
@@ -54,9 +54,28 @@ class ReplayMemory:
         """Write frames into the ring; returns their absolute ids."""
         n = len(frames)
         ids = np.arange(self.next_frame_id, self.next_frame_id + n, dtype=np.int64)
-        self.frames[ids % self.frame_capacity] = frames
+        self._write_frames(ids % self.frame_capacity, frames)
         self.next_frame_id += n
         return ids
+
+    # -- where the frame ring lives: here a numpy array; learner/algos/dqn/device_replay.py keeps
+    # it on a torch device behind the same five methods
+    def _alloc_frames(self, shape: tuple):
+        return np.zeros(shape, np.uint8)
+
+    def _write_frames(self, slots: np.ndarray, frames: np.ndarray) -> None:
+        self.frames[slots] = frames
+
+    def _read_frames(self, slots: np.ndarray):
+        """Stacks of the frames in slots (any shape of slots), a new array."""
+        return self.frames[slots]
+
+    def _frames_array(self, n: int) -> np.ndarray:
+        """The ring's first n frames as a numpy array (a view where it can be)."""
+        return self.frames[:n]
+
+    def _load_frames(self, frames: np.ndarray) -> None:
+        self.frames[:len(frames)] = frames
 
     def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids,
             origin: tuple = (0, 0)) -> tuple:
@@ -108,11 +127,11 @@ class ReplayMemory:
         f = self.frame_capacity
         last = idx if last is None else last
         return {
-            "states": self.frames[self.state_ids[idx] % f],
+            "states": self._read_frames(self.state_ids[idx] % f),
             "actions": self.actions[idx],
             "rewards": self.rewards[idx],
             "terminals": self.terminals[last],
-            "next_states": self.frames[self.next_ids[last] % f],
+            "next_states": self._read_frames(self.next_ids[last] % f),
         }
 
     def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict:
@@ -153,7 +172,7 @@ class ReplayMemory:
         """Plain numpy arrays of the whole memory (frames still in the ring only)."""
         used = min(self.next_frame_id, self.frame_capacity)
         out = {k: getattr(self, k)[:self.size] for k in {**self.ARRAYS, **self.LINKS}}
-        out["frames"] = self.frames[:used]
+        out["frames"] = self._frames_array(used)
         out["counters"] = ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
                                          self.frame_capacity, self.history).to_array()
         return out
@@ -173,7 +192,7 @@ class ReplayMemory:
             if size < capacity and cursor != size % capacity:
                 raise ValueError("inconsistent counters")
             frames = np.asarray(snap["frames"])
-            if frames.dtype != np.uint8 or frames.shape != (min(next_frame_id, frame_capacity), *self.frames.shape[1:]):
+            if frames.dtype != np.uint8 or frames.shape != (min(next_frame_id, frame_capacity), *tuple(self.frames.shape[1:])):
                 raise ValueError(f"frames of shape {frames.shape} {frames.dtype}")
             arrays = {}
             for k, dtype in self.ARRAYS.items():
@@ -198,7 +217,7 @@ class ReplayMemory:
             arrays.update(links)
         except KeyError as e:
             raise ValueError(f"it lacks {e}") from None
-        self.frames[:len(frames)] = frames
+        self._load_frames(frames)
         for k, a in arrays.items():
             getattr(self, k)[:size] = a
         self.next_frame_id, self.size, self.cursor, self.added = next_frame_id, size, cursor, added

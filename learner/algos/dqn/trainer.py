@@ -7,14 +7,17 @@ import logging
 
 import torch
 
+from common import devices
 from common.config import Config, ConfigError, DQNConfig
 from common.networks import build_network
 from common.schedules import linear
 from learner.algos import optim
 from learner.algos.base import Ingested, Progress, budget
 from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.device_replay import DeviceReplayMemory
 from learner.algos.dqn.losses import dqn_loss, double_td_targets, td_targets
 from learner.algos.dqn.replay import ReplayMemory
+from learner.algos.feed import Prefetch, ToDevice
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -32,13 +35,18 @@ def describe(net: dict, cfg: DQNConfig) -> dict:
 
 
 class DQN:
-    def __init__(self, cfg: Config, net: dict):
+    def __init__(self, cfg: Config, net: dict, device: devices.Resolved | None = None):
+        """device: where the networks, the optimizer and the update live (--run.device)."""
         self.cfg, self.d = cfg, cfg.dqn
         self.budget = budget(cfg.run, EPOCH_OBSERVATIONS)
+        self.resolved = device or devices.resolve("cpu")
+        self.device = self.resolved.device
+        self.to_device = ToDevice(self.device)
+        self.amp = cfg.run.amp and self.resolved.cuda
         torch.manual_seed(cfg.run.seed)
         net = describe(net, self.d)
-        self.online = build_network(net)
-        self.target = build_network(net)
+        self.online = build_network(net).to(self.device)  # built on the CPU first: the same initial weights on every device
+        self.target = build_network(net).to(self.device)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
         self.optimizer = optim.make(self.online.parameters(), self.d)
@@ -56,27 +64,31 @@ class DQN:
                       frames_since_learning_start)
 
     def update(self, batch: dict, observations: int) -> dict:
-        states = torch.from_numpy(batch["states"])
-        next_states = torch.from_numpy(batch["next_states"])
-        actions = torch.from_numpy(batch["actions"])
-        rewards = torch.from_numpy(batch["rewards"])
-        terminals = torch.from_numpy(batch["terminals"])
-        gamma = torch.from_numpy(batch["discounts"]) if "discounts" in batch else self.d.gamma  # n-step: gamma^k
-        with torch.no_grad():
-            next_target = self.target(next_states)
+        """One update from a batch of numpy arrays (or tensors on the device); its figures as floats."""
+        return {k: float(v) for k, v in self.step(self.to_device(batch), observations).items()}
+
+    def step(self, batch: dict, observations: int) -> dict:
+        """One update from a batch of tensors on the device. Its figures stay tensors there: on a
+        GPU, reading one waits for the update, so they are read when a metrics row asks."""
+        states, next_states = batch["states"], batch["next_states"]
+        actions, rewards, terminals = batch["actions"], batch["rewards"], batch["terminals"]
+        gamma = batch["discounts"] if "discounts" in batch else self.d.gamma  # n-step: gamma^k
+        with torch.no_grad(), devices.autocast(self.resolved, self.amp):
+            next_target = self.target(next_states).float()
             if self.d.double:
-                targets = double_td_targets(self.online(next_states), next_target, rewards, terminals, gamma)
+                targets = double_td_targets(self.online(next_states).float(), next_target, rewards, terminals, gamma)
             else:
                 targets = td_targets(next_target, rewards, terminals, gamma)
         self.online.trunk.observe(states)  # --dqn.normalize_input: the statistics of what it trains on
-        q = self.online(states)
+        with devices.autocast(self.resolved, self.amp):
+            q = self.online(states).float()
         loss = dqn_loss(q, actions, targets, self.d.loss)
         lr = self.learning_rate(observations)
         optim.step(self.optimizer, loss, lr, self.d.grad_clip)
         self.updates += 1
         if self.updates % self.d.target_update_period == 0:
             self.sync_target()
-        return {"losses/td_loss": float(loss.detach()), "losses/q_values": float(q.detach().mean()), "charts/learning_rate": lr}
+        return {"losses/td_loss": loss.detach(), "losses/q_values": q.detach().mean(), "charts/learning_rate": lr}
 
     @torch.no_grad()
     def sync_target(self) -> None:
@@ -103,20 +115,36 @@ class DQNTrainer:
 
     def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
         self.cfg, self.d = cfg, cfg.dqn
-        self.algo = DQN(cfg, net)
-        try:
-            self.replay = ReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
-                                       spec.frames_per_step, seed=cfg.run.seed)
-        except MemoryError:
-            gib = self.d.replay_capacity * spec.frames_per_step * 1.25 * spec.height * spec.width / 2**30
-            raise ConfigError(f"a replay memory of {self.d.replay_capacity:,} transitions needs about {gib:.1f} GiB "
-                              f"of frames, more than this machine can give; lower --dqn.replay_capacity") from None
+        resolved = devices.resolve(cfg.run.device)
+        self.algo = DQN(cfg, net, resolved)
+        self.replay = self._replay(spec, resolved)
+        ahead = cfg.run.prefetch == "on" or (cfg.run.prefetch == "auto" and resolved.cuda)
+        self.batches = Prefetch(self._sample, self.algo.to_device, ahead)
+        self._rng_ahead = None  # the replay's random state before the batch prepared ahead was sampled
         self.assembler = Assembler(self.replay, spec)
         self.snapshots = self.d.replay_snapshot  # the replay saved beside each checkpoint
         self.last_losses: dict = {}
         self.anneal_start_frames = -1  # the global frame count when annealing began (thesis 5.4)
         self._learning = None  # unknown until the first call in this process
         self._obs0 = self._updates0 = 0  # the replay ratio counts from here
+
+    def _replay(self, spec: ObsSpec, resolved: devices.Resolved) -> ReplayMemory:
+        on_device = self.d.replay_device == "learner"
+        try:
+            if on_device:
+                return DeviceReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
+                                          spec.frames_per_step, seed=self.cfg.run.seed, device=resolved.device)
+            return ReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
+                                spec.frames_per_step, seed=self.cfg.run.seed)
+        except (MemoryError, torch.cuda.OutOfMemoryError):
+            gib = self.d.replay_capacity * spec.frames_per_step * 1.25 * spec.height * spec.width / 2**30
+            where = f"{resolved.device}'s memory" if on_device else "this machine's memory"
+            raise ConfigError(f"a replay memory of {self.d.replay_capacity:,} transitions needs about {gib:.1f} GiB "
+                              f"of frames, more than {where} can give; lower --dqn.replay_capacity"
+                              + (" or keep the frames on the host (--dqn.replay_device host)" if on_device else "")) from None
+
+    def _sample(self) -> dict:
+        return self.replay.sample(self.d.batch_size, self.d.n_step, self.d.gamma)
 
     model = property(lambda self: self.algo.online)
     updates = property(lambda self: self.algo.updates)
@@ -160,25 +188,33 @@ class DQNTrainer:
             return False
         if ratio > 0 and self.algo.updates - self._updates0 >= ratio * (at.observations - self._obs0):
             return False
-        self.last_losses = self.algo.update(self.replay.sample(self.d.batch_size, self.d.n_step, self.d.gamma), at.observations)
+        self.last_losses = self.algo.step(self.batches.take(), at.observations)
+        if self.batches.ahead:  # the device runs the update meanwhile
+            self._rng_ahead = self.replay.rng.bit_generator.state
+            self.batches.prepare()
         return True
 
     def metrics(self) -> dict:
         return {"charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
-                "charts/replay_valid": self.replay.valid_count(), **self.last_losses}
+                "charts/replay_valid": self.replay.valid_count(), "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
+                **{k: float(v) for k, v in self.last_losses.items()}}
 
     def replay_arrays(self) -> dict:
         return self.replay.snapshot()
 
     def restore_replay(self, arrays: dict) -> int:
         self.replay.restore(arrays)
+        self.batches.drop()  # sampled from the memory before it was restored
         return len(self.replay)
 
     def state_dict(self) -> dict:
-        return {**self.algo.state_dict(), "replay_rng": json.dumps(self.replay.rng.bit_generator.state),
-                "anneal_start_frames": self.anneal_start_frames}
+        """The replay's random state is the one before a batch prepared ahead was sampled: a
+        resumed learner samples that batch again, as one without prefetching would."""
+        rng = self._rng_ahead if self.batches.pending else self.replay.rng.bit_generator.state
+        return {**self.algo.state_dict(), "replay_rng": json.dumps(rng), "anneal_start_frames": self.anneal_start_frames}
 
     def load_state_dict(self, state: dict) -> None:
         self.algo.load_state_dict(state)
+        self.batches.drop()
         self.replay.rng.bit_generator.state = json.loads(state["replay_rng"])
         self.anneal_start_frames = int(state["anneal_start_frames"])

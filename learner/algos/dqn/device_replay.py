@@ -1,0 +1,46 @@
+"""The replay memory with its uint8 frame ring on a torch device (`--dqn.replay_device
+learner`): on a GPU, a batch's stacks are one gather there, and only the indices (a few KB)
+cross from the host; the transitions' small arrays (ids, actions, rewards, links) stay on the
+host, where sampling and n-step links are computed as before. Everything else is
+learner/algos/dqn/replay.py's, behind its five frame methods; snapshots hold the same numpy
+arrays, so a snapshot taken with the ring on a GPU restores on a host and the reverse.
+
+On the CPU the ring is a torch tensor in host memory: the same code as on a GPU (for tests),
+no faster than the numpy ring.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from learner.algos.dqn.replay import ReplayMemory
+
+
+class DeviceReplayMemory(ReplayMemory):
+    def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int, seed: int = 0,
+                 frame_capacity: int | None = None, device: torch.device = torch.device("cpu")):
+        self.device = device
+        super().__init__(capacity, history, frame_shape, frames_per_step, seed, frame_capacity)
+
+    def _alloc_frames(self, shape: tuple):
+        return torch.zeros(shape, dtype=torch.uint8, device=self.device)
+
+    def _index(self, slots: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(slots)).to(self.device)
+
+    @staticmethod
+    def _tensor(frames: np.ndarray) -> torch.Tensor:
+        """Frames as a tensor (a message's arrays are read-only: copied only then)."""
+        return torch.from_numpy(np.require(frames, np.uint8, ["C_CONTIGUOUS", "WRITEABLE"]))
+
+    def _write_frames(self, slots: np.ndarray, frames: np.ndarray) -> None:
+        self.frames[self._index(slots)] = self._tensor(frames).to(self.device)
+
+    def _read_frames(self, slots: np.ndarray) -> torch.Tensor:
+        return self.frames[self._index(slots)]
+
+    def _frames_array(self, n: int) -> np.ndarray:
+        return self.frames[:n].cpu().numpy()
+
+    def _load_frames(self, frames: np.ndarray) -> None:
+        self.frames[:len(frames)] = self._tensor(frames).to(self.device)
