@@ -9,14 +9,20 @@
 #                                     it, and without a wheel below, PyPI's torch brings CUDA: GBs)
 #   deploy/wheels/*.whl               local wheels (torch's CPU build, say), found before the index
 #   --build-arg PIP_CERT=/wheels/ca.pem  a CA certificate for the index, put in deploy/wheels/
+#   --build-arg TORCH_BUILD=cuda      the image for a GPU learner: torch's CUDA build from the index
+#                                     (PyPI's own torch for x86_64, with its CUDA libraries: about
+#                                     5 GB more), never a CPU wheel from deploy/wheels/; the build
+#                                     fails if the torch it installed has no CUDA. Run it with the
+#                                     NVIDIA container toolkit (`podman run --device nvidia.com/gpu=all`,
+#                                     `docker run --gpus all`, or Kubernetes' nvidia.com/gpu: k8s/overlays/gpu).
 ARG BASE=python:3.11-slim-bookworm
 FROM ${BASE}
 
-ARG TORCH=torch==2.13.0
 ARG PIP_INDEX_URL=https://pypi.org/simple
 ARG PIP_EXTRA_INDEX_URL
 ARG PIP_TRUSTED_HOST
 ARG PIP_CERT
+ARG TORCH_BUILD=cpu
 
 # One torch (OpenMP) thread per process unless told otherwise (the learner: --run.torch_threads).
 # (PIP_BREAK_SYSTEM_PACKAGES: a base made from Debian's packages installs into its system
@@ -34,6 +40,20 @@ RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin doomfleet \
 
 WORKDIR /opt/doomfleet
 COPY deploy/wheels/ /wheels/
+
+# torch in a layer of its own, before the project's source: a change to the source reinstalls
+# only the project. TORCH_BUILD=cuda takes torch from the index alone (a CPU wheel in /wheels
+# would satisfy the same version) and checks that it has CUDA. (The GPU itself is the
+# runtime's to give: Kubernetes' device plugin and `--gpus` set NVIDIA_VISIBLE_DEVICES.)
+ARG TORCH=torch==2.13.0
+# hadolint ignore=DL3013
+RUN case "${TORCH_BUILD}" in \
+      cpu) python3 -m pip install --no-cache-dir --find-links /wheels "${TORCH}" ;; \
+      cuda) python3 -m pip install --no-cache-dir "${TORCH}" \
+            && python3 -c "import sys, torch; sys.exit(0 if torch.version.cuda else 'this torch has no CUDA: give TORCH a CUDA build')" ;; \
+      *) echo "TORCH_BUILD must be cpu or cuda, not '${TORCH_BUILD}'" >&2; exit 2 ;; \
+    esac
+
 COPY pyproject.toml README.md ./
 COPY protos/ protos/
 COPY common/ common/
@@ -43,10 +63,9 @@ COPY serving/ serving/
 COPY doomfleet/ doomfleet/
 COPY doomfleet_client/ doomfleet_client/
 COPY configs/ configs/
-# Pinned where it matters: torch by the TORCH argument, the rest by pyproject.toml's ranges.
+# Pinned where it matters: torch by the TORCH argument (above), the rest by pyproject.toml's ranges.
 # hadolint ignore=DL3013
-RUN python3 -m pip install --no-cache-dir --find-links /wheels "${TORCH}" \
-    && python3 -m pip install --no-cache-dir --find-links /wheels . \
+RUN python3 -m pip install --no-cache-dir --find-links /wheels . \
     && rm -rf /wheels
 
 USER 10001

@@ -15,7 +15,7 @@ from doomfleet.cli import build_parser
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "..")
 DEPLOY = os.path.join(ROOT, "deploy")
-OVERLAYS = ["base", "overlays/dev", "overlays/prod"]
+OVERLAYS = ["base", "overlays/dev", "overlays/prod", "overlays/gpu"]
 BIN = os.path.dirname(sys.executable)
 
 
@@ -119,8 +119,19 @@ def test_overlays_differ_where_they_say(built):
     if name == "overlays/prod":
         assert actors == 32 and "--run.torch_threads=4" in learner_args
         assert of_kind(docs, "ServiceMonitor", "doomfleet-learner")["spec"]["endpoints"][0]["port"] == "metrics"
-    assert all(d["metadata"].get("namespace", "") == {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet"}
-               .get(name, "") for d in docs if d["kind"] != "Namespace")
+    if name == "overlays/gpu":  # prod's run with its learner on a GPU node, in the CUDA image
+        pod = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]["template"]["spec"]
+        (c,) = pod["containers"]
+        assert actors == 60 and c["resources"]["limits"]["nvidia.com/gpu"] == 1
+        assert "--run.device=cuda" in learner_args and "--config=/opt/doomfleet/configs/deathmatch_gpu.toml" in learner_args
+        assert c["image"].split("/")[-1].startswith("doomfleet-cuda:")
+        assert {"key": "nvidia.com/gpu", "operator": "Exists", "effect": "NoSchedule"} in pod["tolerations"]
+        (a,) = of_kind(docs, "Deployment", "doomfleet-actor")["spec"]["template"]["spec"]["containers"]
+        assert "cuda" not in a["image"] and "nvidia.com/gpu" not in str(a["resources"])  # actors stay on CPUs
+        config = c["args"][2].split("=", 1)[1].replace("/opt/doomfleet", ROOT)
+        assert os.path.isfile(config)
+    namespaces = {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet", "overlays/gpu": "doomfleet"}
+    assert all(d["metadata"].get("namespace", "") == namespaces.get(name, "") for d in docs if d["kind"] != "Namespace")
 
 
 def test_the_dockerfile_passes_hadolint():
