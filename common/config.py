@@ -154,6 +154,7 @@ class ServiceConfig:
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)
     keys: str = opt("", "folder of the learner's CURVE keys (OUT/learner from `doomfleet keys OUT`): every socket authenticated and encrypted; only listed actors and clients get in")
     insecure: bool = opt(False, "allow binding beyond loopback without --service.keys (a trusted network only)")
+    decode_threads: int = opt(0, "threads that read and decode experience off the learner's loop: 0 = the loop does it (the default: on 2 cores a thread only takes turns with it); 1 = one thread reads and decodes; N > 1 = one reads, N decode, each actor's chunks on one of them, in order", min=0, max=64)
     metrics_port: int = opt(0, "HTTP port for Prometheus metrics (/metrics) and health (/healthz: the loop turns; /readyz: actors can join), on --service.host; 0 = none", min=0, max=65535)
 
 

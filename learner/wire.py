@@ -16,6 +16,7 @@ import zmq
 from common import security
 from common.config import ServiceConfig
 from common.sockets import bound, recv_with_peer
+from learner.intake import Intake
 from protos import PROTOCOL_VERSION, Message, ProtocolError, decode, encode
 from protos.codec import in_version
 from protos.messages import Limits
@@ -60,6 +61,7 @@ class Wire:
         self._weights_frames = None
         self._weights_older: dict = {}  # version -> the last broadcast's frames for older peers
         self.bytes_in = 0  # experience bytes read (charts/wire_bytes)
+        self.intake: Intake | None = None  # --service.decode_threads: experience read and decoded off the loop
 
     # -- binding ------------------------------------------------------------------------------
     def bind(self, ctx: zmq.Context, hooks=()) -> None:
@@ -90,12 +92,25 @@ class Wire:
             raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 3} ({e}); is another learner "
                              f"running? pick another --service.port") from None
         self.poller.register(self.control, zmq.POLLIN)
-        self.poller.register(self.pull, zmq.POLLIN)
+        if s.decode_threads:
+            limits = self.limits
+            self.intake = Intake(self.pull, limits, s.decode_threads,
+                                 lambda frames, key: Received(*_decoded(frames, limits, "experience"), key))
+            self.intake.start()  # the experience socket is the intake's from here on
+        else:
+            self.poller.register(self.pull, zmq.POLLIN)
 
     def wait(self, timeout_ms: int) -> None:
-        self.poller.poll(timeout_ms)
+        """Until a message may be waiting, at most timeout_ms (with an intake, 1 ms at a time:
+        its queue is not a socket the poller can watch)."""
+        if self.intake is None:
+            self.poller.poll(timeout_ms)
+        elif not self.intake.waiting:
+            self.poller.poll(min(timeout_ms, 1))
 
     def close(self) -> None:
+        if self.intake is not None:
+            self.intake.stop()
         if self.auth is not None:
             self.auth.stop()
 
@@ -114,6 +129,9 @@ class Wire:
 
     def chunks(self, most: int, go_on: Callable[[], bool]) -> Iterator[Received]:
         """Up to `most` experience messages, while go_on() says the learner takes them."""
+        if self.intake is not None:
+            yield from self._decoded_chunks(most, go_on)
+            return
         n = 0
         while n < most and go_on() and self.pull.poll(0, zmq.POLLIN):
             frames, key = recv_with_peer(self.pull)
@@ -121,6 +139,17 @@ class Wire:
             msg, error = _decoded(frames, self.limits, "experience")
             yield Received(msg, error, key)
             n += 1
+
+    def _decoded_chunks(self, most: int, go_on: Callable[[], bool]) -> Iterator[Received]:
+        for _ in range(most):
+            if not go_on():
+                return
+            item = self.intake.take()
+            if item is None:
+                return
+            received, size = item
+            self.bytes_in += size
+            yield received
 
     def take_bytes_in(self) -> int:
         """Experience bytes read since the last call."""

@@ -98,6 +98,18 @@ def _unpack_header(frame: bytes, limits: Limits) -> dict:
     return header
 
 
+def sender_of(frame0, limits: Limits = Limits()) -> str:
+    """The actor_id a message's header names, read without checking anything else ("" when it
+    names none or the header is unreadable): a learner that decodes on several threads keeps
+    each sender's messages on one of them, so they stay in order."""
+    try:
+        meta = _unpack_header(_as_bytes(frame0), limits).get("meta")
+    except ProtocolError:
+        return ""
+    sender = meta.get("actor_id") if isinstance(meta, dict) else None
+    return sender if isinstance(sender, str) else ""
+
+
 def _check_desc(desc, limits: Limits):
     if not (isinstance(desc, list) and len(desc) == 4):
         raise ProtocolError("bad_array", "descriptor must be [name, dtype, shape, codec]")

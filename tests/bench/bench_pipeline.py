@@ -11,6 +11,12 @@ learner applies, one rollout per update (the thesis) and in batches of --batch-r
 the learner's update alone, recomputed step by step (exact) beside one pass over all frames.
 
     python tests/bench/bench_pipeline.py --algo a3c --workers 2 4 8 16 --seconds 20
+
+With --intake: the learner's ingest ceiling, training off, the DeathMatch preset's game
+(configs/deathmatch.toml: a frame a decision, as the actors send them), with N actors and the
+chunks decoded in the loop (--service.decode_threads 0) beside 1 and 2 decoder threads.
+
+    python tests/bench/bench_pipeline.py --intake --workers 1 2 4 --decode-threads 0 1 2 --seconds 20
 """
 from __future__ import annotations
 
@@ -250,6 +256,23 @@ def a3c_collection(workers: list, seconds: float, port: int, batch: int) -> None
            a3c_updates_side_by_side(seconds, batch))
 
 
+def intake_ceiling(workers: list, threads: list, seconds: float, port: int) -> None:
+    preset = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "deathmatch.toml")
+    rows = []
+    for n in workers:
+        row = {"actors": n}
+        for k in threads:
+            r = pipeline(n, seconds, train=False, port=port,
+                         extra=("--config", preset, "--service.decode_threads", str(k), "--run.evaluate", "false"))
+            row[f"fps_threads{k}"] = r["frames_per_s"]
+            row[f"MB_per_s_threads{k}"] = r["frames_per_s"] * r["wire_bytes_per_frame"] / 1e6
+        rows.append(row)
+    base = threads[0]
+    ratios = {f"{n['actors']} actors: {k} threads / {base}": n[f"fps_threads{k}"] / n[f"fps_threads{base}"]
+              for n in rows for k in threads[1:]}
+    report("the learner's ingest ceiling, training off (deathmatch preset's game), by decoder threads", rows, ratios)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, nargs="+", default=[2])
@@ -257,7 +280,11 @@ def main():
     ap.add_argument("--port", type=int, default=47100)
     ap.add_argument("--algo", choices=["dqn", "a3c"], default="dqn")
     ap.add_argument("--batch-rollouts", type=int, default=16, help="A3C: the batched setting beside batch 1")
+    ap.add_argument("--intake", action="store_true", help="the ingest ceiling by decoder threads (training off)")
+    ap.add_argument("--decode-threads", type=int, nargs="+", default=[0, 1, 2], help="with --intake: the settings compared")
     args = ap.parse_args()
+    if args.intake:
+        return intake_ceiling(args.workers, args.decode_threads, args.seconds, args.port)
     if args.algo == "a3c":
         return a3c_collection(args.workers, args.seconds, args.port, args.batch_rollouts)
     rows = []
