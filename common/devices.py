@@ -8,6 +8,7 @@ Actors always act on the CPU (their batch is a few stacks).
 from __future__ import annotations
 
 import contextlib
+import logging
 import re
 from dataclasses import dataclass
 
@@ -71,6 +72,16 @@ def to_host(obj):
     if isinstance(obj, (list, tuple)):
         return type(obj)(to_host(v) for v in obj)
     return obj
+
+
+def prepare(spec: str, amp: bool) -> Resolved:
+    """The learner's device, resolved, with --run.amp's kernels enabled; the log line says which."""
+    resolved = resolve(spec)
+    enable_fast_math(resolved, amp)
+    note = (", --run.amp: bfloat16 autocast and TF32" if resolved.cuda else
+            " (--run.amp applies on CUDA only: exact float32 here)") if amp else ""
+    logging.getLogger("learner").info("learner on %s%s", resolved.why, note)
+    return resolved
 
 
 def enable_fast_math(resolved: Resolved, amp: bool) -> None:

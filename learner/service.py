@@ -5,9 +5,8 @@ their own state:
   chunk passes before the trainer sees it (learner/gate.py),
 - the algorithm's record and trainer (learner/algos/: registry.py, base.py, a folder each),
 - the actor table (learner/actors.py): registration, liveness, credits, actors.json,
-- the run (learner/run/): counters, checkpoints and replay snapshots, versions (runstate.py),
-  the running figures and their reports (metrics.py), epochs and their evaluations
-  (epochs.py, evaluations.py),
+- the run (learner/run/): counters, checkpoints, replay snapshots, versions (runstate.py), the
+  running figures (metrics.py), epochs and their evaluations (epochs.py, evaluations.py),
 - hooks that run beside the loop and take each weights broadcast (the policy service;
   learner/hooks.py).
 
@@ -60,10 +59,7 @@ class Learner:
         self.algorithm = registry.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
         torch.set_num_threads(cfg.run.torch_threads or max(1, available_cores() - beside))
-        self.device = devices.resolve(cfg.run.device)
-        devices.enable_fast_math(self.device, cfg.run.amp)
-        log.info("learner on %s%s", self.device.why, ", --run.amp: bfloat16 autocast and TF32" if self.device.cuda and cfg.run.amp
-                 else " (--run.amp applies on CUDA only: float32 here)" if cfg.run.amp else "")
+        self.device = devices.prepare(cfg.run.device, cfg.run.amp)  # where the trainer computes: it says so
         if cfg.run.keep_heap and not keep_freed_memory():
             log.info("--run.keep_heap: this C library has no glibc mallopt; its own allocator stays")
         self.trainer = self.algorithm.trainer(cfg, self.net, self.spec)
@@ -107,8 +103,7 @@ class Learner:
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        # every tensor on the CPU: a GPU run's checkpoint resumes and serves on a CPU-only host
-        return {"algo": devices.to_host(self.trainer.state_dict()), "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
+        return {"algo": devices.to_host(self.trainer.state_dict()),  # a GPU run's resumes on a CPU "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
                 "net": dict(self.net), "algo_name": self.algorithm.name, "policy_key": self.algorithm.policy_key,
                 "torch_rng": torch.get_rng_state()}
 

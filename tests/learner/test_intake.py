@@ -2,20 +2,15 @@
 actors' chunks, sent interleaved, all reach the replay, each actor's in the order it sent them
 (the gate refuses a chunk number below one already read, so a reordering would show as a
 refusal), and a malformed message is refused and counted as in the loop."""
-import threading
-
 import numpy as np
 import pytest
 import zmq
 
 from common.config import Config
-from learner.cli import compose
 from protos import decode, encode
 from protos.codec import sender_of
-from protos.experience import ObsSpec
-from test_service import dealer, hello, wait_for
+from test_service import dealer, hello, running, wait_for
 
-SPEC = ObsSpec(60, 80, 6, 6, 3)
 ACTORS, CHUNKS, STEPS = 3, 12, 8
 
 
@@ -36,15 +31,8 @@ def learner(request, tmp_path, base_port):
     cfg.dqn.learning_starts = 10**9  # collection only: the replay is what is checked
     cfg.run.send_window = 64  # every chunk may be in flight at once
     cfg.run.total_observations = 10**9
-    run_dir = tmp_path / "run"
-    (run_dir / "checkpoints").mkdir(parents=True)
-    ln = compose(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
-    t = threading.Thread(target=ln.run, daemon=True)
-    t.start()
-    yield ln
-    ln.stopping = True
-    t.join(15)
-    assert not t.is_alive()
+    for ln in running(cfg, tmp_path):
+        yield ln
     assert ln.wire.intake is None or not any(th.is_alive() for th in ln.wire.intake._threads)
 
 

@@ -16,6 +16,20 @@ from protos.experience import ObsSpec
 SPEC = ObsSpec(60, 80, 6, 6, 3)
 
 
+def running(cfg: Config, tmp_path):
+    """A learner for `basic` (with its policy service) turning its loop in a thread; stopped
+    and joined when the generator is closed."""
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    ln = compose(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    t = threading.Thread(target=ln.run, daemon=True)
+    t.start()
+    yield ln
+    ln.stopping = True
+    t.join(15)
+    assert not t.is_alive()
+
+
 @pytest.fixture
 def learner(tmp_path, base_port):
     cfg = Config()
@@ -28,15 +42,7 @@ def learner(tmp_path, base_port):
     cfg.run.publish_interval_s = 0.1
     cfg.run.progress_interval_s = 0.5
     cfg.run.total_observations = 10**9
-    run_dir = tmp_path / "run"
-    (run_dir / "checkpoints").mkdir(parents=True)
-    ln = compose(cfg, str(run_dir), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])  # with its policy service
-    t = threading.Thread(target=ln.run, daemon=True)
-    t.start()
-    yield ln
-    ln.stopping = True
-    t.join(15)
-    assert not t.is_alive()
+    yield from running(cfg, tmp_path)
 
 
 @pytest.fixture
