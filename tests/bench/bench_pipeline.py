@@ -95,6 +95,9 @@ def _rows(run_dir: str) -> list:
         return []
 
 
+LEARNER_FLAGS: list = []  # given to every learner started here (--device: --run.device)
+
+
 def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float = 8.0, extra=()) -> dict:
     """Start `doomfleet train`, wait until every actor has registered and `warmup` seconds more
     have passed (16 actors starting torch and a game each take a while on 2 cores), then
@@ -103,7 +106,7 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
     flags = ["--run.total_observations", "100000000", "--run.progress_interval_s", "1",
              "--run.checkpoint_interval_s", "100000", "--service.port", str(port), "--run.run_root", root,
              "--dqn.replay_ratio", "0", "--dqn.learning_starts", "500" if train else "1000000000",
-             "--workers", str(workers), *extra]
+             "--workers", str(workers), *LEARNER_FLAGS, *extra]
     p = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *flags],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -282,7 +285,9 @@ def main():
     ap.add_argument("--batch-rollouts", type=int, default=16, help="A3C: the batched setting beside batch 1")
     ap.add_argument("--intake", action="store_true", help="the ingest ceiling by decoder threads (training off)")
     ap.add_argument("--decode-threads", type=int, nargs="+", default=[0, 1, 2], help="with --intake: the settings compared")
+    ap.add_argument("--device", default="cpu", help="the learners' --run.device (default cpu; cuda on a GPU host)")
     args = ap.parse_args()
+    LEARNER_FLAGS[:] = ["--run.device", args.device]
     if args.intake:
         return intake_ceiling(args.workers, args.decode_threads, args.seconds, args.port)
     if args.algo == "a3c":
