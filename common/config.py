@@ -137,7 +137,7 @@ class RunConfig:
     game_timeout_s: float = opt(30.0, "an actor's game that does not return from a step this long is killed and restarted; 0 = never", min=0.0)
     torch_threads: int = opt(0, "torch threads of the learner; 0 = the cores it may use (its CPU affinity and container quota; torch's own default counts the host's cores), less one for each actor doomfleet train starts beside it, at least 1. Actors and evaluators use 1 each", min=0, max=1024)
     device: str = opt("auto", "where the learner computes (its networks, optimizer, updates, and the policy service beside it): auto = CUDA when this torch sees a GPU, else the CPU (the log says which); cpu; cuda or cuda:N (an error at once where there is none). Actors always act on the CPU")
-    amp: bool = opt(False, "on CUDA: the update's forward passes in bfloat16 autocast, TF32 matrix products and cuDNN's autotuned kernels (losses and optimizer state stay float32); the CPU keeps exact float32 whatever this says")
+    amp: bool = opt(False, "on CUDA: the update's forward passes in bfloat16 autocast (A3C's LSTM stays float32), TF32 for what stays float32, and for DQN cuDNN's autotuned kernels (losses and optimizer state stay float32); the CPU keeps exact float32 whatever this says")
     prefetch: str = opt("auto", "DQN: sample the next batch and start its copy to the device while the current update runs: auto = on a CUDA device only (on the CPU it would only move the same work around), on, off", ["auto", "on", "off"])
     keep_heap: bool = opt(True, "the learner keeps the memory torch frees for its next batch instead of handing it back to the kernel (glibc's malloc thresholds raised), so the next update of the same shapes does not fault its pages in again; false = the C library's defaults")
 

@@ -86,11 +86,11 @@ def prepare(spec: str, amp: bool) -> Resolved:
 
 def enable_fast_math(resolved: Resolved, amp: bool) -> None:
     """--run.amp on CUDA: TF32 for the float32 matrix products and convolutions that autocast
-    leaves in float32. Nothing on the CPU (its path keeps exact float32)."""
+    leaves in float32 (and the LSTM, which runs in float32). Nothing on the CPU (its path keeps
+    exact float32)."""
     if resolved.cuda and amp:
         torch.backends.cuda.matmul.allow_tf32 = True
         torch.backends.cudnn.allow_tf32 = True
-        torch.backends.cudnn.benchmark = True  # the update's shapes are fixed: pick the fastest kernels once
 
 
 def autocast(resolved: Resolved, amp: bool):

@@ -171,9 +171,12 @@ class RecurrentActorCritic(nn.Module):
         feats = self.trunk(frames).split(list(lengths))
         padded = nn.utils.rnn.pad_sequence(feats)  # (longest, B, features)
         cell, (h, c) = self.lstm, state
-        hs = torch.lstm(padded, (h.unsqueeze(0), c.unsqueeze(0)),
-                        [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
-                        True, 1, 0.0, self.training, False, False)[0]
+        # in float32 whatever autocast says: its rule for cuDNN's LSTM is float16 (not the
+        # bfloat16 asked for), whose backward pass underflows without a loss scaler
+        with torch.autocast(padded.device.type, enabled=False):
+            hs = torch.lstm(padded.float(), (h.unsqueeze(0).float(), c.unsqueeze(0).float()),
+                            [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
+                            True, 1, 0.0, self.training, False, False)[0]
         return self.policy(hs), self.value(hs).squeeze(-1)
 
 

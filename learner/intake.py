@@ -37,7 +37,7 @@ class Intake:
         self._threads = [threading.Thread(target=self._receive, name="experience-receive", daemon=True)]
         self._threads += [threading.Thread(target=self._decode, args=(box,), name=f"experience-decode-{i}", daemon=True)
                           for i, box in enumerate(self._inboxes)]
-        self.failures = 0
+        self.failures = 0  # messages that could not be read or decoded for a defect (charts/intake_failures)
 
     def start(self) -> None:
         for t in self._threads:
@@ -48,6 +48,8 @@ class Intake:
         self._stop.set()
         for t in self._threads:
             t.join(5)
+            if t.is_alive():
+                log.warning("%s did not stop within 5 s", t.name)
 
     def take(self):
         """(the next decoded event, its bytes), or None if none is waiting."""
@@ -70,22 +72,25 @@ class Intake:
         return False
 
     def _receive(self) -> None:
-        try:
-            while not self._stop.is_set():
+        while not self._stop.is_set():
+            try:
                 if not self.sock.poll(100, zmq.POLLIN):
                     continue
                 frames, key = recv_with_peer(self.sock)
-                size = sum(len(f) for f in frames)
-                if not self._inboxes:
-                    self._hand_on(frames, key, size)
-                    continue
-                sender = sender_of(frames[0], self.limits) if frames else ""
-                box = self._inboxes[zlib.crc32(sender.encode()) % len(self._inboxes)]
-                self._put(box, (frames, key, size))
-        except zmq.ZMQError as e:
-            if not self._stop.is_set():
+            except zmq.ZMQError as e:  # the context going away ends it; anything else is tried again
+                if e.errno == zmq.ETERM or self._stop.is_set():
+                    return
                 self.failures += 1
-                log.error("the experience receiver stopped: %s", e)
+                log.error("reading experience failed (%s); trying again", e)
+                self._stop.wait(0.1)
+                continue
+            size = sum(len(f) for f in frames)
+            if not self._inboxes:
+                self._hand_on(frames, key, size)
+                continue
+            sender = sender_of(frames[0], self.limits) if frames else ""
+            box = self._inboxes[zlib.crc32(sender.encode()) % len(self._inboxes)]
+            self._put(box, (frames, key, size))
 
     def _decode(self, box: queue.Queue) -> None:
         while not self._stop.is_set():

@@ -103,9 +103,9 @@ class Learner:
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"algo": devices.to_host(self.trainer.state_dict()),  # a GPU run's resumes on a CPU "counters": self.c.as_dict(), "run_id": self.run_state.run_id,
-                "net": dict(self.net), "algo_name": self.algorithm.name, "policy_key": self.algorithm.policy_key,
-                "torch_rng": torch.get_rng_state()}
+        return {"algo": devices.to_host(self.trainer.state_dict()), "counters": self.c.as_dict(),
+                "run_id": self.run_state.run_id, "net": dict(self.net), "algo_name": self.algorithm.name,
+                "policy_key": self.algorithm.policy_key, "torch_rng": torch.get_rng_state()}
 
     def _restore(self, state: dict) -> None:
         if state.get("net") != self.net or state.get("algo_name") != self.algorithm.name:
@@ -206,10 +206,10 @@ class Learner:
                "charts/epochs": self.cfg.run.epochs, "charts/epsilon": self.epsilon,
                "charts/weights_version": self.c.version, **self.actors.figures(), **self.stats.figures(),
                "charts/rejected": self.rejected.total, "policy/rejected": 0,
-               "charts/wire_bytes": self.c.wire_bytes, "charts/checkpoint_failures": self.run_state.writer.failures}
-        for hook in self.hooks:
-            row.update(hook.metrics())
-        row.update(self.trainer.metrics())
+               "charts/wire_bytes": self.c.wire_bytes, "charts/checkpoint_failures": self.run_state.writer.failures,
+               **self.wire.figures()}
+        for part in (*self.hooks, self.trainer):
+            row.update(part.metrics())
         row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
         return row
 

@@ -151,6 +151,10 @@ class Wire:
             self.bytes_in += size
             yield received
 
+    def figures(self) -> dict:
+        """For the metrics row."""
+        return {"charts/intake_failures": self.intake.failures} if self.intake is not None else {}
+
     def take_bytes_in(self) -> int:
         """Experience bytes read since the last call."""
         n, self.bytes_in = self.bytes_in, 0

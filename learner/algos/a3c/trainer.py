@@ -92,7 +92,7 @@ class A3C:
                 states = np.zeros((longest, len(rollouts), *rollouts[0].states.shape[1:]), np.uint8)
                 for i, r in enumerate(rollouts):
                     states[:len(r.states), i] = r.states
-                logits, values, _ = self.model(torch.from_numpy(states).to(self.device), state)
+                logits, values, _ = self.model(self.to_device({"states": states})["states"], state)
         return logits.float(), values.float()
 
     def losses(self, rollouts: list) -> dict:

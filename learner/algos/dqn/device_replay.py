@@ -25,22 +25,22 @@ class DeviceReplayMemory(ReplayMemory):
     def _alloc_frames(self, shape: tuple):
         return torch.zeros(shape, dtype=torch.uint8, device=self.device)
 
-    def _index(self, slots: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(slots)).to(self.device)
-
-    @staticmethod
-    def _tensor(frames: np.ndarray) -> torch.Tensor:
-        """Frames as a tensor (a message's arrays are read-only: copied only then)."""
-        return torch.from_numpy(np.require(frames, np.uint8, ["C_CONTIGUOUS", "WRITEABLE"]))
+    def _there(self, a: np.ndarray) -> torch.Tensor:
+        """A host array on the ring's device. To a GPU through pinned memory without blocking (a
+        plain copy from pageable memory would wait for the update in flight); a message's
+        read-only arrays are copied first."""
+        t = torch.from_numpy(np.require(a, None, ["C_CONTIGUOUS", "WRITEABLE"]))
+        return t.pin_memory().to(self.device, non_blocking=True) if self.device.type == "cuda" else t
 
     def _write_frames(self, slots: np.ndarray, frames: np.ndarray) -> None:
-        self.frames[self._index(slots)] = self._tensor(frames).to(self.device)
+        self.frames[self._there(slots)] = self._there(frames)
 
     def _read_frames(self, slots: np.ndarray) -> torch.Tensor:
-        return self.frames[self._index(slots)]
+        return self.frames[self._there(slots)]
 
     def _frames_array(self, n: int) -> np.ndarray:
+        """(On a GPU a host copy of the ring: a snapshot's writer copies it once more.)"""
         return self.frames[:n].cpu().numpy()
 
     def _load_frames(self, frames: np.ndarray) -> None:
-        self.frames[:len(frames)] = self._tensor(frames).to(self.device)
+        self.frames[:len(frames)] = self._there(frames)

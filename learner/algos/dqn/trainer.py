@@ -43,6 +43,8 @@ class DQN:
         self.device = self.resolved.device
         self.to_device = ToDevice(self.device)
         self.amp = cfg.run.amp and self.resolved.cuda
+        if self.amp:  # a batch's shapes never change here: let cuDNN pick its fastest kernels once
+            torch.backends.cudnn.benchmark = True
         torch.manual_seed(cfg.run.seed)
         net = describe(net, self.d)
         self.online = build_network(net).to(self.device)  # built on the CPU first: the same initial weights on every device
@@ -136,7 +138,9 @@ class DQNTrainer:
                                           spec.frames_per_step, seed=self.cfg.run.seed, device=resolved.device)
             return ReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
                                 spec.frames_per_step, seed=self.cfg.run.seed)
-        except (MemoryError, torch.cuda.OutOfMemoryError):
+        except (MemoryError, RuntimeError) as e:  # torch's allocators raise RuntimeErrors (CUDA's: OutOfMemoryError)
+            if isinstance(e, RuntimeError) and "alloc" not in str(e).lower() and "out of memory" not in str(e).lower():
+                raise
             gib = self.d.replay_capacity * spec.frames_per_step * 1.25 * spec.height * spec.width / 2**30
             where = f"{resolved.device}'s memory" if on_device else "this machine's memory"
             raise ConfigError(f"a replay memory of {self.d.replay_capacity:,} transitions needs about {gib:.1f} GiB "
@@ -209,7 +213,8 @@ class DQNTrainer:
 
     def state_dict(self) -> dict:
         """The replay's random state is the one before a batch prepared ahead was sampled: a
-        resumed learner samples that batch again, as one without prefetching would."""
+        resumed learner samples that batch again (from the replay as the checkpoint has it), as
+        one without prefetching would."""
         rng = self._rng_ahead if self.batches.pending else self.replay.rng.bit_generator.state
         return {**self.algo.state_dict(), "replay_rng": json.dumps(rng), "anneal_start_frames": self.anneal_start_frames}
 
