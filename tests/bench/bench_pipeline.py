@@ -17,6 +17,11 @@ With --intake: the learner's ingest ceiling, training off, the DeathMatch preset
 chunks decoded in the loop (--service.decode_threads 0) beside 1 and 2 decoder threads.
 
     python tests/bench/bench_pipeline.py --intake --workers 1 2 4 --decode-threads 0 1 2 --seconds 20
+
+With --preset FILE: that preset's collection with its learning on beside collection alone
+(learning never starting), with N actors: the ratio a GPU learner is meant to hold at 0.9.
+
+    python tests/bench/bench_pipeline.py --preset configs/basic_gpu.toml --device cuda --workers 15 --seconds 30
 """
 from __future__ import annotations
 
@@ -276,6 +281,29 @@ def intake_ceiling(workers: list, threads: list, seconds: float, port: int) -> N
     report("the learner's ingest ceiling, training off (deathmatch preset's game), by decoder threads", rows, ratios)
 
 
+def preset_ratio(preset: str, workers: list, seconds: float, port: int) -> None:
+    """Collection with learning ÷ collection alone for a preset (its own algorithm; learning
+    kept from starting by a learning_starts beyond the run for the second)."""
+    from common.config import load_toml
+
+    from common.config import Config, merge
+
+    cfg = Config()
+    merge(cfg, load_toml(preset), f"{preset}: ")
+    algo, d = cfg.run.algo, cfg.dqn
+    never = ("--a3c.learning_starts" if algo == "a3c" else "--dqn.learning_starts", "1000000000")
+    rows = []
+    for n in workers:  # the preset's own pace and start (pipeline() sets DQN's for its own table)
+        common = ("--config", preset, "--run.evaluate", "false", "--dqn.replay_ratio", str(d.replay_ratio),
+                  "--dqn.learning_starts", str(d.learning_starts))
+        on = pipeline(n, seconds, train=True, port=port, extra=common)
+        off = pipeline(n, seconds, train=False, port=port, extra=(*common, *never))
+        rows.append({"preset": os.path.basename(preset), "actors": n, "fps_learning": on["frames_per_s"],
+                     "fps_alone": off["frames_per_s"], "learning/alone": on["frames_per_s"] / off["frames_per_s"],
+                     "updates_per_s": on["updates_per_s"]})
+    report(f"collection with learning beside collection alone ({os.path.basename(preset)})", rows)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, nargs="+", default=[2])
@@ -285,9 +313,12 @@ def main():
     ap.add_argument("--batch-rollouts", type=int, default=16, help="A3C: the batched setting beside batch 1")
     ap.add_argument("--intake", action="store_true", help="the ingest ceiling by decoder threads (training off)")
     ap.add_argument("--decode-threads", type=int, nargs="+", default=[0, 1, 2], help="with --intake: the settings compared")
+    ap.add_argument("--preset", default="", help="a preset's collection with its learning beside collection alone")
     ap.add_argument("--device", default="cpu", help="the learners' --run.device (default cpu; cuda on a GPU host)")
     args = ap.parse_args()
     LEARNER_FLAGS[:] = ["--run.device", args.device]
+    if args.preset:
+        return preset_ratio(args.preset, args.workers, args.seconds, args.port)
     if args.intake:
         return intake_ceiling(args.workers, args.decode_threads, args.seconds, args.port)
     if args.algo == "a3c":
