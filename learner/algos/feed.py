@@ -25,7 +25,6 @@ class ToDevice:
         self.device = device
         self.cuda = device.type == "cuda"
         self.bytes = 0  # bytes copied host -> device so far (0 on the CPU)
-        self.copies = 0  # batches copied
         if self.cuda:
             self._stream = torch.cuda.Stream(device)
             self._stages: list[dict] = [{}, {}]
@@ -63,7 +62,6 @@ class ToDevice:
         for t in out.values():
             t.record_stream(compute)  # the allocator must not reuse them before the compute stream is done
         self.bytes += moved
-        self.copies += 1
         return out
 
 
