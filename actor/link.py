@@ -45,6 +45,13 @@ def read_welcome(welcome: dict) -> tuple[EnvConfig, ActorSettings, dict, dict]:
     return env, settings, net, ports
 
 
+REFUSALS_SEEN = {zmq.EVENT_HANDSHAKE_FAILED_AUTH: "authentication failed",
+                 zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "the security handshake failed"}
+REFUSALS = zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+UNANSWERED = (" no answer yet: is it up, and does --keys hold this learner's public key (learner.key)? "
+              "CURVE does not answer a key made for another learner")
+
+
 class Link:
     def __init__(self, ctx: zmq.Context, address: str, host: str, actor_id: str, keys=None):
         self.ctx, self.address, self.host, self.actor_id, self.keys = ctx, address, host, actor_id, keys
@@ -52,6 +59,10 @@ class Link:
         # arrive at once when it came back)
         self.control = connected(ctx, zmq.DEALER, address, identity=actor_id.encode(), sndhwm=16, rcvhwm=64,
                                  curve=keys, immediate=True)
+        # with keys, the handshake's failures are the one sign of a key the learner does not list
+        # (CURVE answers an unlisted peer with nothing at all)
+        self._handshakes = self.control.get_monitor_socket(REFUSALS) if keys is not None else None
+        self._refusal_logged = -30.0
         self.weights = self.push = None
         self.poller = zmq.Poller()
         self.policy = None
@@ -98,10 +109,26 @@ class Link:
                 if msg.kind == "error":
                     raise SystemExit(f"learner refused this actor: {msg.meta['reason']}: {msg.meta['detail']}")
                 return msg.meta
+            self._check_refusal()
             waited += 1
             if waited % 5 == 1:
-                log.info("waiting for the learner at %s (%.0f s) ...", self.address, time.monotonic() - t0)
+                log.info("waiting for the learner at %s (%.0f s) ...%s", self.address, time.monotonic() - t0,
+                         UNANSWERED if self.keys is not None and waited > 5 else "")
         raise SystemExit(0)
+
+    def _check_refusal(self) -> None:
+        """Log an error, with what to do, when the learner's CURVE handshake refused this actor's
+        key (at most every 30 s). The socket goes on trying: once the learner lists the key and
+        restarts, the actor gets in with nothing else done."""
+        from zmq.utils.monitor import recv_monitor_message
+
+        while self._handshakes is not None and self._handshakes.poll(0):
+            event = recv_monitor_message(self._handshakes)["event"]
+            if event in REFUSALS_SEEN and time.monotonic() - self._refusal_logged >= 30:
+                self._refusal_logged = time.monotonic()
+                log.error("the learner at %s refused this actor's key (%s): its authorized keys do not list it; "
+                          "add the actor's public key (OUT/learner/authorized/actorN.key) to the learner's and "
+                          "restart the learner", self.address, REFUSALS_SEEN[event])
 
     def connect(self, welcome: dict, settings: ActorSettings, ports: dict, policy) -> None:
         self.algo, self.run_id, self.policy, self.settings = welcome["algo"], welcome["run_id"], policy, settings

@@ -1,6 +1,7 @@
 """Starts N actor processes and keeps them running: a worker that dies is started again, with a
 back-off that grows with its quick deaths and starts over once it has run a minute; one that
-exits cleanly (the run is over) is not. SIGINT/SIGTERM stop them all."""
+exits cleanly (the run is over) is not, nor one that cannot run with the learner's settings (then
+the supervisor exits 1, once the others are done). SIGINT/SIGTERM stop them all."""
 from __future__ import annotations
 
 import logging
@@ -11,6 +12,7 @@ import time
 
 from actor.gameguard import WEDGED_EXIT
 from actor.worker import CONFIG_EXIT, NEW_RUN_EXIT, worker_main
+from common.cores import own_cores
 from common.stopping import stop_on_signals
 
 log = logging.getLogger("actors")
@@ -27,11 +29,21 @@ def kill_group(pid: int) -> None:
         pass
 
 
-def cpu_plan(workers: int, pin: str) -> list:
-    """Core for each worker: round-robin over the cores this process may use, or None."""
-    if pin == "none" or not hasattr(os, "sched_getaffinity"):
+def worker_process(*args) -> None:
+    """A worker process's target: worker_main's return code becomes the process's exit code (a
+    Process drops its target's return value, and every worker would exit 0: "the run is over")."""
+    raise SystemExit(worker_main(*args))
+
+
+def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup") -> list:
+    """Core for each worker: round-robin over the cores that are this process's own, or None
+    for each (--pin-cpus none, or cores shared under a CPU quota: common/cores.own_cores)."""
+    if pin == "none":
         return [None] * workers
-    cores = sorted(os.sched_getaffinity(0))
+    cores, why = own_cores(cgroup_root)
+    if cores is None:
+        log.info("not pinning the actors to cores: %s", why)
+        return [None] * workers
     return [cores[i % len(cores)] for i in range(workers)]
 
 
@@ -44,7 +56,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
-        p = ctx.Process(target=worker_main, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice),
+        p = ctx.Process(target=worker_process, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice),
                         name=f"actor{i}", daemon=False)
         p.start()
         started[i] = time.monotonic()
@@ -54,6 +66,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
     procs = {i: start(i) for i in range(workers)}
     restarts = {i: 0 for i in range(workers)}
     done: set = set()
+    gave_up: set = set()  # workers not restarted for a reason of their own: the supervisor exits 1
     log.info("started %d actor processes for %s (cores %s)", workers, address, cpus)
     while not stopping and len(done) < workers:
         time.sleep(0.2)
@@ -71,6 +84,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             if p.exitcode == CONFIG_EXIT:  # the learner's settings do not fit: restarting will not help
                 log.error("actor %d cannot run with this learner's configuration; not restarting", i)
                 done.add(i)
+                gave_up.add(i)
                 continue
             if time.monotonic() - started[i] > HEALTHY_S:
                 restarts[i] = 0
@@ -78,6 +92,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             if restarts[i] > max_restarts:
                 log.error("actor %d died %d times in a row; giving up on it", i, restarts[i])
                 done.add(i)
+                gave_up.add(i)
                 continue
             why = "its game library stayed blocked" if p.exitcode == WEDGED_EXIT else f"exited with {p.exitcode}"
             log.warning("actor %d %s; restarting (%d)", i, why, restarts[i])
@@ -93,4 +108,4 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             p.kill()
             p.join()
         kill_group(p.pid)
-    return 0
+    return 1 if gave_up and not stopping else 0

@@ -128,6 +128,11 @@ class RunConfig:
     eval_observations: int = opt(0, "observations per evaluation; 0 = the algorithm's (thesis 5.4: 10^4 for DQN, 10^5 for A3C)", min=0)
     run_root: str = opt("runs", "folder that holds run directories")
     checkpoint_interval_s: float = opt(300.0, "seconds between checkpoints (one is always written at the end)", min=1.0)
+    when_done: str = opt("exit", "at the end of the budget: exit = exit 0 once the epochs' evaluations are done; serve = "
+                         "tell the actors the run is over, then stay up, healthy, with the policy service (port P+3) "
+                         "answering with the final weights until stopped: a learner under a restart policy or a "
+                         "StatefulSet, which would otherwise start it again (a restarted one that finds its run over "
+                         "does the same)", choices=["exit", "serve"])
     keep_checkpoints: int = opt(3, "periodic checkpoints kept on disk", min=0)
     publish_interval_s: float = opt(0.5, "seconds between weight broadcasts", min=0.01)
     progress_interval_s: float = opt(2.0, "seconds between progress lines and metric rows", min=0.1)
@@ -153,6 +158,7 @@ class ServiceConfig:
     rcvhwm: int = opt(4, "experience messages queued at the learner before actors block (small: queued data ages, raising policy lag)", min=1, max=100000)
     actor_timeout_s: float = opt(10.0, "an actor silent this long is counted as gone", min=0.5)
     keys: str = opt("", "folder of the learner's CURVE keys (OUT/learner from `doomfleet keys OUT`): every socket authenticated and encrypted; only listed actors and clients get in")
+    authorized: str = opt("", "folder of the public keys admitted (actorN.key, clientN.key); empty = the keys folder's authorized/. For a Secret of them mounted whole (Kubernetes): a key added to it is mounted at the next start")
     insecure: bool = opt(False, "allow binding beyond loopback without --service.keys (a trusted network only)")
     decode_threads: int = opt(0, "threads that read and decode experience off the learner's loop: 0 = the loop does it (the default: on 2 cores a thread only takes turns with it); 1 = one thread reads and decodes; N > 1 = one reads, N decode, each actor's chunks on one of them, in order", min=0, max=64)
     metrics_port: int = opt(0, "HTTP port for Prometheus metrics (/metrics) and health (/healthz: the loop turns; /readyz: actors can join), on --service.host; 0 = none", min=0, max=65535)

@@ -32,3 +32,18 @@ def available_cores(cgroup_root: str = "/sys/fs/cgroup") -> int:
     if quota is not None:
         cores = min(cores, math.ceil(quota))
     return max(1, cores)
+
+
+def own_cores(cgroup_root: str = "/sys/fs/cgroup") -> tuple:
+    """(cores, why): the cores this process may pin its workers to, as its own, or None and why
+    not. Under a CPU quota smaller than its affinity mask (a container given `--cpus 1`, or a
+    Kubernetes CPU limit, over the node's every core) the mask is shared with the node's other
+    containers: pinning round-robin from its first core would put every such container's
+    workers on that same core, so the scheduler places them instead."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None, "this platform has no CPU affinity"
+    cores = sorted(os.sched_getaffinity(0))
+    quota = _quota(cgroup_root)
+    if quota is not None and quota < len(cores):
+        return None, f"a CPU quota of {quota:g} over {len(cores)} cores: the cores are shared, not this process's own"
+    return cores, ""

@@ -19,7 +19,9 @@ class ActorOptions:
     learner: str = opt("", "the learner's control address, tcp://HOST:PORT", required=True)
     workers: int = opt(1, "actor processes to start", min=1, max=4096)
     seed: int = opt(-1, "base seed; worker i uses seed + 1000*(i+1); -1 = the run's seed")
-    pin_cpus: str = opt("auto", "pin each worker and its game engine to one core, round-robin", PIN)
+    pin_cpus: str = opt("auto", "auto: pin each worker and its game engine to one core, round-robin over the cores "
+                        "this process may use, unless a CPU quota smaller than them says they are shared (a "
+                        "container's --cpus, a Kubernetes CPU limit): then none; none: never pin", PIN)
     keys: str = opt("", "this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
                     "started with --service.keys")
     audit_dir: str = opt("", "append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
@@ -35,7 +37,9 @@ class TrainOptions:
     workers: int = opt(0, "actor processes to start; 0 = the algorithm's: one per core for dqn; for a3c 16 games, "
                        "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes; with the "
                        "learner on a GPU, one per core but one for either", min=0, max=4096)
-    pin_cpus: str = opt("auto", "pin each actor (and its game engine) to one core, round-robin", PIN)
+    pin_cpus: str = opt("auto", "auto: pin each actor (and its game engine) to one core, round-robin, unless a CPU "
+                      "quota smaller than the cores this process may use says they are shared: then none; "
+                      "none: never pin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
                           "updates, so the learner goes first when both want a core; 0 = the same priority", min=0, max=19)
 
@@ -119,3 +123,8 @@ class KeysOptions:
 
     actors: int = opt(1, "actor key pairs (one per actor machine)", min=0, max=10_000)
     clients: int = opt(1, "policy client key pairs", min=0, max=10_000)
+    add_actors: int = opt(0, "instead: add this many actor pairs to an existing OUT, for its learner key, numbered "
+                          "after the ones OUT/learner/authorized lists; then give the learner the new public keys and "
+                          "restart it", min=0, max=10_000)
+    add_clients: int = opt(0, "instead: add this many policy client pairs to an existing OUT (as --add-actors)",
+                           min=0, max=10_000)

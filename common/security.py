@@ -17,6 +17,7 @@ from __future__ import annotations
 import glob
 import ipaddress
 import os
+import re
 import shutil
 from dataclasses import dataclass
 
@@ -57,16 +58,25 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def make_keys(out: str, actors: int = 1, clients: int = 1) -> list:
+def make_keys(out: str, actors: int = 1, clients: int = 1, add: bool = False) -> list:
     """Key pairs for a learner, `actors` actors and `clients` policy clients; returns the
-    folders written."""
+    folders written. add: OUT/learner exists; keep its key and add pairs numbered after the
+    ones its authorized/ lists (a new client: then give the learner the new public key)."""
     learner = os.path.join(out, "learner")
     authorized = os.path.join(learner, "authorized")
-    os.makedirs(authorized, exist_ok=True)
-    lpub, _ = zmq.auth.create_certificates(learner, "learner")
-    folders = [learner]
+    if add:
+        lpub = os.path.join(learner, "learner.key")
+        if not os.path.isfile(lpub) or not os.path.isdir(authorized):
+            raise KeysError(f"{out} holds no learner keys to add to (OUT/learner/learner.key and authorized/); "
+                            f"make them with `doomfleet keys {out}`")
+    else:
+        os.makedirs(authorized, exist_ok=True)
+        lpub, _ = zmq.auth.create_certificates(learner, "learner")
+    folders = [] if add else [learner]
     for role, n in (("actor", actors), ("client", clients)):
-        for i in range(1, n + 1):
+        taken = [int(m[1]) for f in os.listdir(authorized) if (m := re.fullmatch(rf"{role}(\d+)\.key", f))]
+        first = max(taken, default=0) + 1
+        for i in range(first, first + n):
             folder = os.path.join(out, f"{role}{i}")
             os.makedirs(folder, exist_ok=True)
             pub, secret = zmq.auth.create_certificates(folder, f"{role}{i}")
@@ -97,8 +107,15 @@ def _own_pair(folder: str, beside: str, what: str) -> tuple:
     return _load(secret_files[0], True)
 
 
-def server_keys(folder: str) -> ServerKeys:
-    """The learner's keys from a folder made by `doomfleet keys` (OUT/learner)."""
+def server_keys(folder: str, authorized: str = "") -> ServerKeys:
+    """The learner's keys from a folder made by `doomfleet keys` (OUT/learner), and the public
+    keys it admits: those in `authorized` (a folder of *.key files, such as a Kubernetes Secret
+    of them mounted whole), else in FOLDER/authorized."""
+    if authorized:
+        if not os.path.isdir(authorized):
+            raise KeysError(f"{authorized} is not a folder of authorized public keys (*.key files)")
+        public, secret = _own_pair(folder, "learner.key_secret", "a learner")
+        return ServerKeys(public, secret, authorized)
     public, secret = _own_pair(folder, "authorized", "a learner")
     return ServerKeys(public, secret, os.path.join(folder, "authorized"))
 

@@ -39,22 +39,34 @@ RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin doomfleet \
     && mkdir -p /runs /keys && chown 10001:10001 /runs /keys
 
 WORKDIR /opt/doomfleet
-COPY deploy/wheels/ /wheels/
 
-# torch in a layer of its own, before the project's source: a change to the source reinstalls
-# only the project. TORCH_BUILD=cuda takes torch from the index alone (a CPU wheel in /wheels
-# would satisfy the same version) and checks that it has CUDA. (The GPU itself is the
-# runtime's to give: Kubernetes' device plugin and `--gpus` set NVIDIA_VISIBLE_DEVICES.)
+# Layers from the slowest-changing up, so that a change to the source rebuilds only the last
+# small ones (seconds with a warm cache): torch, then the other dependencies (read from
+# pyproject.toml, without the project), then the source, installed without its dependencies.
+# deploy/wheels/ (local wheels, a CA file) is mounted for each pip call, never copied into a
+# layer. TORCH_BUILD=cuda takes torch from the index alone (a CPU wheel in /wheels would satisfy
+# the same version) and checks that it has CUDA. (The GPU itself is the runtime's to give:
+# Kubernetes' device plugin and `--gpus` set NVIDIA_VISIBLE_DEVICES.)
 ARG TORCH=torch==2.13.0
 # hadolint ignore=DL3013
-RUN case "${TORCH_BUILD}" in \
+RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
+    case "${TORCH_BUILD}" in \
       cpu) python3 -m pip install --no-cache-dir --find-links /wheels "${TORCH}" ;; \
       cuda) python3 -m pip install --no-cache-dir "${TORCH}" \
             && python3 -c "import sys, torch; sys.exit(0 if torch.version.cuda else 'this torch has no CUDA: give TORCH a CUDA build')" ;; \
       *) echo "TORCH_BUILD must be cpu or cuda, not '${TORCH_BUILD}'" >&2; exit 2 ;; \
     esac
 
-COPY pyproject.toml README.md ./
+# Pinned where it matters: torch by the TORCH argument (above), the rest by pyproject.toml's ranges.
+COPY pyproject.toml ./
+# hadolint ignore=DL3013
+RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
+    python3 -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+      > /tmp/requirements.txt \
+    && python3 -m pip install --no-cache-dir --find-links /wheels -r /tmp/requirements.txt "${TORCH}" \
+    && rm /tmp/requirements.txt
+
+COPY README.md ./
 COPY protos/ protos/
 COPY common/ common/
 COPY actor/ actor/
@@ -63,16 +75,17 @@ COPY serving/ serving/
 COPY doomfleet/ doomfleet/
 COPY doomfleet_client/ doomfleet_client/
 COPY configs/ configs/
-# Pinned where it matters: torch by the TORCH argument (above), the rest by pyproject.toml's ranges.
-# hadolint ignore=DL3013
-RUN python3 -m pip install --no-cache-dir --find-links /wheels . \
-    && rm -rf /wheels
+# (setuptools from the base: no build environment fetched from the index for a rebuild)
+RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
+    python3 -m pip install --no-cache-dir --no-deps --no-build-isolation . \
+    && rm -rf build ./*.egg-info
 
 USER 10001
 # ViZDoom writes _vizdoom.ini and _vizdoom/ into its working directory and crashes when it cannot:
 # this one stays writable (mount a volume or emptyDir here under a read-only root filesystem).
 WORKDIR /home/doomfleet/work
-VOLUME ["/runs", "/keys"]
+# (no VOLUME: compose names its volumes and Kubernetes mounts its own; an anonymous volume per
+# container would outlive every `run --rm`-less container)
 EXPOSE 5555 5556 5557 5558 9100
 ENTRYPOINT ["doomfleet"]
 CMD ["--help"]

@@ -1,12 +1,15 @@
 # A learner, N actors, a policy service and TensorBoard on one machine (or a swarm):
 #
-#   docker compose -f deploy/compose.yaml run --rm keys      # once: CURVE keys into the keys volume
-#   docker compose -f deploy/compose.yaml up -d --scale actor=4
+#   docker compose -p doomfleet -f deploy/compose.yaml run --rm keys      # once: CURVE keys into the keys volume
+#   docker compose -p doomfleet -f deploy/compose.yaml up -d --scale actor=4
 #
-# The learner keeps its run in the runs volume (/runs/main): restarted, it carries the run on.
-# The policy service answers PolicyClient requests on port 5558 with the learner's latest
-# weights; `serve` answers on 5560 from the newest checkpoint on the volume.
-name: doomfleet
+# (docker-compose 1.29 and podman-compose take the same arguments; no top-level `name:` here,
+# which 1.29 rejects: -p names the project.) The learner keeps its run in the runs volume
+# (/runs/main): restarted after a failure, it carries the run on, replay memory included. A
+# finished run stays finished: learner and actors exit 0 at the budget and restart only on
+# failure. The policy service answers PolicyClient requests on port 5558 with the learner's
+# latest weights; `serve` answers on 5560 from the newest checkpoint on the volume, after the
+# run too.
 
 x-image: &image
   image: ${DOOMFLEET_IMAGE:-doomfleet:latest}
@@ -26,7 +29,7 @@ services:
     <<: *image
     command: ["learner", "--run-dir", "/runs/main", "--config", "/opt/doomfleet/configs/deathmatch.toml",
               "--service.host", "0.0.0.0", "--service.keys", "/keys/learner", "--service.metrics_port", "9100",
-              "--run.torch_threads", "2"]
+              "--run.torch_threads", "2", "--dqn.replay_snapshot", "true"]
     volumes:
       - runs:/runs
       - keys:/keys:ro
@@ -35,9 +38,9 @@ services:
       - "9100:9100"
     shm_size: "1gb"
     stop_grace_period: 3m
-    restart: unless-stopped
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:9100/readyz')"]
+    restart: on-failure
+    healthcheck:  # the image has python3 only (Debian's)
+      test: ["CMD", "python3", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:9100/readyz')"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -51,7 +54,7 @@ services:
     depends_on:
       learner:
         condition: service_healthy
-    restart: unless-stopped
+    restart: on-failure  # exits 0 when the learner says the run is over
 
   serve:
     <<: *image

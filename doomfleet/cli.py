@@ -84,12 +84,19 @@ def main(argv=None) -> int:
     if args.command == "evaluate":
         return evaluate.run(args)
     if args.command == "keys":
-        if os.path.exists(os.path.join(args.out, "learner")):
-            print(f"{args.out}/learner exists: keys are not overwritten; pick another folder", file=sys.stderr)
-            return 2
         o = read_options(args, KeysOptions)
-        for folder in security.make_keys(args.out, o.actors, o.clients):
-            print(folder)
+        add = bool(o.add_actors or o.add_clients)
+        if os.path.exists(os.path.join(args.out, "learner")) and not add:
+            print(f"{args.out}/learner exists: keys are not overwritten; pick another folder, or add pairs "
+                  f"to it with --add-actors N or --add-clients N", file=sys.stderr)
+            return 2
+        try:
+            pairs = (o.add_actors, o.add_clients) if add else (o.actors, o.clients)
+            for folder in security.make_keys(args.out, *pairs, add=add):
+                print(folder)
+        except security.KeysError as e:
+            print(e, file=sys.stderr)
+            return 2
         print(f"learner: --service.keys {args.out}/learner; actors: --keys {args.out}/actorN; "
               f"clients: PolicyClient(..., keys='{args.out}/clientN'). Copy each folder to its machine only.",
               file=sys.stderr)

@@ -130,3 +130,11 @@ class Desk:
         end = time.monotonic() + seconds
         while time.monotonic() < end and self.actors.live():
             self.serve_control(facts, timeout_ms=100)
+
+    def stay(self, facts: Facts, beat: Callable[[], None], should_stop: Callable[[], bool]) -> None:
+        """--run.when_done serve: after the farewell, until stopped, answer every actor that
+        comes (late, or restarted) with stop, while beat() keeps the rest alive (the health
+        endpoint, the epochs' evaluations); the hooks (the policy service) answer on their own."""
+        while not should_stop():
+            beat()
+            self.serve_control(facts, timeout_ms=200)

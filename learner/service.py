@@ -12,9 +12,8 @@ their own state:
 
 Each turn of the loop answers control messages, reads chunks through the gate, trains, and
 publishes weights when they changed (at most every `publish_interval_s`; docs/architecture.md).
-
-A trainer that sets the pace (DQN's replay ratio) stops the loop reading experience while it
-is ahead on data: no credits go back, so the actors wait (never an unbounded queue).
+A trainer that sets the pace (DQN's replay ratio) stops the loop reading experience while it is
+ahead on data: no credits go back, so the actors wait (never an unbounded queue).
 """
 from __future__ import annotations
 
@@ -52,9 +51,9 @@ log = logging.getLogger("learner")
 class Learner:
     def __init__(self, cfg: Config, run_dir: str, spec: ObsSpec, action_names: list, resume: bool = False,
                  hooks: tuple[Hook, ...] = (), beside: int = 0):
-        """beside: actor processes on this host (`doomfleet train`'s); with --run.torch_threads 0
-        the learner's torch threads take only the cores they leave (at least 1), since a thread
-        more than the cores is a thread that waits at every parallel op for one descheduled."""
+        """beside: actor processes on this host (`doomfleet train`'s); with --run.torch_threads 0 the
+        learner's torch threads take only the cores they leave (at least 1): a thread more than the
+        cores waits at every parallel op for one descheduled."""
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
         self.algorithm = registry.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
@@ -86,8 +85,7 @@ class Learner:
             "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
         self._published_updates = -1
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
-        self.stopping = False
-        self.finished = False  # the budget is spent: actors are told to leave
+        self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
         self.epsilon = 0.0
         self.update_epsilon()
         if resume:
@@ -136,11 +134,10 @@ class Learner:
         log.info("replay memory restored: %d transitions", n)
 
     def save_checkpoint(self, final: bool = False, name: str | None = None, background: bool = False) -> str:
-        """A checkpoint (with the replay snapshot, with --dqn.replay_snapshot); periodic ones
-        can be written in the background."""
+        """A checkpoint (with the replay snapshot, with --dqn.replay_snapshot); periodic ones in the background."""
         arrays = self.replays.replay_arrays() if self.replays is not None else None
-        return self.run_state.save(name or self.run_state.periodic_name(self.trainer.updates), self.state_dict(), arrays,
-                             final, background)
+        name = name or self.run_state.periodic_name(self.trainer.updates)
+        return self.run_state.save(name, self.state_dict(), arrays, final, background)
 
     # -- epochs (5.4) -------------------------------------------------------------------------
     def epochs_due(self) -> None:
@@ -240,7 +237,9 @@ class Learner:
         budget, r = registry.run_budget(self.cfg), self.cfg.run
         log.info("learner %s listening on %s:%d (experience %d, weights %d)", self.run_state.run_id,
                  self.cfg.service.host, self.cfg.service.port, self.cfg.service.port + 1, self.cfg.service.port + 2)
-        row = {}
+        row, over = {}, self.c.observations >= budget  # resumed after its end (a job started again): no new checkpoint
+        if over:
+            log.info("run %s is over (%d of %d observations)", self.run_state.run_id, self.c.observations, budget)
         try:
             while not self.stopping and self.c.observations < budget:
                 now = time.monotonic()
@@ -269,32 +268,31 @@ class Learner:
                 if not trained and not ingested:
                     wire.wait(5)
         finally:
-            if telemetry is not None:
-                telemetry.ready = False  # stopping: no new actors
             self.finished = self.c.observations >= budget
+            if telemetry is not None:  # stopping: no new actors (staying, it answers clients: still ready)
+                telemetry.ready = self.finished and r.when_done == "serve"
             self.run_state.bank_time()
             try:
-                self.save_checkpoint(final=True)
-                row = self.report(reporter)
+                if not over:
+                    self.save_checkpoint(final=True)
+                    row = self.report(reporter)
                 reporter.close()
             finally:
                 if self.finished:
                     desk.farewell(self.facts())
+                    if r.when_done == "serve":  # stay up: the policy service answers with the final weights
+                        log.info("run over: serving its final weights until stopped (--run.when_done serve)")
+                        desk.stay(self.facts(), lambda: self._beat(telemetry), lambda: self.stopping)
                 for hook in self.hooks:
                     hook.stop()
                 if telemetry is not None:
                     telemetry.stop()
                 wire.close()
                 ctx.destroy(linger=0)
-            self._finish_evaluations()
+            self.evals.finish(self.finished, should_stop=lambda: self.stopping)
         return row
 
-    def _finish_evaluations(self) -> None:
-        """The budget spent, wait for the epochs' evaluations; interrupted, abandon the running
-        one (a resume starts it again)."""
-        try:
-            if self.finished:
-                self.evals.wait(should_stop=lambda: self.stopping)
-        finally:
-            self.evals.stop()
-            self.epoch_log.close()
+    def _beat(self, telemetry: Telemetry | None) -> None:
+        if telemetry is not None:
+            telemetry.last_beat = time.monotonic()
+        self.evals.poll()

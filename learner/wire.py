@@ -70,7 +70,7 @@ class Wire:
         keys = None
         if s.keys:
             try:
-                keys = security.server_keys(s.keys)
+                keys = security.server_keys(s.keys, s.authorized)
             except security.KeysError as e:
                 raise SystemExit(str(e)) from None
             self.auth = security.authenticator(ctx, keys)

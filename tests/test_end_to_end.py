@@ -6,10 +6,11 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.request
 
 import pytest
 from conftest import run_cmd
-from procs import learner_and_actors_to_the_end, metrics_rows
+from procs import learner_and_actors_to_the_end, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -50,6 +51,13 @@ def test_learner_and_two_actor_processes_train_and_spread_weights(tmp_path, base
     assert os.path.isfile(os.path.join(run_dir, "checkpoints", "latest.json"))
     with open(os.path.join(run_dir, "config.json")) as fh:
         assert json.load(fh)["env"]["scenario"] == "basic"
+    # Started again after its end, as a restart policy or a rescheduled job would, the learner
+    # says the run is over and exits 0 at once: no training, no checkpoint more.
+    folder = os.path.join(run_dir, "checkpoints")
+    before = {f: os.stat(os.path.join(folder, f)).st_mtime_ns for f in os.listdir(folder)}
+    r = run_cmd([sys.executable, "-m", "learner", "--run-dir", run_dir, "--service.port", str(base_port)], timeout=120)
+    assert r.returncode == 0 and "is over (" in r.stderr, r.stderr[-3000:]
+    assert {f: os.stat(os.path.join(folder, f)).st_mtime_ns for f in os.listdir(folder)} == before
 
 
 def test_train_resume_continues_counters(tmp_path, base_port, doomfleet_cmd):
@@ -215,3 +223,34 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
                 p.wait(20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_path, base_port):
+    """--run.when_done serve (the manifests' learner): at the budget the actors are told the run
+    is over and exit 0, and the learner stays up, ready, its policy service answering with the
+    final weights, telling actors that come late to leave, until SIGTERM."""
+    from doomfleet_client import PolicyClient
+
+    run_dir = str(tmp_path / "job")
+    p = base_port
+    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "600",
+                                "--run-dir", run_dir, "--service.port", str(p), "--service.metrics_port", str(p + 4),
+                                "--run.when_done", "serve"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{p}", "--workers", "1"]
+    try:
+        r = run_cmd(actor, timeout=180)
+        assert r.returncode == 0, r.stderr[-3000:]  # told the run is over
+        time.sleep(2)
+        assert learner.poll() is None, "the learner exited after its budget"
+        assert urllib.request.urlopen(f"http://127.0.0.1:{p + 4}/readyz", timeout=5).status == 200
+        final = rows(run_dir)[-1]
+        assert final["charts/observations"] >= 600
+        with PolicyClient(f"tcp://127.0.0.1:{p + 3}") as c:
+            assert c.info()["version"] == final["charts/weights_version"]
+        late = run_cmd(actor, timeout=60)
+        assert late.returncode == 0 and "over" in late.stderr, late.stderr[-3000:]
+    finally:
+        stop(learner)
+    out = learner.stdout.read()
+    assert learner.returncode == 0, out[-3000:]
+    assert "serving its final weights until stopped" in out

@@ -166,6 +166,12 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         for name in ("keyless", "unlisted", "foreign"):
             wait_until(lambda: "waiting for the learner" in read(logs / f"{name}.log"), 60,
                        f"the {name} actor to have tried and waited")
+        # the unlisted one was refused in the handshake, and says so and what to do (a foreign key
+        # is answered with nothing at all: its waiting line asks whether --keys fits this learner)
+        wait_until(lambda: "refused this actor's key" in read(logs / "unlisted.log"), 30, "the unlisted actor's error")
+        assert "add the actor's public key" in read(logs / "unlisted.log")
+        wait_until(lambda: "does --keys hold this learner's public key" in read(logs / "foreign.log"), 60,
+                   "the foreign actor's hint")
         n = row_count(root)
         wait_until(lambda: row_count(root) >= n + 2, 30, "a metrics row written after all those attempts")
         row = last_row(root)
@@ -204,3 +210,50 @@ def test_no_plain_listening_beyond_loopback(tmp_path, base_port):
                  "--run.run_root", str(tmp_path)], timeout=60)
     assert r.returncode != 0 and "refusing to listen on 0.0.0.0 without authentication" in r.stderr
     assert "doomfleet keys" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_client_added_later_gets_in_through_a_folder_of_authorized_keys(tmp_path, base_port):
+    """The Kubernetes way (deploy/README.md): `doomfleet keys OUT --add-clients 1` makes client2
+    for the same learner key; the learner's Secret holds its own pair, and a second Secret every
+    authorized public key, mounted whole at --service.authorized (so a key added to it needs no
+    list of items to reach the pod). client2 gets in; a key never added does not."""
+    import shutil
+
+    keys = str(tmp_path / "keys")
+    make = [sys.executable, "-m", "doomfleet.cli", "keys", keys]
+    assert run_cmd([*make, "--actors", "1", "--clients", "1"], timeout=60).returncode == 0
+    again = run_cmd([*make, "--clients", "1"], timeout=60)
+    assert again.returncode == 2 and "--add-clients" in again.stderr  # never overwritten
+    added = run_cmd([*make, "--add-clients", "1"], timeout=60)
+    assert added.returncode == 0, added.stderr
+    assert added.stdout.split() == [f"{keys}/client2"]
+    assert filecmp_same(f"{keys}/client2/learner.key", f"{keys}/learner/learner.key")
+    own, authorized = tmp_path / "secret-learner", tmp_path / "secret-authorized"  # the two mounts
+    own.mkdir()
+    for f in ("learner.key", "learner.key_secret"):
+        shutil.copy(f"{keys}/learner/{f}", own)
+    shutil.copytree(f"{keys}/learner/authorized", authorized)
+    assert sorted(os.listdir(authorized)) == ["actor1.key", "client1.key", "client2.key"]
+    never = str(tmp_path / "never")
+    assert run_cmd([sys.executable, "-m", "doomfleet.cli", "keys", never], timeout=60).returncode == 0
+    log = tmp_path / "learner.log"
+    learner = logged([sys.executable, "-m", "learner", "--env.scenario", "basic", "--dqn.learning_starts", "1000000",
+                      "--service.keys", str(own), "--service.authorized", str(authorized),
+                      "--run.run_root", str(tmp_path / "runs"), "--service.port", str(base_port)], log)
+    try:
+        wait_until(lambda: "listening on" in read(log), 60, "the learner to listen")
+        addr = f"tcp://127.0.0.1:{base_port + 3}"
+        with PolicyClient(addr, keys=f"{keys}/client2") as c:
+            assert c.info()["algo"] == "dqn"
+        shutil.copy(f"{keys}/learner/learner.key", f"{never}/client1/learner.key")  # made out to this learner
+        with PolicyClient(addr, timeout_s=0.5, retries=0, keys=f"{never}/client1") as c, pytest.raises(PolicyServerError):
+            c.info()
+    finally:
+        learner.send_signal(signal.SIGINT)
+        learner.wait(60)
+
+
+def filecmp_same(a, b) -> bool:
+    import filecmp
+
+    return filecmp.cmp(a, b, shallow=False)

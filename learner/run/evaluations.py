@@ -131,6 +131,16 @@ class Evaluations:
                 last = time.monotonic()
             time.sleep(0.2)
 
+    def finish(self, wait: bool, should_stop=lambda: False) -> None:
+        """The learner's end: with the budget spent (wait), finish the queued evaluations; stopped
+        before, abandon the running one (a resume starts it again). Then close the epoch log."""
+        try:
+            if wait:
+                self.wait(should_stop)
+        finally:
+            self.stop()
+            self.log.close()
+
     def stop(self) -> None:
         """Interrupted: the running evaluation is abandoned (resume starts it again)."""
         if self.proc is not None and self.proc.poll() is None:

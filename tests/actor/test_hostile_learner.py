@@ -148,3 +148,26 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
         fake.close()
     assert "Traceback" not in err, err[-3000:]
     assert "rejected message from learner" in err
+
+
+def test_an_actor_that_cannot_use_the_learners_network_says_so_and_is_not_restarted():
+    """A worker's own exit code reaches its supervisor: one whose game does not fit the learner's
+    network (CONFIG_EXIT) is not started again, and `doomfleet actor` exits 1 (an orchestrator
+    sees a failure, not a run that ended)."""
+    learner = HostileLearner()
+    learner.net = dict(learner.net, n_actions=99)  # a network for another game
+    actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{learner.port}",
+                              "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while actor.poll() is None and time.monotonic() < deadline:
+            learner.pump(0.5)
+        assert actor.poll() is not None, "the supervisor kept restarting a worker that cannot run"
+        out = actor.stdout.read()
+    finally:
+        if actor.poll() is None:
+            actor.kill()
+            actor.wait()
+        learner.close()
+    assert actor.returncode == 1, out[-3000:]
+    assert "the learner's network expects" in out and "not restarting" in out and "restarting (" not in out, out[-3000:]

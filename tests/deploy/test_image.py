@@ -9,12 +9,14 @@ checkout. Podman's storage and settings are this test's own (CONTAINERS_STORAGE_
 CONTAINERS_CONF), under a cache folder that later runs on the machine reuse (layers, base).
 """
 import glob
+import json
 import os
 import shutil
 import subprocess
 import sys
 
 import pytest
+import yaml
 from conftest import wait_until
 from procs import metrics_rows
 
@@ -90,7 +92,10 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
     if cert and os.path.isfile(cert):
         shutil.copy2(cert, os.path.join(ctx, "deploy", "wheels", "ca.pem"))
         args += ["--build-arg", "PIP_CERT=/wheels/ca.pem"]
-    podman("build", "--isolation", "chroot", "--network", "host", "-f", "deploy/Dockerfile", *args, "-t", IMAGE, ctx)
+    build = ("build", "--isolation", "chroot", "--network", "host", "-f", "deploy/Dockerfile", *args)
+    podman(*build, "-t", IMAGE, ctx)
+    rebuilt_after_a_one_line_change(podman, build, ctx)
+    volumes = podman("volume", "ls", "-q").stdout.split()
 
     runs = tmp_path / "runs"
     runs.mkdir()
@@ -98,11 +103,21 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
     learner = ["run", "-d", "--name", NAMES[0], "--network", "host", "-v", f"{runs}:/runs", IMAGE, "learner",
                "--run-dir", "/runs/main", "--config", "/opt/doomfleet/configs/basic.toml", "--run.evaluate", "false",
                "--service.port", str(base_port), "--run.checkpoint_interval_s", "5", "--run.progress_interval_s", "1"]
+    learner += ["--service.metrics_port", str(base_port + 4)]
     podman(*learner)
-    for name in NAMES[1:]:
-        podman("run", "-d", "--name", name, "--network", "host", IMAGE, "actor", "--learner",
+    for name in NAMES[1:]:  # each with a CPU quota of one core, as a cluster's limit gives
+        podman("run", "-d", "--name", name, "--network", "host", "--cpus", "1", IMAGE, "actor", "--learner",
                f"tcp://127.0.0.1:{base_port}", "--workers", "1")
     try:
+        # compose's healthcheck, run inside the image as compose runs it (on this test's port)
+        check = yaml.safe_load(open(os.path.join(ROOT, "deploy", "compose.yaml")))["services"]["learner"]["healthcheck"]
+        assert check["test"][0] == "CMD"
+        probe = [a.replace(":9100/", f":{base_port + 4}/") for a in check["test"][1:]]
+        wait_until(lambda: podman("exec", NAMES[0], *probe, check=False).returncode == 0, 120,
+                   f"compose's healthcheck {probe} to pass inside the learner container")
+        for name in NAMES[1:]:  # a quota of 1 over every core: the cores are shared, so no pinning
+            logs = podman("logs", name)
+            assert "not pinning the actors to cores" in logs.stdout + logs.stderr, logs.stderr[-2000:]
         def last():
             rows = metrics_rows(str(runs / "main"))
             return rows[-1] if rows else {}
@@ -122,3 +137,28 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
     finally:
         for name in NAMES:
             podman("rm", "-f", name, check=False)
+    assert podman("volume", "ls", "-q").stdout.split() == volumes  # no anonymous volume left behind
+
+
+def rebuilt_after_a_one_line_change(podman, build, ctx) -> None:
+    """A one-line change to the source rebuilds only the layers from the source's on: torch and
+    the other dependencies come from the cache (the time and the image's size are printed; the
+    figures are in BENCHMARKS.md)."""
+    import time
+
+    def layers(image):
+        return json.loads(podman("image", "inspect", "--format", "{{json .RootFS.Layers}}", image).stdout)
+
+    path = os.path.join(ctx, "common", "__init__.py")
+    with open(path, "a") as fh:
+        fh.write("# a one-line change\n")
+    started = time.monotonic()
+    podman(*build, "-t", IMAGE + "-changed", ctx)
+    took = time.monotonic() - started
+    before, after = layers(IMAGE), layers(IMAGE + "-changed")
+    size = int(podman("image", "inspect", "--format", "{{.Size}}", IMAGE).stdout)
+    print(f"\nimage {size / 1e9:.2f} GB; rebuilt after a one-line change in {took:.1f} s")
+    same = next(i for i, (a, b) in enumerate(zip(before, after)) if a != b)
+    # kept: the base's layers, then the user's, torch's, pyproject.toml's and the dependencies'
+    assert len(before) == len(after) and same >= len(layers(BASE)) + 4, (same, before, after)
+    podman("rmi", IMAGE + "-changed")

@@ -4,6 +4,7 @@ linted (hadolint), the compose file checked against the compose schema, and ever
 line in them parsed by doomfleet's own parser, so a flag that does not exist fails here, not in
 a cluster."""
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -58,6 +59,17 @@ def test_manifests_are_valid_kubernetes(built, tmp_path):
     assert r.returncode == 0 and "ERROR" not in r.stdout + r.stderr, r.stdout + r.stderr
 
 
+def args_of(c: dict) -> list:
+    """A container's arguments as the kubelet passes them: $(NAME) replaced by its env value."""
+    env = {e["name"]: e["value"] for e in c.get("env", [])}
+    return [re.sub(r"\$\((\w+)\)", lambda m: env[m[1]], a) for a in c["args"]]
+
+
+def pods(docs):
+    """(kind, pod spec) of every workload."""
+    return [(d["kind"], d["spec"]["template"]["spec"]) for d in docs if d["kind"] in ("StatefulSet", "Deployment", "Job")]
+
+
 def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     _, _, docs = built
     learner = of_kind(docs, "StatefulSet", "doomfleet-learner")
@@ -67,71 +79,109 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     assert headless["spec"]["clusterIP"] == "None"
     assert [t["metadata"]["name"] for t in spec["volumeClaimTemplates"]] == ["runs"]
     (c,) = pod["containers"]
-    parses(c["args"])
-    assert "--run-dir=/runs/main" in c["args"] and {"mountPath": "/runs", "name": "runs"} in c["volumeMounts"]
+    args = args_of(c)
+    parses(args)
+    assert "--run-dir=/runs/main" in args and {"mountPath": "/runs", "name": "runs"} in c["volumeMounts"]
+    assert "--dqn.replay_snapshot=true" in args  # rescheduled, it resumes with its replay memory
     assert pod["terminationGracePeriodSeconds"] >= 120  # longer than a final checkpoint
     assert c["readinessProbe"]["httpGet"]["path"] == "/readyz" and c["livenessProbe"]["httpGet"]["path"] == "/healthz"
-    assert "--service.metrics_port=9100" in c["args"]
-    actor = of_kind(docs, "Deployment", "doomfleet-actor")
+    # a slow resume (a large replay snapshot) is the startup probe's to wait for, not a fixed delay
+    assert c["startupProbe"]["periodSeconds"] * c["startupProbe"]["failureThreshold"] >= 300
+    assert "initialDelaySeconds" not in c["livenessProbe"]
+    assert "--service.metrics_port=9100" in args
+    assert of_kind(docs, "PodDisruptionBudget", "doomfleet-learner")["spec"]["minAvailable"] == 1
+    assert pod["priorityClassName"] == of_kind(docs, "PriorityClass", "doomfleet-learner")["metadata"]["name"]
+    actor = of_kind(docs, "Job", "doomfleet-actor")
     (a,) = actor["spec"]["template"]["spec"]["containers"]
-    parses(a["args"])
-    assert f"--learner=tcp://{headless['metadata']['name']}:5555" in a["args"]
-    policy = of_kind(docs, "Deployment", "doomfleet-policy")
-    parses(policy["spec"]["template"]["spec"]["containers"][0]["args"])
+    parses(args_of(a))
+    assert f"--learner=tcp://{headless['metadata']['name']}:5555" in args_of(a)
+    assert not [d for d in docs if d["kind"] == "PersistentVolumeClaim"]  # no claim a provisioner cannot give
 
 
-def test_keys_are_secrets_mounted_as_folders_and_shm_is_memory(built):
+def test_a_finished_run_stays_finished(built):
+    """At its budget the learner stays up serving its final weights (a StatefulSet would start a
+    learner that exited again, and each one would write a checkpoint more); actors are a Job,
+    whose pods exit 0 when told the run is over, and restart only after a failure."""
     _, _, docs = built
-    for d in docs:
-        if d["kind"] not in ("StatefulSet", "Deployment"):
-            continue
-        pod = d["spec"]["template"]["spec"]
+    (c,) = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]["template"]["spec"]["containers"]
+    assert "--run.when_done=serve" in args_of(c)
+    job = of_kind(docs, "Job", "doomfleet-actor")["spec"]
+    assert job["template"]["spec"]["restartPolicy"] == "OnFailure" and "completions" not in job
+    assert not [d for d in docs if d["kind"] == "Deployment"]
+
+
+def test_keys_are_secrets_mounted_as_folders_and_pods_are_hardened(built):
+    _, _, docs = built
+    for kind, pod in pods(docs):
         volumes = {v["name"]: v for v in pod["volumes"]}
+        sc = pod["securityContext"]
+        assert sc["runAsNonRoot"] and sc["seccompProfile"] == {"type": "RuntimeDefault"}  # Pod Security "restricted"
+        assert pod["automountServiceAccountToken"] is False
         for c in pod["containers"]:
-            assert c["securityContext"]["readOnlyRootFilesystem"] and pod["securityContext"]["runAsNonRoot"]
+            csc = c["securityContext"]
+            assert csc["readOnlyRootFilesystem"] and csc["allowPrivilegeEscalation"] is False
+            assert csc["capabilities"]["drop"] == ["ALL"]
+            assert c["imagePullPolicy"] == "IfNotPresent"  # an image loaded onto the node is used as it is
             for m in c["volumeMounts"]:
                 assert "subPath" not in m, "a subPath mount never sees a rotated Secret"
                 if m["mountPath"].startswith("/keys"):
-                    assert "secret" in volumes[m["name"]] and m["readOnly"]
+                    secret = volumes[m["name"]]["secret"]
+                    assert m["readOnly"] and secret["defaultMode"] & 0o007 == 0, "keys readable by others"
+                    assert "items" not in secret, "a Secret's key that no list names is never mounted"
                 if m["mountPath"] == "/dev/shm":
                     assert volumes[m["name"]]["emptyDir"]["medium"] == "Memory"
             if c["args"][0] in ("learner", "actor"):  # ViZDoom needs a writable working directory
                 assert "/home/doomfleet/work" in [m["mountPath"] for m in c["volumeMounts"]]
 
 
-def test_only_actors_and_clients_reach_the_learner(built):
+def test_the_common_labels_reach_the_pods(built):
+    _, _, docs = built
+    for d in docs:
+        if d["kind"] in ("StatefulSet", "Job"):
+            labels = d["spec"]["template"]["metadata"]["labels"]
+            assert labels["app.kubernetes.io/part-of"] == "doomfleet" and "app.kubernetes.io/component" in labels
+
+
+def test_only_actors_and_clients_reach_the_learner_each_on_its_ports(built):
     _, _, docs = built
     policy = of_kind(docs, "NetworkPolicy", "doomfleet-learner")
     assert policy["spec"]["podSelector"]["matchLabels"] == {"app.kubernetes.io/component": "learner"}
-    rules = policy["spec"]["ingress"]
-    peers = [p.get("podSelector", {}).get("matchLabels") for p in rules[0]["from"]]
-    assert peers == [{"app.kubernetes.io/component": "actor"}, {"doomfleet/client": "true"}]
-    assert sorted(p["port"] for p in rules[0]["ports"]) == [5555, 5556, 5557, 5558]
-    assert all(p["port"] == 9100 for r in rules[1:] for p in r["ports"])  # the rest: metrics only
+    rules = {str(p.get("podSelector", p.get("namespaceSelector"))["matchLabels"]): sorted(q["port"] for q in r["ports"])
+             for r in policy["spec"]["ingress"] for p in r["from"]}
+    assert rules == {str({"app.kubernetes.io/component": "actor"}): [5555, 5556, 5557],
+                     str({"doomfleet/client": "true"}): [5555, 5558],
+                     str({"kubernetes.io/metadata.name": "monitoring"}): [9100]}
 
 
 def test_overlays_differ_where_they_say(built):
     name, _, docs = built
-    actors = of_kind(docs, "Deployment", "doomfleet-actor")["spec"]["replicas"]
-    learner_args = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]["template"]["spec"]["containers"][0]["args"]
+    actors = of_kind(docs, "Job", "doomfleet-actor")["spec"]["parallelism"]
+    pod = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]["template"]["spec"]
+    (c,) = pod["containers"]
+    learner_args = args_of(c)
+    config = next(a for a in learner_args if a.startswith("--config=")).split("=", 1)[1]
+    assert os.path.isfile(config.replace("/opt/doomfleet", ROOT))
+    images = [c["image"] for _, p in pods(docs) for c in p["containers"]]
+    assert all(":" in i and not i.endswith(":latest") for i in images), images
+    version = re.search(r'^version = "([^"]+)"', open(os.path.join(ROOT, "pyproject.toml")).read(), re.M)[1]
+    assert all(i.endswith(f":{version}") for i in images), f"images of another version than {version}: {images}"
     if name == "overlays/dev":
-        assert actors == 1 and "--config=/opt/doomfleet/configs/basic.toml" in learner_args
+        assert actors == 1 and config.endswith("/configs/basic.toml")
     if name == "overlays/prod":
         assert actors == 32 and "--run.torch_threads=4" in learner_args
-        assert of_kind(docs, "ServiceMonitor", "doomfleet-learner")["spec"]["endpoints"][0]["port"] == "metrics"
+        monitor = of_kind(docs, "ServiceMonitor", "doomfleet-learner")
+        assert monitor["spec"]["endpoints"][0]["port"] == "metrics"
+        assert monitor["metadata"]["labels"]["release"] == "kube-prometheus-stack"  # what its Prometheus selects
     if name == "overlays/gpu":  # prod's run with its learner on a GPU node, in the CUDA image
-        pod = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]["template"]["spec"]
-        (c,) = pod["containers"]
         assert actors == 60 and c["resources"]["limits"]["nvidia.com/gpu"] == 1
-        assert "--run.device=cuda" in learner_args and "--config=/opt/doomfleet/configs/deathmatch_gpu.toml" in learner_args
+        assert "--run.device=cuda" in learner_args and config.endswith("/configs/deathmatch_gpu.toml")
         assert c["image"].split("/")[-1].startswith("doomfleet-cuda:")
         assert {"key": "nvidia.com/gpu", "operator": "Exists", "effect": "NoSchedule"} in pod["tolerations"]
-        (a,) = of_kind(docs, "Deployment", "doomfleet-actor")["spec"]["template"]["spec"]["containers"]
+        (a,) = of_kind(docs, "Job", "doomfleet-actor")["spec"]["template"]["spec"]["containers"]
         assert "cuda" not in a["image"] and "nvidia.com/gpu" not in str(a["resources"])  # actors stay on CPUs
-        config = c["args"][2].split("=", 1)[1].replace("/opt/doomfleet", ROOT)
-        assert os.path.isfile(config)
     namespaces = {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet", "overlays/gpu": "doomfleet"}
-    assert all(d["metadata"].get("namespace", "") == namespaces.get(name, "") for d in docs if d["kind"] != "Namespace")
+    cluster_wide = ("Namespace", "PriorityClass")
+    assert all(d["metadata"].get("namespace", "") == namespaces.get(name, "") for d in docs if d["kind"] not in cluster_wide)
 
 
 def test_the_dockerfile_passes_hadolint():
@@ -149,3 +199,16 @@ def test_the_compose_file_fits_the_compose_schema_and_its_commands_parse():
         if "entrypoint" not in s:  # doomfleet's own commands
             parses(s["command"])
     assert "--run-dir" in services["learner"]["command"]
+    learner = services["learner"]["command"]
+    assert learner[learner.index("--dqn.replay_snapshot") + 1] == "true"  # a restarted learner keeps its replay
+    # a finished run stays finished: learner and actors exit 0 at the end and restart only on failure
+    assert services["learner"]["restart"] == services["actor"]["restart"] == "on-failure"
+    assert services["learner"]["healthcheck"]["test"][1] == "python3"  # the image has no `python` (test_image runs it)
+    assert "name" not in yaml.safe_load(open(path)), "docker-compose 1.29 rejects a top-level name:"
+
+
+def test_docker_compose_1_29_reads_the_compose_file(tmp_path):
+    """Debian's docker-compose (1.29) parses the file as it stands (it needs no daemon for that)."""
+    r = subprocess.run([tool("docker-compose"), "-p", "doomfleet", "-f", os.path.join(DEPLOY, "compose.yaml"), "config", "-q"],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr

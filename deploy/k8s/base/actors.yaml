@@ -1,31 +1,38 @@
-# Stateless actors: as many as you pay for (kubectl scale deployment doomfleet-actor --replicas N).
-apiVersion: apps/v1
-kind: Deployment
+# Stateless actors, as many as you pay for: a Job whose pods run until the learner says the run
+# is over (each then exits 0 and the Job completes; one that fails restarts in place). Change
+# their number while they run:
+#   kubectl -n doomfleet patch job doomfleet-actor --type merge -p '{"spec":{"parallelism":64}}'
+apiVersion: batch/v1
+kind: Job
 metadata:
   name: doomfleet-actor
   labels:
     app.kubernetes.io/component: actor
 spec:
-  replicas: 2
-  selector:
-    matchLabels:
-      app.kubernetes.io/component: actor
+  parallelism: 2
+  backoffLimit: 1000  # restarts after failures (a learner that is rescheduled is not one)
   template:
     metadata:
       labels:
         app.kubernetes.io/component: actor
     spec:
+      restartPolicy: OnFailure
       terminationGracePeriodSeconds: 30
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: actor
           image: doomfleet
+          imagePullPolicy: IfNotPresent
           args:
             - actor
             - --learner=tcp://doomfleet-learner:5555
-            - --workers=1  # one game per pod and per core; scale pods, not workers
+            - --workers=1  # one game per pod and per core; add pods, not workers
             - --keys=/keys/actor
           resources:
             requests: {cpu: "1", memory: 1Gi}
@@ -43,6 +50,7 @@ spec:
         - name: keys  # a folder: actor1.key_secret, learner.key
           secret:
             secretName: doomfleet-actor-keys
+            defaultMode: 0440
         - name: shm
           emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: work

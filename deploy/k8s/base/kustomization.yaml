@@ -1,7 +1,8 @@
-# doomfleet on Kubernetes: the learner (a StatefulSet of one, its run on a volume claim), actors
-# (a Deployment pointed at the learner's stable name), the policy service (a Deployment with a
-# Service), and who may reach them. CURVE keys are Secrets made from `doomfleet keys` (see
-# deploy/README.md); they are never part of these files.
+# doomfleet on Kubernetes: the learner (a StatefulSet of one, its run on a volume claim, serving
+# its final weights once the run is over), actors (a Job pointed at the learner's stable name,
+# done when the run is), and who may reach them. Clients query the learner's policy port
+# (doomfleet-learner:5558), during the run and after it. CURVE keys are Secrets made from
+# `doomfleet keys` (see deploy/README.md); they are never part of these files.
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 labels:
@@ -9,12 +10,12 @@ labels:
       app.kubernetes.io/name: doomfleet
       app.kubernetes.io/part-of: doomfleet
     includeSelectors: false
+    includeTemplates: true  # on the pods too, where dashboards and policies look
 resources:
   - learner.yaml
   - actors.yaml
-  - policy.yaml
   - networkpolicy.yaml
 images:
   - name: doomfleet
     newName: doomfleet
-    newTag: latest
+    newTag: "0.1.0"

@@ -4,6 +4,9 @@ metadata:
   name: doomfleet-learner
   labels:
     app.kubernetes.io/component: learner
+    # kube-prometheus-stack's Prometheus picks ServiceMonitors labelled with its Helm release's
+    # name (its serviceMonitorSelector); give yours if it is not this one
+    release: kube-prometheus-stack
 spec:
   selector:
     matchLabels:

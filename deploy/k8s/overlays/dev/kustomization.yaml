@@ -1,22 +1,44 @@
-# A small run to try the cluster: the basic preset, one actor, small requests.
+# A small run to try the cluster: the basic preset, one actor, small requests, in the namespace
+# doomfleet-dev (its Secrets: deploy/README.md with -n doomfleet-dev).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: doomfleet-dev
 resources:
   - namespace.yaml
   - ../../base
-replicas:
-  - name: doomfleet-actor
-    count: 1
+images:  # the image you built: loaded into the cluster's nodes (kind load docker-image ...) or pushed
+  - name: doomfleet
+    newName: doomfleet
+    newTag: "0.1.0"
 patches:
   - target: {kind: StatefulSet, name: doomfleet-learner}
     patch: |-
-      - op: replace
-        path: /spec/template/spec/containers/0/args/2
-        value: --config=/opt/doomfleet/configs/basic.toml
-      - op: replace
-        path: /spec/template/spec/containers/0/resources/requests
-        value: {cpu: "1", memory: 2Gi}
-      - op: replace
-        path: /spec/volumeClaimTemplates/0/spec/resources/requests/storage
-        value: 2Gi
+      apiVersion: apps/v1
+      kind: StatefulSet
+      metadata:
+        name: doomfleet-learner
+      spec:
+        template:
+          spec:
+            containers:
+              - name: learner
+                env:
+                  - {name: DOOMFLEET_CONFIG, value: /opt/doomfleet/configs/basic.toml}
+                  - {name: DOOMFLEET_TORCH_THREADS, value: "1"}
+                resources:
+                  requests: {cpu: "1", memory: 2Gi}
+        volumeClaimTemplates:
+          - metadata:
+              name: runs
+            spec:
+              accessModes: [ReadWriteOnce]
+              resources:
+                requests: {storage: 2Gi}
+  - target: {kind: Job, name: doomfleet-actor}
+    patch: |-
+      apiVersion: batch/v1
+      kind: Job
+      metadata:
+        name: doomfleet-actor
+      spec:
+        parallelism: 1

@@ -13,25 +13,32 @@ resources:
 images:
   - name: doomfleet-cuda
     newName: registry.example.com/doomfleet-cuda
-    newTag: "0.3.0"
-replicas:
-  - name: doomfleet-actor
-    count: 60
+    newTag: "0.1.0"
 patches:
   - target: {kind: StatefulSet, name: doomfleet-learner}
     patch: |-
-      - op: replace
-        path: /spec/template/spec/containers/0/image
-        value: doomfleet-cuda
-      - op: replace
-        path: /spec/template/spec/containers/0/args/2
-        value: --config=/opt/doomfleet/configs/deathmatch_gpu.toml
-      - op: add
-        path: /spec/template/spec/containers/0/args/-
-        value: --run.device=cuda
-      - op: add
-        path: /spec/template/spec/containers/0/resources/limits/nvidia.com~1gpu
-        value: 1
-      - op: add
-        path: /spec/template/spec/tolerations
-        value: [{key: nvidia.com/gpu, operator: Exists, effect: NoSchedule}]
+      apiVersion: apps/v1
+      kind: StatefulSet
+      metadata:
+        name: doomfleet-learner
+      spec:
+        template:
+          spec:
+            tolerations:
+              - {key: nvidia.com/gpu, operator: Exists, effect: NoSchedule}
+            containers:
+              - name: learner
+                image: doomfleet-cuda
+                env:
+                  - {name: DOOMFLEET_CONFIG, value: /opt/doomfleet/configs/deathmatch_gpu.toml}
+                  - {name: DOOMFLEET_DEVICE, value: cuda}
+                resources:
+                  limits: {nvidia.com/gpu: 1}
+  - target: {kind: Job, name: doomfleet-actor}
+    patch: |-
+      apiVersion: batch/v1
+      kind: Job
+      metadata:
+        name: doomfleet-actor
+      spec:
+        parallelism: 60

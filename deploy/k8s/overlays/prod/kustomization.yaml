@@ -7,22 +7,39 @@ resources:
   - ../../base
 components:
   - ../../components/servicemonitor
-images:
+images:  # the project's version, pushed to your registry
   - name: doomfleet
     newName: registry.example.com/doomfleet
-    newTag: "0.3.0"
-replicas:
-  - name: doomfleet-actor
-    count: 32
+    newTag: "0.1.0"
 patches:
   - target: {kind: StatefulSet, name: doomfleet-learner}
     patch: |-
-      - op: replace
-        path: /spec/template/spec/containers/0/resources
-        value: {requests: {cpu: "4", memory: 16Gi}, limits: {memory: 32Gi}}
-      - op: replace
-        path: /spec/template/spec/containers/0/args/6
-        value: --run.torch_threads=4
-      - op: replace
-        path: /spec/volumeClaimTemplates/0/spec/resources/requests/storage
-        value: 100Gi
+      apiVersion: apps/v1
+      kind: StatefulSet
+      metadata:
+        name: doomfleet-learner
+      spec:
+        template:
+          spec:
+            containers:
+              - name: learner
+                env:
+                  - {name: DOOMFLEET_TORCH_THREADS, value: "4"}
+                resources:
+                  requests: {cpu: "4", memory: 16Gi}
+                  limits: {memory: 32Gi}
+        volumeClaimTemplates:
+          - metadata:
+              name: runs
+            spec:
+              accessModes: [ReadWriteOnce]
+              resources:
+                requests: {storage: 100Gi}
+  - target: {kind: Job, name: doomfleet-actor}
+    patch: |-
+      apiVersion: batch/v1
+      kind: Job
+      metadata:
+        name: doomfleet-actor
+      spec:
+        parallelism: 32
