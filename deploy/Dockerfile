@@ -16,6 +16,8 @@
 #                                     NVIDIA container toolkit (`podman run --device nvidia.com/gpu=all`,
 #                                     `docker run --gpus all`, or Kubernetes' nvidia.com/gpu: k8s/overlays/gpu).
 ARG BASE=python:3.11-slim-bookworm
+# checkov:skip=CKV_DOCKER_7: the base is a build argument; pass a tag or digest of your own (BASE=...@sha256:...)
+# checkov:skip=CKV_DOCKER_2: one image for every role; the learner's health is HTTP /healthz, which compose's healthcheck and the manifests' probes ask (an actor has no port)
 FROM ${BASE}
 
 ARG PIP_INDEX_URL=https://pypi.org/simple

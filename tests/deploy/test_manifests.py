@@ -3,6 +3,7 @@ validated against the Kubernetes schemas (`kubernetes-validate --strict`), the D
 linted (hadolint), the compose file checked against the compose schema, and every command
 line in them parsed by doomfleet's own parser, so a flag that does not exist fails here, not in
 a cluster."""
+import json
 import os
 import re
 import shutil
@@ -182,6 +183,53 @@ def test_overlays_differ_where_they_say(built):
     namespaces = {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet", "overlays/gpu": "doomfleet"}
     cluster_wide = ("Namespace", "PriorityClass")
     assert all(d["metadata"].get("namespace", "") == namespaces.get(name, "") for d in docs if d["kind"] not in cluster_wide)
+
+
+def checkov(path: str, framework: str) -> dict:
+    """checkov's results for one file, offline (--skip-download: no guidelines fetched)."""
+    exe = shutil.which("checkov") or shutil.which("checkov", path=os.path.join(ROOT, ".venv-checkov", "bin"))
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("checkov is not installed (.ci/run installs it in .venv-checkov)")
+        pytest.skip("checkov is not installed (python3 -m venv .venv-checkov && .venv-checkov/bin/pip install checkov)")
+    r = subprocess.run([exe, "-f", path, "--framework", framework, "--skip-download", "-o", "json"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    out = json.loads(r.stdout)
+    return (out[0] if isinstance(out, list) else out)["results"]
+
+
+def no_failed_check_and_every_skip_says_why(results: dict) -> None:
+    failed = [(c["check_id"], c["check_name"], c["resource"]) for c in results["failed_checks"]]
+    assert not failed, failed
+    unexplained = [c["check_id"] for c in results["skipped_checks"] if len(c["check_result"].get("suppress_comment") or "") < 20]
+    assert not unexplained, f"skipped without a reason: {unexplained}"
+    assert not results["parsing_errors"], results["parsing_errors"]
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS[1:])
+def test_checkov_finds_nothing_in_what_each_overlay_applies(overlay, tmp_path):
+    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", overlay))
+    assert r.returncode == 0, r.stderr
+    path = tmp_path / "all.yaml"
+    path.write_text(r.stdout)
+    no_failed_check_and_every_skip_says_why(checkov(str(path), "kubernetes"))
+
+
+def test_checkov_finds_nothing_in_the_dockerfile():
+    no_failed_check_and_every_skip_says_why(checkov(os.path.join(DEPLOY, "Dockerfile"), "dockerfile"))
+
+
+def test_the_servicemonitor_fits_its_crd_schema():
+    """kubernetes-validate knows no custom resources: the ServiceMonitor is checked against the
+    CRD's schema for the fields it uses (servicemonitor.schema.json), as the API server would."""
+    import jsonschema
+
+    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", "overlays", "prod"))
+    monitor = of_kind([d for d in yaml.safe_load_all(r.stdout) if d], "ServiceMonitor", "doomfleet-learner")
+    schema = json.load(open(os.path.join(os.path.dirname(__file__), "servicemonitor.schema.json")))
+    jsonschema.validate(monitor, schema)
+    with pytest.raises(jsonschema.ValidationError):  # a field in the wrong place does not pass
+        jsonschema.validate({**monitor, "spec": {**monitor["spec"], "port": "metrics"}}, schema)
 
 
 def test_the_dockerfile_passes_hadolint():

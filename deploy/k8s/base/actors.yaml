@@ -8,6 +8,9 @@ metadata:
   name: doomfleet-actor
   labels:
     app.kubernetes.io/component: actor
+  annotations:  # checkov's checks that these manifests do not follow, each with its reason
+    checkov.io/skip1: CKV_K8S_15=IfNotPresent, by choice - an image loaded onto the nodes (kind, k3s) has no registry to pull from
+    checkov.io/skip2: CKV_K8S_43=a tag here, the project's version - pin the digest your registry gave in the overlay's images (digest:)
 spec:
   parallelism: 2
   backoffLimit: 1000  # restarts after failures (a learner that is rescheduled is not one)

@@ -26,6 +26,10 @@ metadata:
   name: doomfleet-learner
   labels:
     app.kubernetes.io/component: learner
+  annotations:  # checkov's checks that these manifests do not follow, each with its reason
+    checkov.io/skip1: CKV_K8S_11=no CPU limit on the learner, by choice - CFS throttling stalls every update; its request reserves the cores
+    checkov.io/skip2: CKV_K8S_15=IfNotPresent, by choice - an image loaded onto the nodes (kind, k3s) has no registry to pull from
+    checkov.io/skip3: CKV_K8S_43=a tag here, the project's version - pin the digest your registry gave in the overlay's images (digest:)
 spec:
   serviceName: doomfleet-learner
   replicas: 1  # one learner per run

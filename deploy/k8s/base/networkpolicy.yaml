@@ -1,6 +1,6 @@
 # Actors reach the learner's control, experience and weights ports; clients (pods labelled
 # doomfleet/client: "true") its control and policy ports; the metrics port is open to the
-# monitoring namespace (Prometheus).
+# monitoring namespace (Prometheus). Actors listen on nothing: nothing reaches them.
 apiVersion: networking.k8s.io/v1
 kind: NetworkPolicy
 metadata:
@@ -32,3 +32,13 @@ spec:
               kubernetes.io/metadata.name: monitoring
       ports:
         - {port: 9100, protocol: TCP}
+---
+apiVersion: networking.k8s.io/v1
+kind: NetworkPolicy
+metadata:
+  name: doomfleet-actor
+spec:
+  podSelector:
+    matchLabels:
+      app.kubernetes.io/component: actor
+  policyTypes: [Ingress]
