@@ -103,7 +103,7 @@ def test_the_kubernetes_section_as_written_from_a_fresh_clone(tmp_path, base_por
         volumes = {v["name"]: v for v in pod["volumes"]}
         paths = {}
         for m in container["volumeMounts"]:
-            v = volumes[m["name"]]
+            v = volumes.get(m["name"], {})  # (the run's volume is the StatefulSet's claim)
             if "secret" in v:
                 name = v["secret"]["secretName"]
                 mounted.setdefault(name, mount(secrets[name], str(tmp_path / "secrets" / f"{name}-{len(mounted)}")))
