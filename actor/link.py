@@ -45,8 +45,11 @@ def read_welcome(welcome: dict) -> tuple[EnvConfig, ActorSettings, dict, dict]:
     return env, settings, net, ports
 
 
-REFUSALS_SEEN = {zmq.EVENT_HANDSHAKE_FAILED_AUTH: "authentication failed",
-                 zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "the security handshake failed"}
+REFUSALS_SEEN = {  # what each failed handshake means, and what to do
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH: "authentication failed: its authorized keys do not list this actor's key; add the "
+                                     "actor's public key (OUT/learner/authorized/actorN.key) to the learner's and restart it",
+    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "the security handshake failed: does the learner run with --service.keys, "
+                                         "and does --keys hold this learner's public key (learner.key)?"}
 REFUSALS = zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
 UNANSWERED = (" no answer yet: is it up, and does --keys hold this learner's public key (learner.key)? "
               "CURVE does not answer a key made for another learner")
@@ -108,6 +111,7 @@ class Link:
                     continue
                 if msg.kind == "error":
                     raise SystemExit(f"learner refused this actor: {msg.meta['reason']}: {msg.meta['detail']}")
+                self._stop_watching_handshakes()
                 return msg.meta
             self._check_refusal()
             waited += 1
@@ -115,6 +119,13 @@ class Link:
                 log.info("waiting for the learner at %s (%.0f s) ...%s", self.address, time.monotonic() - t0,
                          UNANSWERED if self.keys is not None and waited > 5 else "")
         raise SystemExit(0)
+
+    def _stop_watching_handshakes(self) -> None:
+        """In: the monitor goes (libzmq blocks on a full monitor socket that nobody reads)."""
+        if self._handshakes is not None:
+            self.control.disable_monitor()
+            self._handshakes.close(linger=0)
+            self._handshakes = None
 
     def _check_refusal(self) -> None:
         """Log an error, with what to do, when the learner's CURVE handshake refused this actor's
@@ -126,9 +137,7 @@ class Link:
             event = recv_monitor_message(self._handshakes)["event"]
             if event in REFUSALS_SEEN and time.monotonic() - self._refusal_logged >= 30:
                 self._refusal_logged = time.monotonic()
-                log.error("the learner at %s refused this actor's key (%s): its authorized keys do not list it; "
-                          "add the actor's public key (OUT/learner/authorized/actorN.key) to the learner's and "
-                          "restart the learner", self.address, REFUSALS_SEEN[event])
+                log.error("the learner at %s refused this actor's key (%s)", self.address, REFUSALS_SEEN[event])
 
     def connect(self, welcome: dict, settings: ActorSettings, ports: dict, policy) -> None:
         self.algo, self.run_id, self.policy, self.settings = welcome["algo"], welcome["run_id"], policy, settings

@@ -1,7 +1,8 @@
 """Starts N actor processes and keeps them running: a worker that dies is started again, with a
 back-off that grows with its quick deaths and starts over once it has run a minute; one that
 exits cleanly (the run is over) is not, nor one that cannot run with the learner's settings (then
-the supervisor exits 1, once the others are done). SIGINT/SIGTERM stop them all."""
+the supervisor exits 1, once the others are done). SIGINT/SIGTERM stop them all, and the
+supervisor exits 128 + the signal's number: only "the run is over" is a success."""
 from __future__ import annotations
 
 import logging
@@ -108,4 +109,6 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             p.kill()
             p.join()
         kill_group(p.pid)
-    return 1 if gave_up and not stopping else 0
+    if stopping:  # stopped, not done: an orchestrator must not count this as the run's end (a Job would
+        return 128 + (stopping.signum or signal.SIGTERM)  # start no pod more once one succeeded)
+    return 1 if gave_up else 0

@@ -53,7 +53,8 @@ class ServeOptions:
     config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
     host: str = opt("127.0.0.1", "interface to bind (loopback by default)")
     port: int = opt(5558, "port to bind", min=1, max=65535)
-    keys: str = opt("", "CURVE: the learner key folder (OUT/learner); only its authorized clients get in")
+    keys: str = opt("", "CURVE: the policy service's key folder (OUT/policy from `doomfleet keys OUT`: a pair of its "
+                    "own, so this host never holds the learner's secret key); only its authorized clients get in")
     insecure: bool = opt(False, "allow a non-loopback --host without --keys (a trusted network only)")
     torch_threads: int = opt(1, "torch threads for the forward pass", min=1, max=1024)
     device: str = opt("cpu", "where the forward passes run: cpu (the default: a few clients' batches answer sooner there than after a copy to a GPU and back); cuda or cuda:N (an error at once where there is none); auto = CUDA when this torch sees a GPU. A checkpoint of any device serves on any")
@@ -71,6 +72,8 @@ class PlayOptions:
                          "ignores it", min=0.0, max=1.0)
     timeout_s: float = opt(5.0, "seconds to wait for each answer before retrying", min=0.01)
     keys: str = opt("", "this client's CURVE key folder (OUT/client1)")
+    server_key: str = opt("learner.key", "the file in --keys with the server's public key: learner.key for a "
+                          "learner's policy port, policy.key for `doomfleet serve --keys OUT/policy`")
 
 
 @dataclass

@@ -3,14 +3,18 @@
 `doomfleet keys OUT` writes one folder per machine role:
 
     OUT/learner/    learner.key, learner.key_secret, authorized/ (the public keys it accepts)
+    OUT/policy/     policy.key, policy.key_secret, authorized/ (the clients'): `doomfleet serve --keys`
     OUT/actor1/     actor1.key_secret, learner.key     (copy to an actor machine)
-    OUT/client1/    client1.key_secret, learner.key    (copy to a PolicyClient machine)
+    OUT/client1/    client1.key_secret, learner.key, policy.key   (copy to a PolicyClient machine)
 
 The learner (`--service.keys OUT/learner`) makes every bound socket a CURVE server and accepts
 only peers whose public key is in `authorized/`: on its own three sockets the actors' keys, on
 the policy service's those and the clients' (a key file whose name starts with `client`); a peer without a listed key completes no
 handshake, so it receives nothing and nothing it sends is read. Plain sockets stay available on
-loopback; binding beyond loopback without keys needs `--service.insecure true`.
+loopback; binding beyond loopback without keys needs `--service.insecure true`. `doomfleet serve`
+has a pair of its own (OUT/policy), so a policy service's host never holds the learner's secret
+key, and could not pose as the learner to actors; its clients name it with policy.key
+(`PolicyClient(..., keys=OUT/client1, server_key="policy.key")`).
 """
 from __future__ import annotations
 
@@ -73,13 +77,23 @@ def make_keys(out: str, actors: int = 1, clients: int = 1, add: bool = False) ->
         os.makedirs(authorized, exist_ok=True)
         lpub, _ = zmq.auth.create_certificates(learner, "learner")
     folders = [] if add else [learner]
+    policy = os.path.join(out, "policy")  # `doomfleet serve`'s own pair: it never holds the learner's secret
+    if not add:
+        os.makedirs(os.path.join(policy, "authorized"), exist_ok=True)
+        zmq.auth.create_certificates(policy, "policy")
+        folders.append(policy)
+    ppub = os.path.join(policy, "policy.key")
     for role, n in (("actor", actors), ("client", clients)):
-        taken = [int(m[1]) for f in os.listdir(authorized) if (m := re.fullmatch(rf"{role}(\d+)\.key", f))]
+        names = os.listdir(authorized) + os.listdir(out)  # a revoked key's folder keeps its number taken
+        taken = [int(m[1]) for f in names if (m := re.fullmatch(rf"{role}(\d+)(?:\.key)?", f))]
         first = max(taken, default=0) + 1
         for i in range(first, first + n):
             folder = os.path.join(out, f"{role}{i}")
-            os.makedirs(folder, exist_ok=True)
+            os.makedirs(folder, exist_ok=False)  # never over another pair
             pub, secret = zmq.auth.create_certificates(folder, f"{role}{i}")
+            if role == "client" and os.path.isfile(ppub):  # the policy service lists clients, and they know its key
+                shutil.copy(pub, os.path.join(policy, "authorized", os.path.basename(pub)))
+                shutil.copy(ppub, os.path.join(folder, "policy.key"))
             shutil.move(pub, os.path.join(authorized, os.path.basename(pub)))  # the learner lists it
             shutil.copy(lpub, os.path.join(folder, "learner.key"))
             folders.append(folder)
@@ -120,12 +134,13 @@ def server_keys(folder: str, authorized: str = "") -> ServerKeys:
     return ServerKeys(public, secret, os.path.join(folder, "authorized"))
 
 
-def client_keys(folder: str) -> ClientKeys:
+def client_keys(folder: str, server: str = "learner.key") -> ClientKeys:
     """An actor's or client's keys (OUT/actor1 or OUT/client1): its own secret key and the
-    learner's public key."""
-    public, secret = _own_pair(folder, "learner.key", "an actor or client")
-    server, _ = _load(os.path.join(folder, "learner.key"), False)
-    return ClientKeys(public, secret, server)
+    public key of the server it talks to (`server`: learner.key, or a client's policy.key for
+    `doomfleet serve --keys OUT/policy`)."""
+    public, secret = _own_pair(folder, server, "an actor or client")
+    server_public, _ = _load(os.path.join(folder, server), False)
+    return ClientKeys(public, secret, server_public)
 
 
 def authorized_keys(folder: str) -> tuple[set, set]:

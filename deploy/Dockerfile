@@ -1,6 +1,9 @@
 # One image for every role: `doomfleet learner`, `doomfleet actor`, `doomfleet serve`, ...
 #
-#   podman build -f deploy/Dockerfile -t doomfleet .        (or docker build; from the checkout's root)
+#   podman build -f deploy/Dockerfile -t doomfleet:0.1.0 .  (or docker build; from the checkout's root)
+#
+# RUN --mount needs BuildKit: podman and buildah have it, docker 23 and later use it by default,
+# an older docker (and docker-compose 1.29's builds) needs DOCKER_BUILDKIT=1.
 #
 # What a build needs from the machine it runs on is passed in here, never committed:
 #   --build-arg BASE=...              a slim Python 3.11 image (default python:3.11-slim-bookworm)
@@ -66,6 +69,7 @@ RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
     python3 -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
       > /tmp/requirements.txt \
     && python3 -m pip install --no-cache-dir --find-links /wheels -r /tmp/requirements.txt "${TORCH}" \
+         "setuptools>=64" wheel \
     && rm /tmp/requirements.txt
 
 COPY README.md ./
@@ -77,7 +81,7 @@ COPY serving/ serving/
 COPY doomfleet/ doomfleet/
 COPY doomfleet_client/ doomfleet_client/
 COPY configs/ configs/
-# (setuptools from the base: no build environment fetched from the index for a rebuild)
+# (setuptools from the layer above: no build environment fetched from the index for a rebuild)
 RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
     python3 -m pip install --no-cache-dir --no-deps --no-build-isolation . \
     && rm -rf build ./*.egg-info

@@ -58,7 +58,8 @@ services:
 
   serve:
     <<: *image
-    command: ["serve", "/runs/main", "--host", "0.0.0.0", "--port", "5560", "--keys", "/keys/learner"]
+    # a key pair of its own (never the learner's secret); clients name it: server_key="policy.key"
+    command: ["serve", "/runs/main", "--host", "0.0.0.0", "--port", "5560", "--keys", "/keys/policy"]
     volumes:
       - runs:/runs:ro
       - keys:/keys:ro

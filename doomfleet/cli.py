@@ -97,8 +97,9 @@ def main(argv=None) -> int:
         except security.KeysError as e:
             print(e, file=sys.stderr)
             return 2
-        print(f"learner: --service.keys {args.out}/learner; actors: --keys {args.out}/actorN; "
-              f"clients: PolicyClient(..., keys='{args.out}/clientN'). Copy each folder to its machine only.",
+        print(f"learner: --service.keys {args.out}/learner; doomfleet serve: --keys {args.out}/policy; actors: --keys "
+              f"{args.out}/actorN; clients: PolicyClient(..., keys='{args.out}/clientN') (server_key='policy.key' for "
+              f"doomfleet serve). Copy each folder to its machine only.",
               file=sys.stderr)
         return 0
     if args.command == "play":

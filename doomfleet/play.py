@@ -16,13 +16,13 @@ def add_args(p) -> None:
 
 
 def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILON, timeout_s: float = 5.0,
-         keys: str | None = None) -> list:
+         keys: str | None = None, server_key: str = "learner.key") -> list:
     """Play `episodes` here through the policy service; `epsilon` is an epsilon-greedy policy's
     exploration (a sampling policy ignores it)."""
     from actor.env import DoomEnv
     from common.config import EnvConfig, from_known_fields
 
-    client = PolicyClient(server, timeout_s=timeout_s, keys=keys)
+    client = PolicyClient(server, timeout_s=timeout_s, keys=keys, server_key=server_key)
     try:
         info = client.info()
         env_cfg, _ = from_known_fields(EnvConfig, info["env"], "the server's env.")  # its preprocessing, checked
@@ -56,7 +56,7 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILO
 def run(args) -> int:
     try:
         o = read_options(args, PlayOptions)
-        eps = play(o.server, o.episodes, o.seed, o.epsilon, o.timeout_s, o.keys or None)
+        eps = play(o.server, o.episodes, o.seed, o.epsilon, o.timeout_s, o.keys or None, o.server_key)
     except (PolicyServerError, ConfigError) as e:
         print(f"cannot play: {e}", file=sys.stderr)
         return 2

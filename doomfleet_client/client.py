@@ -25,11 +25,13 @@ class PolicyServerError(RuntimeError):
 
 class PolicyClient:
     def __init__(self, address: str, timeout_s: float = 5.0, retries: int = 2, context: zmq.Context | None = None,
-                 keys: str | None = None):
+                 keys: str | None = None, server_key: str = "learner.key"):
         """`keys`: this client's CURVE key folder (OUT/client1 from `doomfleet keys OUT`) for a
-        learner started with --service.keys."""
+        learner started with --service.keys; `server_key`: the file in it with the server's
+        public key, learner.key for a learner's policy port, policy.key for `doomfleet serve
+        --keys OUT/policy`."""
         self.address, self.timeout_ms, self.retries = address, int(timeout_s * 1000), retries
-        self._curve = _load_keys(keys) if keys else None
+        self._curve = _load_keys(keys, server_key) if keys else None
         self._ctx = context or zmq.Context.instance()
         self._ids = itertools.count(1)
         self._sock = None
@@ -165,12 +167,12 @@ class Session:
         return self.client._result(msg, 0)
 
 
-def _load_keys(folder: str) -> tuple:
+def _load_keys(folder: str, server_key: str) -> tuple:
     """(public, secret, server public) from a client key folder."""
     from common.security import KeysError, client_keys  # zmq only: the client stays light
 
     try:
-        k = client_keys(folder)
+        k = client_keys(folder, server_key)
     except KeysError as e:
         raise PolicyServerError(str(e)) from None
     return k.public, k.secret, k.server

@@ -1,14 +1,10 @@
 """The learner service: one process, one loop, three sockets, composed of parts that each keep
-their own state:
-
-- the sockets (learner/wire.py), what is answered on them (learner/desk.py), and the gate every
-  chunk passes before the trainer sees it (learner/gate.py),
-- the algorithm's record and trainer (learner/algos/: registry.py, base.py, a folder each),
-- the actor table (learner/actors.py): registration, liveness, credits, actors.json,
-- the run (learner/run/): counters, checkpoints, replay snapshots, versions (runstate.py), the
-  running figures (metrics.py), epochs and their evaluations (epochs.py, evaluations.py),
-- hooks that run beside the loop and take each weights broadcast (the policy service;
-  learner/hooks.py).
+their own state: the sockets (learner/wire.py), what is answered on them (learner/desk.py) and
+the gate every chunk passes before the trainer sees it (learner/gate.py); the algorithm's record
+and trainer (learner/algos/); the actor table (learner/actors.py: registration, liveness,
+credits); the run (learner/run/: counters, checkpoints, replay snapshots, versions, the running
+figures, epochs and their evaluations); hooks beside the loop that take each weights broadcast
+(the policy service; learner/hooks.py).
 
 Each turn of the loop answers control messages, reads chunks through the gate, trains, and
 publishes weights when they changed (at most every `publish_interval_s`; docs/architecture.md).
@@ -156,10 +152,9 @@ class Learner:
         write_train(self.epoch_log, k, figures)
         self.c.epoch = k
         self.save_checkpoint(name=f"epoch_{k:04d}.pt")
-        score = figures["train/score_mean"]
+        score = "n/a" if figures["train/score_mean"] is None else f"{figures['train/score_mean']:.2f}"
         log.info("epoch %d/%d ended at %d observations (%d frames), train score %s over %d episodes", k,
-                 self.cfg.run.epochs, self.c.observations, self.c.frames,
-                 "n/a" if score is None else f"{score:.2f}", figures["train/episodes"])
+                 self.cfg.run.epochs, self.c.observations, self.c.frames, score, figures["train/episodes"])
         self.evals.add(k)  # with --run.evaluate false the row is written at once, without eval figures
 
     # -- experience -------------------------------------------------------------------------
@@ -240,6 +235,7 @@ class Learner:
         row, over = {}, self.c.observations >= budget  # resumed after its end (a job started again): no new checkpoint
         if over:
             log.info("run %s is over (%d of %d observations)", self.run_state.run_id, self.c.observations, budget)
+        ended = False  # the loop ran out without an error: only then may the learner stay up serving
         try:
             while not self.stopping and self.c.observations < budget:
                 now = time.monotonic()
@@ -267,6 +263,7 @@ class Learner:
                     last_ckpt = now
                 if not trained and not ingested:
                     wire.wait(5)
+            ended = True
         finally:
             self.finished = self.c.observations >= budget
             if telemetry is not None:  # stopping: no new actors (staying, it answers clients: still ready)
@@ -274,13 +271,18 @@ class Learner:
             self.run_state.bank_time()
             try:
                 if not over:
+                    if self.finished and self.weights_changed():
+                        self.publish()  # the final weights, to the actors and to the policy service
                     self.save_checkpoint(final=True)
                     row = self.report(reporter)
                 reporter.close()
+            except BaseException:
+                ended = False  # a final checkpoint that failed: exit with the error, do not stay up
+                raise
             finally:
                 if self.finished:
                     desk.farewell(self.facts())
-                    if r.when_done == "serve":  # stay up: the policy service answers with the final weights
+                    if r.when_done == "serve" and ended:  # stay up: the policy service answers with the final weights
                         log.info("run over: serving its final weights until stopped (--run.when_done serve)")
                         desk.stay(self.facts(), lambda: self._beat(telemetry), lambda: self.stopping)
                 for hook in self.hooks:

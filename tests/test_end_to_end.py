@@ -245,8 +245,23 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
         assert urllib.request.urlopen(f"http://127.0.0.1:{p + 4}/readyz", timeout=5).status == 200
         final = rows(run_dir)[-1]
         assert final["charts/observations"] >= 600
+        # the weights it serves are the final checkpoint's, not the last ones published on the way
+        import numpy as np
+        import torch
+
+        from common.checkpoint import load_latest
+        from common.networks import build_network
+
+        state = load_latest(os.path.join(run_dir, "checkpoints"))
+        model = build_network(state["net"])
+        model.load_state_dict(state["algo"]["online"])
+        obs = np.random.default_rng(0).integers(0, 255, (state["net"]["history"], state["net"]["height"],
+                                                          state["net"]["width"]), dtype=np.uint8)
+        with torch.no_grad():
+            q = model(torch.from_numpy(obs)[None])[0].numpy()
         with PolicyClient(f"tcp://127.0.0.1:{p + 3}") as c:
             assert c.info()["version"] == final["charts/weights_version"]
+            np.testing.assert_allclose(c.act(obs)["q"], q, rtol=1e-5, atol=1e-6)
         late = run_cmd(actor, timeout=60)
         assert late.returncode == 0 and "over" in late.stderr, late.stderr[-3000:]
     finally:

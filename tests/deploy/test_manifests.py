@@ -72,7 +72,7 @@ def pods(docs):
 
 
 def test_the_learner_survives_rescheduling_and_actors_find_it(built):
-    _, _, docs = built
+    name, _, docs = built
     learner = of_kind(docs, "StatefulSet", "doomfleet-learner")
     spec, pod = learner["spec"], learner["spec"]["template"]["spec"]
     assert spec["replicas"] == 1
@@ -91,7 +91,11 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     assert "initialDelaySeconds" not in c["livenessProbe"]
     assert "--service.metrics_port=9100" in args
     assert of_kind(docs, "PodDisruptionBudget", "doomfleet-learner")["spec"]["minAvailable"] == 1
-    assert pod["priorityClassName"] == of_kind(docs, "PriorityClass", "doomfleet-learner")["metadata"]["name"]
+    if name in ("overlays/prod", "overlays/gpu"):  # scheduled first, preempting nothing
+        priority = of_kind(docs, "PriorityClass", "doomfleet-learner")
+        assert pod["priorityClassName"] == priority["metadata"]["name"] and priority["preemptionPolicy"] == "Never"
+    else:  # a cluster-wide object: not in every overlay, where deleting one would take prod's
+        assert "priorityClassName" not in pod and not [d for d in docs if d["kind"] == "PriorityClass"]
     actor = of_kind(docs, "Job", "doomfleet-actor")
     (a,) = actor["spec"]["template"]["spec"]["containers"]
     parses(args_of(a))
@@ -128,6 +132,8 @@ def test_keys_are_secrets_mounted_as_folders_and_pods_are_hardened(built):
                 if m["mountPath"].startswith("/keys"):
                     secret = volumes[m["name"]]["secret"]
                     assert m["readOnly"] and secret["defaultMode"] & 0o007 == 0, "keys readable by others"
+                    # root owns a Secret's files, the pod's fsGroup is their group: the user reads them by it
+                    assert secret["defaultMode"] & 0o040 and sc["fsGroup"] == sc["runAsGroup"]
                     assert "items" not in secret, "a Secret's key that no list names is never mounted"
                 if m["mountPath"] == "/dev/shm":
                     assert volumes[m["name"]]["emptyDir"]["medium"] == "Memory"
@@ -260,3 +266,14 @@ def test_docker_compose_1_29_reads_the_compose_file(tmp_path):
     r = subprocess.run([tool("docker-compose"), "-p", "doomfleet", "-f", os.path.join(DEPLOY, "compose.yaml"), "config", "-q"],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("unit", ["doomfleet-learner.service", "doomfleet-actor.service"])
+def test_the_systemd_units_commands_parse_and_a_finished_run_stays_stopped(unit):
+    lines = dict(line.split("=", 1) for line in open(os.path.join(DEPLOY, unit)).read().splitlines()
+                 if "=" in line and not line.startswith("#"))
+    argv = lines["ExecStart"].split()
+    assert argv[0].endswith("/doomfleet")
+    env = {"${LEARNER}": "tcp://learner:5555", "${WORKERS}": "4", "${KEYS}": "/srv/doomfleet/keys/actor1"}
+    parses([env.get(a, a) for a in argv[1:]])
+    assert lines["Restart"] == "on-failure"  # exit 0 (the run is over) is not restarted

@@ -222,3 +222,28 @@ def test_the_learner_serves_its_latest_weights_on_port_p_plus_3(tmp_path, base_p
     finally:
         p.send_signal(signal.SIGINT)
         p.communicate(timeout=60)
+
+
+def test_serve_has_a_key_pair_of_its_own_and_admits_the_clients_with_it(tmp_path, base_port):
+    """`doomfleet keys` makes OUT/policy for `doomfleet serve --keys`: the policy service's host
+    holds no secret key of the learner's (it could not pose as the learner to actors); clients
+    name its public key with server_key="policy.key"."""
+    ckpt, _, _ = make_run(tmp_path / "dqn", "dqn")
+    keys = tmp_path / "keys"
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "keys", str(keys)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in (keys / "policy").iterdir()) == ["authorized", "policy.key", "policy.key_secret"]
+    assert sorted(p.name for p in (keys / "policy" / "authorized").iterdir()) == ["client1.key"]  # no actor's
+    assert (keys / "client1" / "policy.key").read_bytes() == (keys / "policy" / "policy.key").read_bytes()
+    s = Server(ckpt, base_port, "--keys", str(keys / "policy"))
+    addr = f"tcp://127.0.0.1:{base_port}"
+    try:
+        with PolicyClient(addr, keys=str(keys / "client1"), server_key="policy.key") as c:
+            assert c.info()["version"] == 7
+        # a client that takes it for the learner (learner.key) completes no handshake
+        with PolicyClient(addr, timeout_s=0.5, retries=0, keys=str(keys / "client1")) as c, \
+                pytest.raises(PolicyServerError):
+            c.info()
+    finally:
+        s.stop()

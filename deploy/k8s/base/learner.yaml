@@ -43,7 +43,6 @@ spec:
     spec:
       # longer than a final checkpoint with a replay snapshot: SIGTERM, then this long before SIGKILL
       terminationGracePeriodSeconds: 180
-      priorityClassName: doomfleet-learner  # the run's one stateful part: preempts actors, not the reverse
       automountServiceAccountToken: false  # it never talks to the API server
       securityContext:
         runAsNonRoot: true
@@ -138,12 +137,3 @@ spec:
   selector:
     matchLabels:
       app.kubernetes.io/component: learner
----
-apiVersion: scheduling.k8s.io/v1
-kind: PriorityClass
-metadata:
-  name: doomfleet-learner
-value: 100000
-preemptionPolicy: PreemptLowerPriority
-globalDefault: false
-description: "doomfleet's learner: the run's one stateful pod goes before its actors"

@@ -1,4 +1,5 @@
-# The thesis's task at scale: DeathMatch, 32 actors, a pinned image, Prometheus scraping.
+# The thesis's task at scale: DeathMatch, 32 actors, a pinned image, Prometheus scraping, the
+# learner scheduled first (components/priority).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: doomfleet
@@ -7,6 +8,7 @@ resources:
   - ../../base
 components:
   - ../../components/servicemonitor
+  - ../../components/priority
 images:  # the project's version, pushed to your registry
   - name: doomfleet
     newName: registry.example.com/doomfleet
