@@ -22,12 +22,18 @@ def _quota(root: str) -> float | None:
         return None
 
 
+def _affinity() -> list | None:
+    """The cores this process may run on, sorted; None where the platform cannot say."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+
+
 def available_cores(cgroup_root: str = "/sys/fs/cgroup") -> int:
     """The cores this process may run on, at most the CPU quota (rounded up), at least 1."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
+    mask = _affinity()
+    cores = len(mask) if mask is not None else os.cpu_count() or 1
     quota = _quota(cgroup_root)
     if quota is not None:
         cores = min(cores, math.ceil(quota))
@@ -40,9 +46,9 @@ def own_cores(cgroup_root: str = "/sys/fs/cgroup") -> tuple:
     Kubernetes CPU limit, over the node's every core) the mask is shared with the node's other
     containers: pinning round-robin from its first core would put every such container's
     workers on that same core, so the scheduler places them instead."""
-    if not hasattr(os, "sched_getaffinity"):
+    cores = _affinity()
+    if cores is None:
         return None, "this platform has no CPU affinity"
-    cores = sorted(os.sched_getaffinity(0))
     quota = _quota(cgroup_root)
     if quota is not None and quota < len(cores):
         return None, f"a CPU quota of {quota:g} over {len(cores)} cores: the cores are shared, not this process's own"

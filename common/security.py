@@ -68,6 +68,7 @@ def make_keys(out: str, actors: int = 1, clients: int = 1, add: bool = False) ->
     ones its authorized/ lists (a new client: then give the learner the new public key)."""
     learner = os.path.join(out, "learner")
     authorized = os.path.join(learner, "authorized")
+    policy = os.path.join(out, "policy")  # `doomfleet serve`'s own pair: it never holds the learner's secret
     if add:
         lpub = os.path.join(learner, "learner.key")
         if not os.path.isfile(lpub) or not os.path.isdir(authorized):
@@ -76,12 +77,9 @@ def make_keys(out: str, actors: int = 1, clients: int = 1, add: bool = False) ->
     else:
         os.makedirs(authorized, exist_ok=True)
         lpub, _ = zmq.auth.create_certificates(learner, "learner")
-    folders = [] if add else [learner]
-    policy = os.path.join(out, "policy")  # `doomfleet serve`'s own pair: it never holds the learner's secret
-    if not add:
         os.makedirs(os.path.join(policy, "authorized"), exist_ok=True)
         zmq.auth.create_certificates(policy, "policy")
-        folders.append(policy)
+    folders = [] if add else [learner, policy]
     ppub = os.path.join(policy, "policy.key")
     for role, n in (("actor", actors), ("client", clients)):
         names = os.listdir(authorized) + os.listdir(out)  # a revoked key's folder keeps its number taken

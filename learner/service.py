@@ -235,7 +235,7 @@ class Learner:
         row, over = {}, self.c.observations >= budget  # resumed after its end (a job started again): no new checkpoint
         if over:
             log.info("run %s is over (%d of %d observations)", self.run_state.run_id, self.c.observations, budget)
-        ended = False  # the loop ran out without an error: only then may the learner stay up serving
+        ended = stay = False  # ended: the loop ran out without an error; stay: --run.when_done serve, after it
         try:
             while not self.stopping and self.c.observations < budget:
                 now = time.monotonic()
@@ -276,13 +276,11 @@ class Learner:
                     self.save_checkpoint(final=True)
                     row = self.report(reporter)
                 reporter.close()
-            except BaseException:
-                ended = False  # a final checkpoint that failed: exit with the error, do not stay up
-                raise
+                stay = ended and self.finished and r.when_done == "serve"  # only after a final checkpoint that succeeded
             finally:
                 if self.finished:
                     desk.farewell(self.facts())
-                    if r.when_done == "serve" and ended:  # stay up: the policy service answers with the final weights
+                    if stay:  # stay up: the policy service answers with the final weights
                         log.info("run over: serving its final weights until stopped (--run.when_done serve)")
                         desk.stay(self.facts(), lambda: self._beat(telemetry), lambda: self.stopping)
                 for hook in self.hooks:

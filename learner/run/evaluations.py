@@ -165,8 +165,5 @@ def random_baseline(cfg, run_dir: str, observations: int, should_stop=lambda: Fa
         if k not in done:
             write_train(epoch_log, k, {"observations": 0, "frames": 0, "train/episodes": 0})  # nothing trains
             evals.add(k)
-    evals.wait(should_stop)
-    if should_stop():
-        evals.stop()
-    epoch_log.close()
+    evals.finish(True, should_stop)
     return 0 if not should_stop() else 130

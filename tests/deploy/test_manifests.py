@@ -21,12 +21,13 @@ OVERLAYS = ["base", "overlays/dev", "overlays/prod", "overlays/gpu"]
 BIN = os.path.dirname(sys.executable)
 
 
-def tool(name: str) -> str:
-    path = shutil.which(name) or shutil.which(name, path=BIN)
+def tool(name: str, also: str = BIN, how: str = "kubectl from the machine, the rest with .[test]") -> str:
+    """The path of a command on PATH or in the folder `also`; in CI its absence fails the test."""
+    path = shutil.which(name) or shutil.which(name, path=also)
     if path is None:
         if os.environ.get("CI"):
-            pytest.fail(f"{name} is not installed (CI installs it: kubectl from the machine, the rest with .[test])")
-        pytest.skip(f"{name} is not installed")
+            pytest.fail(f"{name} is not installed (CI installs it: {how})")
+        pytest.skip(f"{name} is not installed ({how})")
     return path
 
 
@@ -193,11 +194,7 @@ def test_overlays_differ_where_they_say(built):
 
 def checkov(path: str, framework: str) -> dict:
     """checkov's results for one file, offline (--skip-download: no guidelines fetched)."""
-    exe = shutil.which("checkov") or shutil.which("checkov", path=os.path.join(ROOT, ".venv-checkov", "bin"))
-    if exe is None:
-        if os.environ.get("CI"):
-            pytest.fail("checkov is not installed (.ci/run installs it in .venv-checkov)")
-        pytest.skip("checkov is not installed (python3 -m venv .venv-checkov && .venv-checkov/bin/pip install checkov)")
+    exe = tool("checkov", os.path.join(ROOT, ".venv-checkov", "bin"), ".ci/run makes .venv-checkov with it")
     r = subprocess.run([exe, "-f", path, "--framework", framework, "--skip-download", "-o", "json"],
                        capture_output=True, text=True, timeout=300, cwd=ROOT)
     out = json.loads(r.stdout)
