@@ -38,7 +38,8 @@ def run(args) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
     return supervise(o.learner, o.workers, None if o.seed < 0 else o.seed, o.pin_cpus, args.log_level,
-                     keys_dir=o.keys or None, audit_dir=o.audit_dir or None, nice=o.nice)
+                     keys_dir=o.keys or None, audit_dir=o.audit_dir or None, nice=o.nice,
+                     health=(o.health_host, o.health_port) if o.health_port else None, stale_s=o.stale_s)
 
 
 def main(argv=None) -> int:

@@ -83,6 +83,7 @@ class Link:
         self._announced_at = None
         self._last_request = self._last_beat = self._last_hello = 0.0
         self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
+        self.on_word = lambda: None  # called on each message from the learner that decodes
 
     # -- joining ------------------------------------------------------------------------------
     def _send_control(self, kind: str, meta: dict) -> None:
@@ -109,6 +110,7 @@ class Link:
                 except ProtocolError as e:
                     self.rejected(e.reason, str(e), "learner")
                     continue
+                self.on_word()
                 if msg.kind == "error":
                     raise SystemExit(f"learner refused this actor: {msg.meta['reason']}: {msg.meta['detail']}")
                 self._stop_watching_handshakes()
@@ -158,6 +160,7 @@ class Link:
         except ProtocolError as e:
             self.rejected(e.reason, str(e), "learner")
             return
+        self.on_word()
         if msg.kind == "credit":
             self.credit_upto = msg.meta["upto"]  # absolute: the newest grant stands
         elif msg.kind == "error":

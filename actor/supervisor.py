@@ -12,6 +12,7 @@ import signal
 import time
 
 from actor.gameguard import WEDGED_EXIT
+from actor.health import SupervisorHealth
 from actor.worker import CONFIG_EXIT, NEW_RUN_EXIT, worker_main
 from common.cores import own_cores
 from common.stopping import stop_on_signals
@@ -50,15 +51,19 @@ def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup") -> lis
 
 def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
               log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None,
-              audit_dir: str | None = None, nice: int = 0) -> int:
+              audit_dir: str | None = None, nice: int = 0, health: tuple | None = None,
+              stale_s: float = 30.0) -> int:
+    """health: (host, port) to serve /healthz and /readyz on (actor/health.py), or None."""
     ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
     cpus = cpu_plan(workers, pin)
     stopping = stop_on_signals()
+    heard = ctx.Array("d", workers, lock=False)  # when each worker last heard from the learner
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
-        p = ctx.Process(target=worker_process, args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice),
-                        name=f"actor{i}", daemon=False)
+        heard[i] = 0.0
+        p = ctx.Process(target=worker_process, name=f"actor{i}", daemon=False,
+                        args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice, heard))
         p.start()
         started[i] = time.monotonic()
         return p
@@ -68,9 +73,16 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
     restarts = {i: 0 for i in range(workers)}
     done: set = set()
     gave_up: set = set()  # workers not restarted for a reason of their own: the supervisor exits 1
+    probes = None
+    if health is not None:
+        probes = SupervisorHealth(*health, heard, started, stale_s)
+        probes.start()
+        log.info("actor health on http://%s:%d/healthz and /readyz", *health)
     log.info("started %d actor processes for %s (cores %s)", workers, address, cpus)
     while not stopping and len(done) < workers:
         time.sleep(0.2)
+        if probes is not None:
+            probes.turned, probes.running = time.monotonic(), [i for i in procs if i not in done]
         for i, p in list(procs.items()):
             if i in done or p.is_alive():
                 continue
@@ -99,6 +111,8 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             log.warning("actor %d %s; restarting (%d)", i, why, restarts[i])
             time.sleep(min(5.0, 0.2 * (restarts[i] - 1)))
             procs[i] = start(i)
+    if probes is not None:
+        probes.stop()
     for p in procs.values():
         if p.is_alive():
             p.terminate()

@@ -49,6 +49,7 @@ class Actor:
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.frames = self.episodes = self.game_restarts = 0
         self.link = None
+        self.on_word = lambda: None  # called on each message from the learner (actor/health.py)
         self.games: list = []
         self._stop_early = False
 
@@ -153,6 +154,7 @@ class Actor:
         self.link = link = Link(ctx, self.address, self.host, self.actor_id, self.keys)
         link.stopping = self._stop_early
         link.counters = self._counters
+        link.on_word = self.on_word
         welcome = link.handshake()
         try:
             env_cfg, settings, net, ports = read_welcome(welcome)
@@ -257,8 +259,9 @@ def lower_priority(nice: int) -> None:
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
-                keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0) -> int:
-    """Entry point of one actor process."""
+                keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0, heard=None) -> int:
+    """Entry point of one actor process. heard: the supervisor's shared array, where slot `index`
+    gets the time (time.monotonic()) of each message from the learner (actor/health.py)."""
     from common.logs import setup_logging
 
     setup_logging(log_level, f"actor{index}")
@@ -286,5 +289,7 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
             log.error("%s", e)
             return CONFIG_EXIT
     actor = Actor(address, index, seed, keys, audit_dir)
+    if heard is not None:
+        actor.on_word = lambda: heard.__setitem__(index, time.monotonic())
     stop_on_signals(lambda: setattr(actor, "stopping", True))
     return actor.run()

@@ -28,6 +28,12 @@ class ActorOptions:
                          "snapshot against (common/audit.py)")
     nice: int = opt(0, "niceness of the workers and their game engines (0-19): above 0 they yield a core to "
                     "processes of normal priority, a learner on the same host among them", min=0, max=19)
+    health_port: int = opt(0, "HTTP port for probes (0 = none): /healthz answers 200 while the supervisor runs; "
+                           "/readyz 200 while every worker hears from its learner, else 503 and, worker by "
+                           "worker, what is missing (a learner away, a key it does not list)", min=0, max=65535)
+    health_host: str = opt("127.0.0.1", "interface for --health-port (0.0.0.0 for a Kubernetes probe)")
+    stale_s: float = opt(30.0, "/readyz says 503 once a worker has heard nothing from its learner for this long "
+                         "(it hears a status reply to every heartbeat, each second)", min=1.0, max=3600.0)
 
 
 @dataclass

@@ -20,7 +20,7 @@
 #                                     `docker run --gpus all`, or Kubernetes' nvidia.com/gpu: k8s/overlays/gpu).
 ARG BASE=python:3.11-slim-bookworm
 # checkov:skip=CKV_DOCKER_7: the base is a build argument; pass a tag or digest of your own (BASE=...@sha256:...)
-# checkov:skip=CKV_DOCKER_2: one image for every role; the learner's health is HTTP /healthz, which compose's healthcheck and the manifests' probes ask (an actor has no port)
+# checkov:skip=CKV_DOCKER_2: one image for every role; health is HTTP on a port each role picks (the learner's --service.metrics_port, an actor's --health-port), which compose's healthchecks and the manifests' probes ask
 FROM ${BASE}
 
 ARG PIP_INDEX_URL=https://pypi.org/simple

@@ -48,13 +48,20 @@ services:
 
   actor:
     <<: *image
-    command: ["actor", "--learner", "tcp://learner:5555", "--workers", "1", "--keys", "/keys/actor1"]
+    command: ["actor", "--learner", "tcp://learner:5555", "--workers", "1", "--keys", "/keys/actor1",
+              "--health-port", "9101"]
     volumes:
       - keys:/keys:ro
     depends_on:
       learner:
         condition: service_healthy
     restart: on-failure  # exits 0 when the learner says the run is over
+    healthcheck:  # unhealthy while its workers hear nothing from the learner (a key it does not list)
+      test: ["CMD", "python3", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:9101/readyz')"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 60s
 
   serve:
     <<: *image

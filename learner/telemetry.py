@@ -10,18 +10,18 @@
   until the learner stops; else 503. A readiness probe routes actors and clients only to it.
 
 prometheus_client's own HTTP server answers 200 on every path, so health could not mean
-anything there: this module serves all three paths itself.
+anything there: all three paths are served by common/health.py.
 """
 from __future__ import annotations
 
-import http.server
 import logging
 import re
-import threading
 import time
 
 from prometheus_client import CollectorRegistry, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+from common.health import TEXT, Endpoint
 
 log = logging.getLogger("learner")
 
@@ -90,7 +90,7 @@ class Telemetry:
         self.last_beat = time.monotonic()
         self.registry = CollectorRegistry(auto_describe=False)
         self.registry.register(self)
-        self._server = None
+        self._endpoint = None
 
     def collect(self):  # the registry's collector protocol
         return families(self.row)
@@ -102,43 +102,23 @@ class Telemetry:
         return time.monotonic() - self.last_beat < self.stall_s
 
     def start(self) -> None:
-        telemetry = self
+        def metrics():
+            return 200, generate_latest(self.registry), "text/plain; version=0.0.4; charset=utf-8"
 
-        class Handler(http.server.BaseHTTPRequestHandler):
-            def do_GET(self):  # noqa: N802 (the http.server name)
-                path = self.path.split("?", 1)[0]
-                if path == "/metrics":
-                    self._send(200, generate_latest(telemetry.registry), "text/plain; version=0.0.4; charset=utf-8")
-                elif path == "/healthz":
-                    ok = telemetry.healthy()
-                    self._send(200 if ok else 503, b"ok\n" if ok else b"the learner's loop has stalled\n")
-                elif path == "/readyz":
-                    ok = telemetry.ready and telemetry.healthy()
-                    self._send(200 if ok else 503, b"ready\n" if ok else b"not serving actors\n")
-                else:
-                    self._send(404, b"try /metrics, /healthz or /readyz\n")
+        def health():
+            ok = self.healthy()
+            return (200, b"ok\n", TEXT) if ok else (503, b"the learner's loop has stalled\n", TEXT)
 
-            def _send(self, code: int, body: bytes, kind: str = "text/plain; charset=utf-8"):
-                self.send_response(code)
-                self.send_header("Content-Type", kind)
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
+        def ready():
+            ok = self.ready and self.healthy()
+            return (200, b"ready\n", TEXT) if ok else (503, b"not serving actors\n", TEXT)
 
-            def log_message(self, *args):  # probes every few seconds: not worth a log line
-                pass
-
-        try:
-            self._server = http.server.ThreadingHTTPServer((self.host, self.port), Handler)
-        except OSError as e:
-            raise SystemExit(f"cannot serve metrics on {self.host}:{self.port} ({e}); pick another "
-                             f"--service.metrics_port") from None
-        self._server.daemon_threads = True
-        threading.Thread(target=self._server.serve_forever, name="telemetry", daemon=True).start()
+        self._endpoint = Endpoint(self.host, self.port, {"/metrics": metrics, "/healthz": health, "/readyz": ready},
+                                  "--service.metrics_port")
+        self._endpoint.start()
         log.info("metrics on http://%s:%d/metrics, health on /healthz and /readyz", self.host, self.port)
 
     def stop(self) -> None:
         self.ready = False
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
+        if self._endpoint is not None:
+            self._endpoint.stop()

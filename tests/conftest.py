@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-PORTS = 5  # P (control), P+1 (experience), P+2 (weights), P+3 (policy service), P+4 (a metrics port)
+PORTS = 7  # P (control), P+1 (experience), P+2 (weights), P+3 (policy service), P+4 (a metrics port), P+5 and P+6 (actors' health ports)
 
 
 def _port_range() -> tuple:
@@ -35,8 +35,8 @@ def _reserve(port: int):
 
 @pytest.fixture
 def base_port():
-    """A port P with P .. P+4 free for a learner (control, experience, weights, policy service, a
-    metrics port), held for the whole test. The learner takes one --service.port and binds P..P+3
+    """A port P with P .. P+6 free for a learner (control, experience, weights, policy service, a
+    metrics port) and two actors' health ports, held for the whole test. The learner takes one --service.port and binds P..P+3
     itself (no port 0), so these are probed; to keep the probe from racing, each port stays bound
     (not listening) until the test ends: any other probe, ours in another pytest or a plain bind,
     fails against it, and only a socket with SO_REUSEADDR (ZeroMQ's and http.server's listeners)

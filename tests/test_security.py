@@ -34,9 +34,25 @@ def logged(cmd, log):
         return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh)
 
 
-def actor(port, log, keys=None):
+def actor(port, log, keys=None, health_port=None):
     cmd = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{port}", "--workers", "1"]
+    if health_port:
+        cmd += ["--health-port", str(health_port), "--stale-s", "3"]
     return logged(cmd + (["--keys", keys] if keys else []), log)
+
+
+def probe(port, path):
+    """(status, body) of an actor's health endpoint; (None, reason) while it does not answer."""
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5) as r:
+            return r.status, r.read().decode()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read().decode()
+    except OSError as e:
+        return None, str(e)
 
 
 def read(path):
@@ -147,8 +163,10 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
     try:
         wait_until(lambda: "listening on" in read(logs / "learner.log"), 60, "the learner to listen")
         # started once the learner listens, so every attempt of theirs meets it
-        procs = [actor(base_port, logs / "listed.log", f"{keys}/actor1"), actor(base_port, logs / "keyless.log"),
-                 actor(base_port, logs / "unlisted.log", unlisted_actor),
+        listed_health, unlisted_health = base_port + 5, base_port + 6
+        procs = [actor(base_port, logs / "listed.log", f"{keys}/actor1", listed_health),
+                 actor(base_port, logs / "keyless.log"),
+                 actor(base_port, logs / "unlisted.log", unlisted_actor, unlisted_health),
                  actor(base_port, logs / "foreign.log", f"{other}/actor1")]
         wait_until(lambda: last_row(root).get("charts/observations", 0) >= 60, 90, "the listed actor's experience")
         # What shows that nothing else got in is meant: the learner answers handshakes, accepting
@@ -170,6 +188,11 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         # is answered with nothing at all: its waiting line asks whether --keys fits this learner)
         wait_until(lambda: "refused this actor's key" in read(logs / "unlisted.log"), 30, "the unlisted actor's error")
         assert "add the actor's public key" in read(logs / "unlisted.log")
+        # their probes tell them apart: alive both, ready only the one the learner talks to
+        assert probe(listed_health, "/healthz")[0] == probe(unlisted_health, "/healthz")[0] == 200
+        assert probe(listed_health, "/readyz")[0] == 200, probe(listed_health, "/readyz")
+        code, body = probe(unlisted_health, "/readyz")
+        assert code == 503 and "no word from the learner" in body and "list this actor's key" in body, (code, body)
         wait_until(lambda: "does --keys hold this learner's public key" in read(logs / "foreign.log"), 60,
                    "the foreign actor's hint")
         n = row_count(root)
@@ -193,11 +216,18 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
             (victim,) = [a["actor_id"] for a in json.load(fh)["actors"]]
         impersonate(base_port, f"{keys}/actor2", victim, root)
         assert last_row(root).get("rejected/wrong_peer") == 2, last_row(root)
+        # a learner gone: the listed actor waits for it, alive and no longer ready (--stale-s 3)
+        learner.send_signal(signal.SIGKILL)
+        learner.wait(30)
+        wait_until(lambda: probe(listed_health, "/readyz")[0] == 503, 30, "the listed actor's readiness to lapse")
+        assert "no word from the learner for" in probe(listed_health, "/readyz")[1]
+        assert probe(listed_health, "/healthz")[0] == 200 and procs[0].poll() is None
     finally:
         for p in procs:
             p.send_signal(signal.SIGTERM)
-        learner.send_signal(signal.SIGINT)
-        learner.wait(60)
+        if learner.poll() is None:
+            learner.send_signal(signal.SIGINT)
+            learner.wait(60)
         for p in procs:
             try:
                 p.wait(30)

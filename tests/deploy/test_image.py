@@ -105,16 +105,19 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
                "--service.port", str(base_port), "--run.checkpoint_interval_s", "5", "--run.progress_interval_s", "1"]
     learner += ["--service.metrics_port", str(base_port + 4)]
     podman(*learner)
+    health = {name: base_port + 5 + i for i, name in enumerate(NAMES[1:])}  # the actors' probe ports
     for name in NAMES[1:]:  # each with a CPU quota of one core, as a cluster's limit gives
         podman("run", "-d", "--name", name, "--network", "host", "--cpus", "1", IMAGE, "actor", "--learner",
-               f"tcp://127.0.0.1:{base_port}", "--workers", "1")
+               f"tcp://127.0.0.1:{base_port}", "--workers", "1", "--health-port", str(health[name]))
     try:
-        # compose's healthcheck, run inside the image as compose runs it (on this test's port)
-        check = yaml.safe_load(open(os.path.join(ROOT, "deploy", "compose.yaml")))["services"]["learner"]["healthcheck"]
-        assert check["test"][0] == "CMD"
-        probe = [a.replace(":9100/", f":{base_port + 4}/") for a in check["test"][1:]]
-        wait_until(lambda: podman("exec", NAMES[0], *probe, check=False).returncode == 0, 120,
-                   f"compose's healthcheck {probe} to pass inside the learner container")
+        # compose's healthchecks, run inside the image as compose runs them (on this test's ports)
+        learner_probe = compose_healthcheck("learner", ":9100/", f":{base_port + 4}/")
+        wait_until(lambda: podman("exec", NAMES[0], *learner_probe, check=False).returncode == 0, 120,
+                   f"compose's healthcheck {learner_probe} to pass inside the learner container")
+        for name in NAMES[1:]:
+            probe = compose_healthcheck("actor", ":9101/", f":{health[name]}/")
+            wait_until(lambda: podman("exec", name, *probe, check=False).returncode == 0, 120,
+                       f"compose's healthcheck {probe} to pass inside {name}")
         for name in NAMES[1:]:  # a quota of 1 over every core: the cores are shared, so no pinning
             logs = podman("logs", name)
             assert "not pinning the actors to cores" in logs.stdout + logs.stderr, logs.stderr[-2000:]
@@ -138,6 +141,14 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
         for name in NAMES:
             podman("rm", "-f", name, check=False)
     assert podman("volume", "ls", "-q").stdout.split() == volumes  # no anonymous volume left behind
+
+
+def compose_healthcheck(service: str, port: str, ours: str) -> list:
+    """The command of compose's healthcheck for `service`, on this test's port."""
+    check = yaml.safe_load(open(os.path.join(ROOT, "deploy", "compose.yaml")))["services"][service]["healthcheck"]
+    assert check["test"][0] == "CMD"
+    assert any(port in a for a in check["test"]), check
+    return [a.replace(port, ours) for a in check["test"][1:]]
 
 
 def rebuilt_after_a_one_line_change(podman, build, ctx) -> None:

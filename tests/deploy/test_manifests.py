@@ -101,6 +101,11 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     (a,) = actor["spec"]["template"]["spec"]["containers"]
     parses(args_of(a))
     assert f"--learner=tcp://{headless['metadata']['name']}:5555" in args_of(a)
+    # its probes ask the port its supervisor serves, on an address the kubelet reaches
+    port = {p["name"]: p["containerPort"] for p in a["ports"]}["health"]
+    assert {f"--health-port={port}", "--health-host=0.0.0.0"} <= set(args_of(a))
+    assert a["readinessProbe"]["httpGet"] == {"path": "/readyz", "port": "health"}
+    assert a["livenessProbe"]["httpGet"] == {"path": "/healthz", "port": "health"}
     assert not [d for d in docs if d["kind"] == "PersistentVolumeClaim"]  # no claim a provisioner cannot give
 
 

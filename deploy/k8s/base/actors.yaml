@@ -37,6 +37,22 @@ spec:
             - --learner=tcp://doomfleet-learner:5555
             - --workers=1  # one game per pod and per core; add pods, not workers
             - --keys=/keys/actor
+            - --health-port=9101
+            - --health-host=0.0.0.0
+          ports:
+            - {name: health, containerPort: 9101}
+          # Ready while its worker hears from the learner: an actor whose key the learner does not
+          # list shows 0/1 READY, and `kubectl describe` its /readyz body (what is missing). A
+          # NetworkPolicy never blocks the kubelet's probes from the pod's own node.
+          readinessProbe:
+            httpGet: {path: /readyz, port: health}
+            periodSeconds: 10
+            failureThreshold: 3
+          livenessProbe:  # the supervisor's loop; waiting for a learner that is away is no failure
+            httpGet: {path: /healthz, port: health}
+            initialDelaySeconds: 10
+            periodSeconds: 20
+            failureThreshold: 3
           resources:
             requests: {cpu: "1", memory: 1Gi}
             limits: {cpu: "1", memory: 2Gi}

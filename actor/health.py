@@ -1,0 +1,65 @@
+"""The actor supervisor's health, for probes (`doomfleet actor --health-port`):
+
+- `/healthz`: 200 while the supervisor's loop turns (it restarts workers that die); a liveness
+  probe restarts a supervisor that hangs.
+- `/readyz`: 200 while every running worker has heard from its learner within `stale_s`, else
+  503. Each worker notes, in one shared slot, when it last decoded a message from the learner
+  (a welcome, a status reply to its heartbeat, weights): a worker whose key the learner does not
+  list, or that was given the wrong learner, never hears anything, and a learner that went away
+  leaves every slot stale. The body says, worker by worker, which and for how long.
+
+Readiness is what an operator looks at (`kubectl get pods`, compose's `healthy`); it never
+restarts an actor: waiting for a learner that is away is what an actor should do.
+"""
+from __future__ import annotations
+
+import time
+
+from common.health import TEXT, Endpoint
+
+LOOP_STALL_S = 30.0  # the supervisor's loop turns every 0.2 s; this long without a turn is a hang
+
+
+def readiness(now: float, heard: list, started: dict, running: list, stale_s: float) -> tuple[bool, str]:
+    """(ready, one line per running worker). heard[i]: when worker i last heard from the learner
+    (time.monotonic(); 0 = never since it started); started[i]: when it started."""
+    if not running:
+        return False, "no actor is running\n"
+    ok, lines = True, []
+    for i in running:
+        if heard[i] <= 0:
+            ok = False
+            lines.append(f"actor {i}: no word from the learner in the {now - started[i]:.0f} s since it started: is "
+                         f"the learner up at this address, and does it list this actor's key? (its log says more)")
+        elif now - heard[i] > stale_s:
+            ok = False
+            lines.append(f"actor {i}: no word from the learner for {now - heard[i]:.0f} s (it waits for the learner)")
+        else:
+            lines.append(f"actor {i}: heard from the learner {now - heard[i]:.1f} s ago")
+    return ok, "\n".join(lines) + "\n"
+
+
+class SupervisorHealth:
+    """The supervisor sets `turned` each turn of its loop and `running` to the workers it runs;
+    the workers write `heard` (a shared array) themselves."""
+
+    def __init__(self, host: str, port: int, heard, started: dict, stale_s: float):
+        self.heard, self.started, self.stale_s = heard, started, stale_s
+        self.running: list = []
+        self.turned = time.monotonic()
+        self._endpoint = Endpoint(host, port, {"/healthz": self._live, "/readyz": self._ready}, "--health-port")
+
+    def _live(self):
+        if time.monotonic() - self.turned < LOOP_STALL_S:
+            return 200, b"ok\n", TEXT
+        return 503, b"the actor supervisor's loop has stalled\n", TEXT
+
+    def _ready(self):
+        ok, body = readiness(time.monotonic(), list(self.heard), dict(self.started), list(self.running), self.stale_s)
+        return 200 if ok else 503, body.encode(), TEXT
+
+    def start(self) -> None:
+        self._endpoint.start()
+
+    def stop(self) -> None:
+        self._endpoint.stop()
