@@ -19,7 +19,7 @@ import struct
 
 import numpy as np
 
-from common.replay_format import ReplayCounters
+from common.replay_format import ReplayCounters, snapshot_frames
 
 RECORD = np.dtype([("episode", "<u8"), ("step", "<u4"), ("flags", "<u4"), ("digest", "V16")])
 TERMINAL, TRUNCATED = 1, 2
@@ -95,7 +95,7 @@ def check_replay(snapshot: dict, audits: dict) -> dict:
     """
     c = ReplayCounters.of(snapshot)
     next_frame_id, size, frame_capacity = c.next_frame_id, c.size, c.frame_capacity
-    frames = snapshot["frames"]
+    frames = snapshot_frames(snapshot)  # unpacked, if the memory was compressed
     oldest = next_frame_id - frame_capacity
     out = dict(transitions=size, checked=0, expired=0, matched=0, corrupted=0, foreign=0, duplicated=0,
                holes=0, episodes=0, unheld_tail=0, unheld_episodes=0)

@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import re
+import zipfile
 
 import numpy as np
 import torch
@@ -53,10 +54,26 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
 
 def save_arrays(folder: str, name: str, arrays: dict) -> str:
     """numpy arrays to folder/name (.npz, uncompressed) atomically; returns the file's sha256,
-    which the checkpoint that refers to it records."""
+    which the checkpoint that refers to it records. A value that is a list of bytes (a
+    compressed replay's packed blocks, common/replay_format.Blocks) is saved as one uint8 array
+    of their concatenation, written block by block: it is never joined in memory."""
     path = os.path.join(folder, name)
-    atomic_write(path, lambda fh: np.savez(fh, **arrays), durable=True)
+    atomic_write(path, lambda fh: _write_npz(fh, arrays), durable=True)
     return _sha256(path)
+
+
+def _write_npz(fh, arrays: dict) -> None:
+    """What np.savez writes (members NAME.npy, stored), streaming each member."""
+    with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
+        for key, value in arrays.items():
+            with z.open(key + ".npy", "w", force_zip64=True) as out:
+                if isinstance(value, list):
+                    header = {"descr": "|u1", "fortran_order": False, "shape": (sum(len(b) for b in value),)}
+                    np.lib.format.write_array_header_2_0(out, header)
+                    for block in value:
+                        out.write(block)
+                else:
+                    np.lib.format.write_array(out, np.asanyarray(value), allow_pickle=False)
 
 
 def load_arrays(path: str, sha256: str) -> dict:

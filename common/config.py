@@ -85,6 +85,11 @@ class DQNConfig:
     optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --dqn.rmsprop_*) or adam (Kingma & Ba 2015, --dqn.adam_eps; not in the thesis)", ["rmsprop", "adam"])
     adam_eps: float = opt(1.5e-4, "Adam's epsilon (Rainbow's 1.5e-4)", min=0.0)
     replay_device: str = opt("host", "where the replay's uint8 frame ring lives: host (numpy, in the learner's memory) or learner (a tensor on --run.device: sampling a batch is one gather there and only indices cross to the GPU; it needs replay_capacity * frames per step * 1.25 * 4.8 KB of GPU memory)", ["host", "learner"])
+    replay_compress: str = opt("none", "pack the replay's frames (lossless; on the host only): zlib keeps 0.69-0.74 of their bytes on DeathMatch and basic frames, and unpacking costs about 50 us a frame when a batch is built; lz4 keeps 0.93-0.95, at a fifth of the cost; none stores them raw (BENCHMARKS.md, Replay at scale)", ["none", "lz4", "zlib"])
+    prioritized: bool = opt(False, "prioritized replay (Schaul et al. 2016, proportional; not in the thesis): transitions drawn in proportion to (|TD error| + priority_eps)^priority_alpha, new ones at the largest priority seen, the loss weighted by importance weights")
+    priority_alpha: float = opt(0.6, "prioritized replay: how much priorities count (0 = uniform)", min=0.0, max=1.0)
+    priority_beta: float = opt(0.4, "prioritized replay: the importance weights' exponent at the start, annealed to 1 over the run", min=0.0, max=1.0)
+    priority_eps: float = opt(1e-6, "prioritized replay: added to |TD error|, so no transition is never drawn again", min=1e-12)
     replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
 
 

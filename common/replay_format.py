@@ -8,12 +8,25 @@ run state, and the audit (common/audit.py), each by name.
     actions int64, rewards float32, terminals bool, truncations bool   (size,)
     origins       uint64 (size, 2)  (episode_id, step) each transition came from
     serials, next_slots, next_serials   int64 (size,)  the links of n-step returns (optional)
+    priorities    float64 (size,)  p^alpha of each transition (with --dqn.prioritized; optional)
+    priority_max  float64 (1,)     the largest p seen (with priorities)
+
+A compressed memory (--dqn.replay_compress) keeps its frames packed instead of "frames":
+
+    frame_codec        uint8 (n,)      the codec's name, ASCII (common/frame_codec.py)
+    frame_block_sizes  int64 (B,)      bytes of each packed block of the ring, in slot order
+                                       (0: never written), B = ceil(F / frames per block)
+    frame_blocks       uint8 (sum,)    the packed blocks, one after another
+    frame_staging      uint8 (k, h, w) the block being filled, raw: its first next_frame_id % k
+                                       frames are newer than the packed block in its slot
 """
 from __future__ import annotations
 
 from dataclasses import astuple, dataclass, fields
 
 import numpy as np
+
+from common.frame_codec import BLOCK_FRAMES, unpack
 
 ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
           "terminals": np.bool_, "truncations": np.bool_, "origins": np.uint64}
@@ -43,3 +56,71 @@ class ReplayCounters:
 
 
 COUNTERS = tuple(f.name for f in fields(ReplayCounters))
+
+
+PACKED = ("frame_codec", "frame_block_sizes", "frame_blocks", "frame_staging")
+
+
+class Blocks(list):
+    """A compressed memory's packed blocks (bytes), saved as one uint8 array "frame_blocks" by
+    streaming each block to the file (common/checkpoint.save_arrays): no second copy of the
+    frames is made, and copying a Blocks (for a background write) copies references only."""
+
+    def copy(self) -> "Blocks":
+        return Blocks(self)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(len(b) for b in self)
+
+
+def packed_blocks(snapshot: dict, frame_shape: tuple | None = None) -> tuple[str, list, np.ndarray]:
+    """(codec, the packed blocks as bytes, the staging block) of a compressed snapshot, every
+    block checked to unpack to one block of frames (ValueError otherwise); frame_shape: the
+    frames' (h, w) the reader expects (None: the snapshot's own)."""
+    try:
+        codec = bytes(np.asarray(snapshot["frame_codec"], np.uint8)).decode("ascii")
+    except (UnicodeDecodeError, ValueError, TypeError):
+        raise ValueError("a frame codec name that is not ASCII") from None
+    if codec not in BLOCK_FRAMES:
+        raise ValueError(f"unknown frame codec {codec!r}")
+    c = ReplayCounters.of(snapshot)
+    staging = np.asarray(snapshot["frame_staging"])
+    k = staging.shape[0] if staging.ndim == 3 else 0
+    want = staging.shape[1:] if frame_shape is None else tuple(frame_shape)
+    if staging.dtype != np.uint8 or staging.shape[1:] != want or k < 1 or c.frame_capacity % k:
+        raise ValueError(f"a staging block of shape {staging.shape} {staging.dtype}")
+    sizes, data = np.asarray(snapshot["frame_block_sizes"]), snapshot["frame_blocks"]
+    if isinstance(data, Blocks):  # a snapshot in memory, not read back from its file
+        data = b"".join(data)
+    data = data if isinstance(data, (bytes, bytearray)) else np.asarray(data)
+    used = -(-min(c.next_frame_id, c.frame_capacity) // k)
+    if sizes.dtype != np.int64 or sizes.shape != (used,) or (sizes < 0).any() or int(sizes.sum()) != len(data):
+        raise ValueError("block sizes that do not fit the packed frames")
+    if not isinstance(data, (bytes, bytearray)) and (data.dtype != np.uint8 or data.ndim != 1):
+        raise ValueError("packed frames that are not one uint8 array")
+    view, blocks, at = memoryview(data if isinstance(data, (bytes, bytearray)) else np.ascontiguousarray(data)), [], 0
+    for n in sizes.tolist():
+        block = bytes(view[at:at + n]) if n else None
+        if block is not None:
+            unpack(codec, block, staging.shape)  # ValueError if it does not hold one block
+        blocks.append(block)
+        at += n
+    return codec, blocks, staging
+
+
+def snapshot_frames(snapshot: dict, frame_shape: tuple | None = None) -> np.ndarray:
+    """The snapshot's frame ring as one uint8 array (F, h, w), unpacked if it was saved packed."""
+    if "frames" in snapshot:
+        return np.asarray(snapshot["frames"])
+    codec, blocks, staging = packed_blocks(snapshot, frame_shape)
+    c, k = ReplayCounters.of(snapshot), staging.shape[0]
+    used = min(c.next_frame_id, c.frame_capacity)
+    out = np.zeros((len(blocks) * k, *staging.shape[1:]), np.uint8)
+    for i, block in enumerate(blocks):
+        if block is not None:
+            out[i * k:(i + 1) * k] = unpack(codec, block, staging.shape)
+    current, fill = (c.next_frame_id // k) % (c.frame_capacity // k), c.next_frame_id % k
+    if fill:
+        out[current * k:current * k + fill] = staging[:fill]
+    return out[:used]

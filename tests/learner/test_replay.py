@@ -1,10 +1,26 @@
-"""Replay memory and episode assembly: each frame stored once, stacks built at sample time."""
+"""Replay memory and episode assembly: each frame stored once, stacks built at sample time.
+Every test runs on the plain memory and on the compressed one (in blocks of 3 frames, so
+these small tests cross blocks, the block being filled and the ring's wrap)."""
+import functools
+
 import numpy as np
 import pytest
 
 from feeding import Fed
 from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.compressed_replay import CompressedReplayMemory
 from learner.algos.dqn.replay import ReplayMemory
+
+MEMORIES = {"plain": ReplayMemory, "zlib": functools.partial(CompressedReplayMemory, codec="zlib", block=3)}
+Memory = ReplayMemory
+
+
+@pytest.fixture(autouse=True, params=sorted(MEMORIES))
+def memory(request):
+    global Memory
+    Memory = MEMORIES[request.param]
+    yield request.param
+    Memory = ReplayMemory
 from protos import ProtocolError, decode, encode
 from protos.experience import ObsSpec
 
@@ -37,7 +53,7 @@ def all_transitions(replay):
 
 def make(history=3, per_step=3, capacity=100, frame_capacity=None, n_actions=4):
     spec = ObsSpec(H, W, history, per_step, n_actions)
-    replay = ReplayMemory(capacity, history, (H, W), per_step, seed=0, frame_capacity=frame_capacity)
+    replay = Memory(capacity, history, (H, W), per_step, seed=0, frame_capacity=frame_capacity)
     return Fed(Assembler(replay, spec), spec), replay
 
 
@@ -116,13 +132,13 @@ def test_chunk_that_skips_a_sequence_number_is_rejected_and_the_stream_waits_for
 def test_rejected_chunk_leaves_replay_untouched():
     asm, replay = make(n_actions=2)
     asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
-    before = (len(replay), replay.next_frame_id, replay.frames.copy())
+    before = (len(replay), replay.next_frame_id, replay._frames_array(replay.next_frame_id).copy())
     with pytest.raises(ProtocolError):
         asm.add(chunk("a", 1, 1, False, [7, 8, 9], [5]))  # action out of range
     with pytest.raises(ProtocolError):
         asm.add(chunk("b", 3, 0, True, [1, 2, 3, 4, 5], [0]))  # one frame short
     assert (len(replay), replay.next_frame_id) == before[:2]
-    assert np.array_equal(replay.frames, before[2])
+    assert np.array_equal(replay._frames_array(replay.next_frame_id), before[2])
 
 
 def test_wraparound_keeps_only_transitions_whose_frames_survive():
@@ -254,7 +270,7 @@ def test_a_snapshot_keeps_the_links_and_one_without_them_still_restores():
     asm, replay = make(history=2, per_step=1)
     asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4], [0, 1], rewards=[1, 2]))
     snap = replay.snapshot()
-    fresh = ReplayMemory(replay.capacity, 2, (H, W), 1, frame_capacity=replay.frame_capacity)
+    fresh = Memory(replay.capacity, 2, (H, W), 1, frame_capacity=replay.frame_capacity)
     fresh.restore(snap)
     assert fresh.follow(np.array([0]), 2, 0.5)[1].tolist() == [2.0]
     older = {k: v for k, v in snap.items() if k not in ReplayMemory.LINKS}

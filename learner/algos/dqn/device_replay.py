@@ -18,9 +18,9 @@ from learner.algos.dqn.replay import ReplayMemory
 
 class DeviceReplayMemory(ReplayMemory):
     def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int, seed: int = 0,
-                 frame_capacity: int | None = None, device: torch.device = torch.device("cpu")):
+                 frame_capacity: int | None = None, device: torch.device = torch.device("cpu"), priorities=None):
         self.device = device
-        super().__init__(capacity, history, frame_shape, frames_per_step, seed, frame_capacity)
+        super().__init__(capacity, history, frame_shape, frames_per_step, seed, frame_capacity, priorities)
 
     def _alloc_frames(self, shape: tuple):
         return torch.zeros(shape, dtype=torch.uint8, device=self.device)

@@ -23,8 +23,18 @@ def double_td_targets(next_q_online: torch.Tensor, next_q_target: torch.Tensor, 
     return rewards + gamma * (1.0 - terminals.float()) * next_q_target.gather(1, best).squeeze(1)
 
 
-def dqn_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor, kind: str = "mse") -> torch.Tensor:
-    chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+def chosen_q(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    return q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+
+
+def dqn_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor, kind: str = "mse",
+             weights: torch.Tensor | None = None) -> torch.Tensor:
+    """The TD loss, the batch's mean; with `weights` (prioritized replay's importance weights)
+    the mean of each transition's loss times its weight."""
+    chosen = chosen_q(q, actions)
+    if weights is not None:
+        each = F.smooth_l1_loss(chosen, targets, reduction="none") if kind == "huber" else 0.5 * (chosen - targets) ** 2
+        return (each * weights).mean()
     if kind == "huber":
         return F.smooth_l1_loss(chosen, targets)
     return 0.5 * F.mse_loss(chosen, targets)

@@ -16,21 +16,28 @@ the order of insertion), so a slot that was since reused is never followed.
 Each transition also keeps its origin, (episode id, step in that episode's stream), so that a
 snapshot can be checked transition by transition against what the actors sent
 (common/audit.py).
+
+With `priorities` (learner/algos/dqn/priorities.py, `--dqn.prioritized`) transitions are drawn
+in proportion to their priorities instead of uniformly, and a batch carries the slots it drew
+("indices") and their importance weights ("weights"); `update_priorities` takes the TD errors
+of the update that used them.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from common.replay_format import ARRAYS, LINKS, ReplayCounters
+from common.replay_format import ARRAYS, LINKS, ReplayCounters, snapshot_frames
+from learner.algos.dqn.priorities import Priorities
 
 
 class ReplayMemory:
     def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int,
-                 seed: int = 0, frame_capacity: int | None = None):
+                 seed: int = 0, frame_capacity: int | None = None, priorities: Priorities | None = None):
         self.capacity, self.history = capacity, history
+        self.priorities = priorities
         # Each transition adds frames_per_step frames and each episode `history` more; the slack
         # keeps the frames of the oldest transitions alive in the common case.
-        self.frame_capacity = frame_capacity or capacity * frames_per_step * 5 // 4 + 64 * history
+        self.frame_capacity = frame_capacity or self.default_frame_capacity(capacity, history, frames_per_step)
         self.frames = self._alloc_frames((self.frame_capacity, *frame_shape))
         self.next_frame_id = 0
         self.state_ids = np.zeros((capacity, history), np.int64)
@@ -46,6 +53,10 @@ class ReplayMemory:
         self.size = self.cursor = 0
         self.added = 0  # transitions ever added
         self.rng = np.random.default_rng(seed)
+
+    @staticmethod
+    def default_frame_capacity(capacity: int, history: int, frames_per_step: int) -> int:
+        return capacity * frames_per_step * 5 // 4 + 64 * history
 
     def __len__(self) -> int:
         return self.size
@@ -88,6 +99,8 @@ class ReplayMemory:
         self.next_ids[i] = next_ids
         self.actions[i], self.rewards[i] = action, reward
         self.terminals[i], self.truncations[i] = terminal, truncated
+        if self.priorities is not None:
+            self.priorities.added(i)
         self.cursor = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
@@ -104,18 +117,42 @@ class ReplayMemory:
         oldest = self.next_frame_id - self.frame_capacity
         return (self.state_ids[idx, 0] >= oldest) & (self.next_ids[idx, 0] >= oldest)
 
+    def frame_bytes(self) -> int:
+        """Memory the frame ring takes."""
+        return self.frame_capacity * int(np.prod(self.frames.shape[1:]))
+
     def valid_count(self) -> int:
         return int(self._valid(np.arange(self.size)).sum())
 
     def sample_indices(self, batch_size: int) -> np.ndarray:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay memory")
+        if self.priorities is not None:
+            return self._draw_prioritized(batch_size)
         idx = self.rng.integers(0, self.size, batch_size)
         for _ in range(8):  # rejection sampling; invalid transitions are rare
             bad = ~self._valid(idx)
             if not bad.any():
                 return idx
             idx[bad] = self.rng.integers(0, self.size, int(bad.sum()))
+        return self._any_valid(batch_size)
+
+    def _draw_prioritized(self, batch_size: int) -> np.ndarray:
+        """Slots by priority; one whose frames are gone is never drawn again (its priority 0)
+        until it is written anew, and the draw is made again for it."""
+        pr = self.priorities
+        idx = pr.sample(batch_size, self.rng)
+        for _ in range(8):
+            bad = (idx >= self.size) | ~self._valid(np.minimum(idx, self.size - 1))
+            if not bad.any():
+                return idx
+            pr.drop(np.unique(idx[bad & (idx < self.size)]))
+            if not pr.tree.total() > 0:
+                break
+            idx[bad] = pr.tree.sample(int(bad.sum()), self.rng)
+        return self._any_valid(batch_size)
+
+    def _any_valid(self, batch_size: int) -> np.ndarray:
         valid = np.flatnonzero(self._valid(np.arange(self.size)))
         if len(valid) == 0:
             raise ValueError("no valid transition in the replay memory")
@@ -134,15 +171,25 @@ class ReplayMemory:
             "next_states": self._read_frames(self.next_ids[last] % f),
         }
 
-    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict:
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99, beta: float = 1.0) -> dict:
         """A batch of transitions; with n_step > 1, of n-step returns (see the module's doc):
         "rewards" are then the discounted sums, "next_states" and "terminals" those of the last
-        step followed, and "discounts" g^k for each."""
+        step followed, and "discounts" g^k for each. Prioritized, also "indices" (the slots
+        drawn, for update_priorities) and "weights" (importance weights with exponent beta)."""
         idx = self.sample_indices(batch_size)
         if n_step <= 1:
-            return self.gather(idx)
-        last, returns, discounts = self.follow(idx, n_step, gamma)
-        return {**self.gather(idx, last), "rewards": returns, "discounts": discounts}
+            batch = self.gather(idx)
+        else:
+            last, returns, discounts = self.follow(idx, n_step, gamma)
+            batch = {**self.gather(idx, last), "rewards": returns, "discounts": discounts}
+        if self.priorities is not None:
+            batch["indices"], batch["weights"] = idx, self.priorities.weights(idx, self.size, beta)
+        return batch
+
+    def update_priorities(self, idx: np.ndarray, td_errors: np.ndarray) -> bool:
+        """The TD errors of the update that used the slots idx become their priorities (False,
+        and nothing changed, if they are not finite or do not fit: priorities.py)."""
+        return self.priorities.update(idx, td_errors, self.size)
 
     def follow(self, idx: np.ndarray, n_step: int, gamma: float):
         """For each transition in idx, follow the links up to n_step - 1 times: returns the last
@@ -172,7 +219,9 @@ class ReplayMemory:
         """Plain numpy arrays of the whole memory (frames still in the ring only)."""
         used = min(self.next_frame_id, self.frame_capacity)
         out = {k: getattr(self, k)[:self.size] for k in {**self.ARRAYS, **self.LINKS}}
-        out["frames"] = self._frames_array(used)
+        out.update(self._frame_arrays(used))
+        if self.priorities is not None:
+            out.update(self.priorities.arrays(self.size))
         out["counters"] = ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
                                          self.frame_capacity, self.history).to_array()
         return out
@@ -191,9 +240,7 @@ class ReplayMemory:
                 raise ValueError("inconsistent counters")
             if size < capacity and cursor != size % capacity:
                 raise ValueError("inconsistent counters")
-            frames = np.asarray(snap["frames"])
-            if frames.dtype != np.uint8 or frames.shape != (min(next_frame_id, frame_capacity), *tuple(self.frames.shape[1:])):
-                raise ValueError(f"frames of shape {frames.shape} {frames.dtype}")
+            frames = self._snapshot_frames(snap, min(next_frame_id, frame_capacity))
             arrays = {}
             for k, dtype in self.ARRAYS.items():
                 a = np.asarray(snap[k])
@@ -215,9 +262,35 @@ class ReplayMemory:
             else:
                 links = {k: np.full(size, -1, np.int64) for k in self.LINKS}
             arrays.update(links)
+            ranked = self._check_priorities(snap, size)
         except KeyError as e:
             raise ValueError(f"it lacks {e}") from None
         self._load_frames(frames)
         for k, a in arrays.items():
             getattr(self, k)[:size] = a
         self.next_frame_id, self.size, self.cursor, self.added = next_frame_id, size, cursor, added
+        if self.priorities is not None:
+            self.priorities.restore(ranked, size)
+
+    def _frame_arrays(self, used: int) -> dict:
+        """The snapshot's arrays of the frame ring's first `used` frames."""
+        return {"frames": self._frames_array(used)}
+
+    def _snapshot_frames(self, snap: dict, used: int):
+        """The snapshot's frames, checked, in the form _load_frames takes (ValueError)."""
+        frames = snapshot_frames(snap, self.frames.shape[1:])
+        if frames.dtype != np.uint8 or frames.shape != (used, *tuple(self.frames.shape[1:])):
+            raise ValueError(f"frames of shape {frames.shape} {frames.dtype}")
+        return frames
+
+    @staticmethod
+    def _check_priorities(snap: dict, size: int) -> dict:
+        """A snapshot's priorities, if it has them and they fit (ValueError if they do not)."""
+        if "priorities" not in snap:
+            return {}
+        p, top = np.asarray(snap["priorities"]), np.asarray(snap.get("priority_max", np.zeros(0)))
+        if p.dtype != np.float64 or p.shape != (size,) or not np.isfinite(p).all() or (p < 0).any():
+            raise ValueError(f"priorities of shape {p.shape} {p.dtype}, or not finite and >= 0")
+        if top.dtype != np.float64 or top.shape != (1,) or not (np.isfinite(top).all() and top[0] > 0):
+            raise ValueError("a largest priority that is not one finite number above 0")
+        return {"priorities": p, "priority_max": top}

@@ -14,8 +14,10 @@ from common.schedules import linear
 from learner.algos import optim
 from learner.algos.base import Ingested, Progress, budget
 from learner.algos.dqn.assembler import Assembler
+from learner.algos.dqn.compressed_replay import CompressedReplayMemory
 from learner.algos.dqn.device_replay import DeviceReplayMemory
-from learner.algos.dqn.losses import dqn_loss, double_td_targets, td_targets
+from learner.algos.dqn.losses import chosen_q, dqn_loss, double_td_targets, td_targets
+from learner.algos.dqn.priorities import Priorities
 from learner.algos.dqn.replay import ReplayMemory
 from learner.algos.feed import Prefetch, ToDevice
 from learner.gate import Chunk
@@ -53,6 +55,7 @@ class DQN:
         self.target.requires_grad_(False)  # (the networks have no buffers: parameters are the state)
         self.optimizer = optim.make(self.online.parameters(), self.d)
         self.updates = 0
+        self.td_errors = None  # the last prioritized update's TD errors (a tensor on the device)
 
     def learning_rate(self, observations: int) -> float:
         """Decays linearly from lr to lr_final over the run's observation budget (5.3)."""
@@ -84,7 +87,10 @@ class DQN:
         self.online.trunk.observe(states)  # --dqn.normalize_input: the statistics of what it trains on
         with devices.autocast(self.resolved, self.amp):
             q = self.online(states).float()
-        loss = dqn_loss(q, actions, targets, self.d.loss)
+        weights = batch.get("weights")  # prioritized replay's importance weights
+        loss = dqn_loss(q, actions, targets, self.d.loss, weights)
+        if weights is not None:
+            self.td_errors = (chosen_q(q, actions) - targets).detach()
         lr = self.learning_rate(observations)
         optim.step(self.optimizer, loss, lr, self.d.grad_clip)
         self.updates += 1
@@ -129,15 +135,24 @@ class DQNTrainer:
         self.anneal_start_frames = -1  # the global frame count when annealing began (thesis 5.4)
         self._learning = None  # unknown until the first call in this process
         self._obs0 = self._updates0 = 0  # the replay ratio counts from here
+        self._observations = 0  # as of the last update (prioritized replay's beta)
 
     def _replay(self, spec: ObsSpec, resolved: devices.Resolved) -> ReplayMemory:
         on_device = self.d.replay_device == "learner"
+        if on_device and self.d.replay_compress != "none":
+            raise ConfigError("--dqn.replay_compress packs frames on the host: it does not go with "
+                              "--dqn.replay_device learner (pick one)")
         try:
             if on_device:
                 return DeviceReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
-                                          spec.frames_per_step, seed=self.cfg.run.seed, device=resolved.device)
+                                          spec.frames_per_step, seed=self.cfg.run.seed, device=resolved.device,
+                                          priorities=self._priorities())
+            if self.d.replay_compress != "none":
+                return CompressedReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
+                                              spec.frames_per_step, seed=self.cfg.run.seed,
+                                              priorities=self._priorities(), codec=self.d.replay_compress)
             return ReplayMemory(self.d.replay_capacity, spec.history, (spec.height, spec.width),
-                                spec.frames_per_step, seed=self.cfg.run.seed)
+                                spec.frames_per_step, seed=self.cfg.run.seed, priorities=self._priorities())
         except (MemoryError, RuntimeError) as e:  # torch's allocators raise RuntimeErrors (CUDA's: OutOfMemoryError)
             if isinstance(e, RuntimeError) and "alloc" not in str(e).lower() and "out of memory" not in str(e).lower():
                 raise
@@ -147,8 +162,15 @@ class DQNTrainer:
                               f"of frames, more than {where} can give; lower --dqn.replay_capacity"
                               + (" or keep the frames on the host (--dqn.replay_device host)" if on_device else "")) from None
 
+    def _priorities(self) -> Priorities | None:
+        return Priorities(self.d.replay_capacity, self.d.priority_alpha, self.d.priority_eps) if self.d.prioritized else None
+
+    def beta(self, observations: int) -> float:
+        """Prioritized replay's importance-weight exponent, annealed to 1 over the run's budget."""
+        return linear(self.d.priority_beta, 1.0, self.algo.budget, observations)
+
     def _sample(self) -> dict:
-        return self.replay.sample(self.d.batch_size, self.d.n_step, self.d.gamma)
+        return self.replay.sample(self.d.batch_size, self.d.n_step, self.d.gamma, self.beta(self._observations))
 
     model = property(lambda self: self.algo.online)
     updates = property(lambda self: self.algo.updates)
@@ -192,7 +214,12 @@ class DQNTrainer:
             return False
         if ratio > 0 and self.algo.updates - self._updates0 >= ratio * (at.observations - self._obs0):
             return False
-        self.last_losses = self.algo.step(self.batches.take(), at.observations)
+        self._observations = at.observations
+        batch = self.batches.take()
+        drawn = batch.pop("indices", None)
+        self.last_losses = self.algo.step(batch, at.observations)
+        if drawn is not None:
+            self.replay.update_priorities(drawn.cpu().numpy(), self.algo.td_errors.float().cpu().numpy())
         if self.batches.ahead:  # the device runs the update meanwhile
             self._rng_ahead = self.replay.rng.bit_generator.state
             self.batches.prepare()
@@ -200,7 +227,10 @@ class DQNTrainer:
 
     def metrics(self) -> dict:
         return {"charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
+                "charts/replay_frames_mb": self.replay.frame_bytes() / 2**20,
                 "charts/replay_valid": self.replay.valid_count(), "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
+                **({"charts/priority_beta": self.beta(self._observations),
+                    "charts/priorities_refused": self.replay.priorities.refused} if self.d.prioritized else {}),
                 **{k: float(v) for k, v in self.last_losses.items()}}
 
     def replay_arrays(self) -> dict:
