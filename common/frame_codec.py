@@ -30,12 +30,16 @@ def pack(codec: str, block: np.ndarray) -> bytes:
     raise ValueError(f"unknown frame codec {codec!r}; known: {', '.join(BLOCK_FRAMES)}")
 
 
-def unpack(codec: str, packed: bytes, shape: tuple) -> np.ndarray:
-    """The block of `shape` (uint8) that `packed` holds; ValueError if it does not hold one."""
+def unpack(codec: str, packed: bytes, shape: tuple, trusted: bool = False) -> np.ndarray:
+    """The block of `shape` (uint8) that `packed` holds; ValueError if it does not hold one.
+    trusted: a block this process packed (or checked): zlib's faster call, whose output is not
+    bounded before it is made."""
     size = int(np.prod(shape))
     try:
         if codec == "lz4":
             raw = lz4.block.decompress(packed, uncompressed_size=size)
+        elif codec == "zlib" and trusted:
+            raw = zlib.decompress(packed, bufsize=size)
         elif codec == "zlib":
             d = zlib.decompressobj()
             raw = d.decompress(packed, size)

@@ -15,7 +15,7 @@ from test_replay import H, W, chunk
 
 
 def test_the_tree_draws_each_slot_in_proportion_to_its_priority():
-    tree = SumTree(5)  # 8 leaves: 3 of them padding, never drawn
+    tree = SumTree(5, block=4)  # 8 leaves: 3 of them padding, never drawn
     tree.set(np.arange(5), np.array([1.0, 2.0, 3.0, 4.0, 0.0]))
     rng = np.random.default_rng(0)
     drawn = np.concatenate([tree.sample(64, rng) for _ in range(2000)])
@@ -24,8 +24,9 @@ def test_the_tree_draws_each_slot_in_proportion_to_its_priority():
     np.testing.assert_allclose(freq[:4], [0.1, 0.2, 0.3, 0.4], atol=0.006)
 
 
-def test_the_tree_stays_exact_over_many_updates_and_the_last_value_of_a_slot_stands():
-    tree, rng = SumTree(1000), np.random.default_rng(1)
+@pytest.mark.parametrize("block", [4, 64])
+def test_the_tree_stays_exact_over_many_updates_and_the_last_value_of_a_slot_stands(block):
+    tree, rng = SumTree(1000, block), np.random.default_rng(1)
     truth = np.zeros(1000)
     for _ in range(300):
         slots = rng.integers(0, 1000, 64)
@@ -47,10 +48,10 @@ def test_bad_td_errors_are_refused_counted_and_leave_the_tree_as_it_was(bad):
     for i in range(4):
         pr.added(i)
     assert pr.update(np.array([0, 1]), np.array([0.5, -2.0]), size=4)  # a TD error counts by its size
-    before = pr.tree.tree.copy()
+    before = np.concatenate([pr.tree.leaves, pr.tree.sums])
     assert not pr.update(np.array([2, 3]), bad, size=4)
     assert pr.refused == 1
-    np.testing.assert_array_equal(pr.tree.tree, before)
+    np.testing.assert_array_equal(np.concatenate([pr.tree.leaves, pr.tree.sums]), before)
     assert not pr.update(np.array([2, 9]), np.array([1.0, 1.0]), size=4)  # a slot outside the memory
     assert pr.refused == 2
 
@@ -119,10 +120,10 @@ def test_a_snapshot_with_bad_priorities_is_refused_and_leaves_the_memory_untouch
             p = p[:-1]
         snap["priorities"] = p
     other = filled()
-    before = other.priorities.tree.tree.copy()
+    before = np.concatenate([other.priorities.tree.leaves, other.priorities.tree.sums])
     with pytest.raises(ValueError):
         other.restore(snap)
-    np.testing.assert_array_equal(other.priorities.tree.tree, before)
+    np.testing.assert_array_equal(np.concatenate([other.priorities.tree.leaves, other.priorities.tree.sums]), before)
 
 
 def test_the_trainer_weights_its_loss_and_feeds_the_td_errors_back_as_priorities():

@@ -68,7 +68,7 @@ class CompressedReplayMemory(ReplayMemory):
         unpacked = np.zeros((len(wanted), *self.block_shape), np.uint8)
         for j, i in enumerate(wanted.tolist()):
             if self.blocks[i] is not None:
-                unpacked[j] = unpack(self.codec, self.blocks[i], self.block_shape)
+                unpacked[j] = unpack(self.codec, self.blocks[i], self.block_shape, trusted=True)
         out[rest] = unpacked[which, at[rest]]
         return out.reshape(*np.shape(slots), *self.block_shape[1:])
 

@@ -94,7 +94,7 @@ class Priorities:
         """From a snapshot's arrays (checked by the caller); without them (a snapshot taken
         without --dqn.prioritized) every transition starts at priority 1."""
         self._fresh = []
-        self.tree.tree[:] = 0.0
+        self.tree.clear()
         if "priorities" in arrays:
             self.max_priority = float(arrays["priority_max"][0])
             self.tree.set(np.arange(size), arrays["priorities"])
