@@ -29,15 +29,46 @@ def label(run_dir: str) -> str:
         return os.path.basename(run_dir.rstrip("/"))
 
 
+PLACES = {"run.run_root", "run.run_dir", "run.run_id", "service.port", "service.host", "service.metrics_port"}
+
+
+def settings(run_dir: str) -> dict:
+    """The run's config as flat 'section.field' -> value (empty if it cannot be read)."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as fh:
+            cfg = json.load(fh)
+        return {f"{section}.{k}": json.dumps(v) for section, fields in cfg.items() if isinstance(fields, dict)
+                for k, v in fields.items()}
+    except (OSError, ValueError):
+        return {}
+
+
+def differences(run_dirs: list) -> dict:
+    """For runs whose labels are alike, what sets each apart: 'field=value' of the settings that
+    differ among them (where they run, ports and paths left out), at most four."""
+    flat = {d: settings(d) for d in run_dirs}
+    keys = sorted({k for f in flat.values() for k in f} - PLACES)
+    differ = [k for k in keys if len({f.get(k) for f in flat.values()}) > 1]
+    def shown(f: dict, k: str) -> str:
+        v = json.loads(f[k]) if k in f else "-"
+        return json.dumps(v) if isinstance(v, bool) or v is None else str(v)
+
+    return {d: ", ".join(f"{k}={shown(f, k)}" for k in differ[:4]) for d, f in flat.items()}
+
+
 def load_runs(run_dirs: list) -> dict:
-    runs = {}
+    runs, alike = {}, {}
     for d in run_dirs:
         if not os.path.isfile(os.path.join(d, "config.json")):
             raise SystemExit(f"{d} is not a doomfleet run directory (no config.json)")
-        name, k = label(d), 2
-        while name in runs:
-            name, k = f"{label(d)} #{k}", k + 1
-        runs[name] = sorted(read_rows(os.path.join(d, "epochs.jsonl")), key=lambda r: r["epoch"])
+        alike.setdefault(label(d), []).append(d)
+    for base, dirs in alike.items():
+        apart = differences(dirs) if len(dirs) > 1 else {}
+        for d in dirs:
+            name, k = base + (f" [{apart[d]}]" if apart.get(d) else ""), 2
+            while name in runs:
+                name, k = f"{base} #{k}", k + 1
+            runs[name] = sorted(read_rows(os.path.join(d, "epochs.jsonl")), key=lambda r: r["epoch"])
     return runs
 
 
@@ -68,7 +99,9 @@ def plot(runs: dict, out: str) -> None:
     if not handles:
         handles, labels = axes.flat[0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncol=min(3, len(labels)))
+        # as many columns as fit the figure's width (long names, runs told apart by their settings: one)
+        ncol = max(1, min(3, len(labels), 150 // max(len(x) for x in labels)))
+        fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
     fig.savefig(out, dpi=100)
     plt.close(fig)
 

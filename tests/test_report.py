@@ -6,9 +6,10 @@ import sys
 from learner.run.epochs import EpochLog
 
 
-def make_run(folder, algo, scores):
+def make_run(folder, algo, scores, dqn=None, port=5555):
     folder.mkdir()
-    (folder / "config.json").write_text(json.dumps({"env": {"scenario": "deathmatch"}, "run": {"algo": algo, "seed": 1}}))
+    (folder / "config.json").write_text(json.dumps({"env": {"scenario": "deathmatch"}, "run": {"algo": algo, "seed": 1},
+                                                    "dqn": dqn or {}, "service": {"port": port}}))
     log = EpochLog(str(folder))
     for i, s in enumerate(scores, 1):
         log.append({"epoch": i, "observations": 1000 * i, "frames": 6000 * i, "train/score_mean": s - 1,
@@ -39,3 +40,19 @@ def test_report_says_what_is_missing(tmp_path):
     r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "report", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode != 0 and "not a doomfleet run directory" in r.stderr
+
+
+def test_runs_alike_but_for_their_settings_are_named_by_what_sets_them_apart(tmp_path):
+    from doomfleet.report import load_runs
+
+    plain = make_run(tmp_path / "plain", "dqn", [1.0], {"prioritized": False, "replay_compress": "none"}, port=5555)
+    ranked = make_run(tmp_path / "ranked", "dqn", [2.0], {"prioritized": True, "replay_compress": "none"}, port=6000)
+    packed = make_run(tmp_path / "packed", "dqn", [2.5], {"prioritized": True, "replay_compress": "zlib"}, port=7000)
+    a3c = make_run(tmp_path / "a3c", "a3c", [0.5])
+    names = list(load_runs([plain, ranked, packed, a3c]))
+    assert names == ["dqn on deathmatch (seed 1) [dqn.prioritized=false, dqn.replay_compress=none]",
+                     "dqn on deathmatch (seed 1) [dqn.prioritized=true, dqn.replay_compress=none]",
+                     "dqn on deathmatch (seed 1) [dqn.prioritized=true, dqn.replay_compress=zlib]",
+                     "a3c on deathmatch (seed 1)"]  # the port differs too, but says nothing of the run
+    twins = [make_run(tmp_path / "twin1", "a3c", [1.0]), make_run(tmp_path / "twin2", "a3c", [1.0])]
+    assert list(load_runs(twins)) == ["a3c on deathmatch (seed 1)", "a3c on deathmatch (seed 1) #2"]
