@@ -16,7 +16,7 @@
     python tests/bench/bench_replay.py [--big] [--seconds 2]
 
 Prints tables and one JSON line. Needs the machine to itself; cpprb (pip install cpprb) for
-the peer's figures (skipped without it).
+the peer's figures (pip install -e ".[bench]"; skipped without it).
 """
 import argparse
 import json
