@@ -76,17 +76,50 @@ def _write_npz(fh, arrays: dict) -> None:
                     np.lib.format.write_array(out, np.asanyarray(value), allow_pickle=False)
 
 
-def load_arrays(path: str, sha256: str) -> dict:
-    """Arrays saved by save_arrays, verified against their checksum; never unpickles."""
+def load_arrays(path: str, sha256: str, mapped: tuple = ()) -> dict:
+    """Arrays saved by save_arrays, verified against their checksum; never unpickles. Those
+    named in `mapped` (the large ones: a replay's frames) are read-only memory maps of the file
+    instead of copies, so a reader that copies them into place never holds them twice."""
     if not os.path.isfile(path):
         raise CheckpointError(f"no file at {path}")
     if _sha256(path) != sha256:
         raise CheckpointError(f"{path} does not match its recorded checksum (partial or corrupt write)")
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
+            names = [k for k in z.files if k not in mapped]
+            out = {k: z[k] for k in names}
+            for k in set(mapped) & set(z.files):
+                out[k] = _mapped_member(path, z.zip.getinfo(k + ".npy"))
+            return out
     except Exception as e:
         raise CheckpointError(f"{path} is not a readable array file ({type(e).__name__}: {str(e)[:200]})") from None
+
+
+def _mapped_member(path: str, info: zipfile.ZipInfo) -> np.ndarray:
+    """A stored (uncompressed) .npy member of a zip file as a read-only memory map."""
+    if info.compress_type != zipfile.ZIP_STORED:
+        raise ValueError(f"{info.filename} is compressed: it cannot be mapped")
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset)
+        local = fh.read(30)  # the local header: its name and extra field lengths are its own
+        if len(local) != 30 or local[:4] != b"PK\x03\x04":
+            raise ValueError(f"{info.filename} has no local header")
+        start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + int.from_bytes(local[28:30], "little")
+        fh.seek(start)
+        version = np.lib.format.read_magic(fh)
+        if version not in ((1, 0), (2, 0)):
+            raise ValueError(f"{info.filename} is .npy version {version}")
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read_header(fh)
+        offset = fh.tell()
+    if dtype.hasobject or fortran:
+        raise ValueError(f"{info.filename} holds objects or is in Fortran order")
+    size = int(np.prod(shape)) * dtype.itemsize
+    if offset - start + size != info.file_size:
+        raise ValueError(f"{info.filename}'s header does not fit its size")
+    if size == 0:
+        return np.zeros(shape, dtype)
+    return np.memmap(path, dtype, "r", offset, shape)
 
 
 def network_weights(state: dict) -> tuple[str, dict, dict]:
@@ -153,4 +186,4 @@ def replay_snapshot(folder: str, state: dict | None = None) -> dict:
     ref = state.get("replay_snapshot")
     if not isinstance(ref, dict) or not isinstance(ref.get("file"), str) or "/" in ref["file"]:
         raise CheckpointError(f"the checkpoint in {folder} has no replay snapshot (train with --dqn.replay_snapshot true)")
-    return load_arrays(os.path.join(folder, ref["file"]), str(ref.get("sha256")))
+    return load_arrays(os.path.join(folder, ref["file"]), str(ref.get("sha256")), mapped=("frames", "frame_blocks"))

@@ -266,3 +266,23 @@ def test_array_files_are_checked_and_never_unpickled(tmp_path):
     np.savez(tmp_path / "evil.npz", x=np.array([{"code": 1}], dtype=object))  # needs pickle to load
     with pytest.raises(CheckpointError, match="not a readable array file"):
         load_arrays(str(tmp_path / "evil.npz"), __import__("hashlib").sha256((tmp_path / "evil.npz").read_bytes()).hexdigest())
+
+
+def test_large_arrays_come_back_as_read_only_maps_of_the_file(tmp_path):
+    """A replay snapshot's frames are mapped, not read: restoring copies them into the memory
+    once, from the file, instead of holding a second copy (issue 26). The rest are copies."""
+    import numpy as np
+
+    from common.checkpoint import load_arrays, save_arrays
+    from common.replay_format import Blocks
+
+    frames = np.random.default_rng(0).integers(0, 256, (300, 60, 80), dtype=np.uint8)
+    arrays = {"frames": frames, "counters": np.arange(7), "frame_blocks": Blocks([b"abc", b"", b"defg"]),
+              "empty": np.zeros((0, 3), np.uint8)}
+    digest = save_arrays(str(tmp_path), "r.npz", arrays)
+    back = load_arrays(str(tmp_path / "r.npz"), digest, mapped=("frames", "frame_blocks", "empty", "absent"))
+    assert isinstance(back["frames"], np.memmap) and not back["frames"].flags.writeable
+    np.testing.assert_array_equal(back["frames"], frames)
+    assert bytes(back["frame_blocks"]) == b"abcdefg" and back["empty"].shape == (0, 3)
+    assert not isinstance(back["counters"], np.memmap) and back["counters"].tolist() == list(range(7))
+    assert "absent" not in back

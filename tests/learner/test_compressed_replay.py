@@ -93,9 +93,9 @@ def test_the_compressed_memory_holds_and_samples_what_the_plain_one_does(codec, 
 @pytest.mark.parametrize("codec,block", CODECS)
 @pytest.mark.parametrize("source", ["packed", "plain"])
 def test_a_snapshot_restores_mid_block_and_goes_on_alike(codec, block, source, tmp_path):
-    """From the compressed memory's own snapshot, read back from its file (its blocks as they
-    were), or from a plain memory's (packed on restoring): either way it then goes on as the
-    plain memory does."""
+    """From the compressed memory's own snapshot, read back from its file as the learner reads
+    it (the frames mapped, not copied: its blocks as they were), or from a plain memory's
+    (packed on restoring): either way it then goes on as the plain memory does."""
     from common.checkpoint import load_arrays, save_arrays
 
     plain, packed = pair(codec, block)
@@ -111,7 +111,7 @@ def test_a_snapshot_restores_mid_block_and_goes_on_alike(codec, block, source, t
     assert ("frames" in snap) == (source == "plain")
     digest = save_arrays(str(tmp_path), "replay.npz", snap)
     restored = compressed(codec, block)
-    restored.restore(load_arrays(str(tmp_path / "replay.npz"), digest))
+    restored.restore(load_arrays(str(tmp_path / "replay.npz"), digest, mapped=("frames", "frame_blocks")))
     restored.rng.bit_generator.state = plain.rng.bit_generator.state
     again = Fed(Assembler(restored, SPEC), SPEC)
     again.gate = feeds[1].gate  # the gate's streams go on; only the memory was restored
