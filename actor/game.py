@@ -9,6 +9,18 @@ import numpy as np
 from actor.env import DoomEnv
 
 
+def one_step_priorities(q_taken, q_max, rewards, terminal: bool, bootstrap: float, gamma: float) -> np.ndarray:
+    """Ape-X's first priorities of a chunk's steps (settings.arrays lists "priorities"): each
+    step's one-step TD error under the actor's own network, |r_t + gamma max_a Q(s_t+1, a) -
+    Q(s_t, a_t)|. q_taken[t] = Q(s_t, a_t) and q_max[t] = max_a Q(s_t, a) come from the forward
+    pass that chose a_t; the last step's next state is valued by `bootstrap` (max_a Q of the
+    state after the chunk), or by nothing when the chunk ends at a terminal state."""
+    q_taken, q_max = np.asarray(q_taken, np.float64), np.asarray(q_max, np.float64)
+    following = np.append(q_max[1:], 0.0 if terminal else bootstrap)
+    td = np.asarray(rewards, np.float64) + gamma * following - q_taken
+    return np.abs(td).astype(np.float32)
+
+
 def game_seed(seed: int, game: int) -> int:
     """The seed of an actor's game `game` (game 0 plays with the actor's own seed)."""
     return seed + 1_000_003 * game
@@ -38,6 +50,8 @@ class Game:
 
     def _empty_chunk(self, frames: list, lstm) -> None:
         self.frames, self.actions, self.rewards, self.raw, self.logps = frames, [], [], [], []
+        self.q_taken, self.q_max = [], []  # Q(s, a) and max Q(s) of each step (actor priorities)
+        self.priorities = None  # the chunk's, made when it is sent
         self.lstm = lstm  # the recurrent state before the chunk's first step
 
     def chunk_arrays(self, names: tuple, frame_shape: tuple) -> dict:
@@ -50,5 +64,6 @@ class Game:
             "behaviour_logp": lambda: np.asarray(self.logps, np.float32),
             "lstm_h": lambda: self.lstm[0],  # the recurrent state before the chunk's first step
             "lstm_c": lambda: self.lstm[1],
+            "priorities": lambda: self.priorities,
         }
         return {name: made[name]() for name in names}

@@ -24,6 +24,8 @@ class Policy:
         self.epsilon = 1.0  # the learner's schedule (status and weights messages); a sampling rule ignores it
         self.state = self.acting.initial_state(games)
         self.wants_logp = self.recurrent  # the behaviour log-probabilities, for a learner that asks for them
+        self.wants_q = False  # the Q-values of every step, for a learner that asks for priorities
+        self.last_q = None  # (games, actions) Q-values of the last step, when wanted
 
     def chunk_arrays(self, asked: tuple | None) -> tuple:
         """The arrays each chunk carries: what the learner's settings list (settings.arrays),
@@ -35,7 +37,11 @@ class Policy:
         if not self.recurrent and {"lstm_h", "lstm_c"} & set(asked):
             raise ValueError(f"the learner asks for {', '.join(asked)}, but its network ({self.net_desc['head']}) "
                              "has no recurrent state to send")
+        if self.recurrent and "priorities" in asked:
+            raise ValueError("the learner asks for priorities, which need Q-values, but its network "
+                             f"({self.net_desc['head']}) has none")
         self.wants_logp = self.recurrent or "behaviour_logp" in asked
+        self.wants_q = "priorities" in asked
         return tuple(asked)
 
     def load(self, version: int, arrays: dict) -> None:
@@ -61,9 +67,14 @@ class Policy:
         """(actions, their behaviour log-probabilities or None), one per game, for (games,
         history, h, w) stacks: one forward pass for all the games."""
         eps = 1.0 if self.version < 0 else self.epsilon
-        step = self.acting.step(stacks, self.state, epsilon=eps, outputs=False, logp=self.wants_logp)
+        step = self.acting.step(stacks, self.state, epsilon=eps, outputs=self.wants_q, logp=self.wants_logp)
         self.state = step.state
+        self.last_q = step.outputs.get("q") if self.wants_q else None
         return step.actions, step.logp
+
+    def state_value(self, stack: np.ndarray) -> float:
+        """max_a Q(stack, a) under the weights held (the bootstrap of a chunk's last priority)."""
+        return float(self.acting.step(stack[None], epsilon=0.0, outputs=True).outputs["q"][0].max())
 
     def act(self, stack: np.ndarray) -> tuple[int, float | None]:
         """(action, its behaviour log-probability or None) for one (history, h, w) stack, of a

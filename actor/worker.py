@@ -21,7 +21,7 @@ import torch
 import zmq
 
 from actor.env import DoomEnv, EnvError
-from actor.game import Game, game_seed
+from actor.game import Game, game_seed, one_step_priorities
 from actor.gameguard import GAME_ERRORS, Watchdog, engine_pids
 from actor.link import NEW_RUN_EXIT, Link, read_welcome
 from actor.policy import Policy
@@ -79,10 +79,15 @@ class Actor:
         self.policy.begin_episode(game.index)
         game.begin(first, self.policy.state_arrays(game.index))  # the state before the chunk's first step
 
-    def _step(self, game: "Game", state: np.ndarray, action: int, logp, version: int, chunk_steps: int) -> None:
-        """Play one decision of one game; send its chunk when full or when the episode ends."""
+    def _step(self, game: "Game", state: np.ndarray, action: int, logp, version: int, chunk_steps: int,
+              q: np.ndarray | None = None) -> None:
+        """Play one decision of one game; send its chunk when full or when the episode ends.
+        q: the Q-values of `state` (when the learner asks for priorities)."""
         env, audit = game.env, game.audit
         game.logps.append(logp)
+        if q is not None:
+            game.q_taken.append(float(q[action]))
+            game.q_max.append(float(q.max()))
         with self.watchdog.over(game.engines):
             r = env.step(action)
         if audit is not None:
@@ -106,6 +111,10 @@ class Actor:
             if done:
                 meta["episode"] = {"score": game.score, "raw_score": float(env.episode_raw_score),
                                    "steps": game.steps, "frames": env.frames_played, "kills": env.kills()}
+            if q is not None:
+                boot = 0.0 if r.terminal else self.policy.state_value(env.stack)
+                game.priorities = one_step_priorities(game.q_taken, game.q_max, game.rewards, r.terminal, boot,
+                                                      self.priority_gamma)
             self._send_chunk(game, meta)
             game.next_chunk(self.policy.state_arrays(game.index))
         if done:
@@ -135,12 +144,13 @@ class Actor:
             version = max(policy.version, 0)
             stacks = np.stack([game.env.stack for game in games])
             actions, logps = policy.act_all(stacks)
+            qs = policy.last_q
             for i, game in enumerate(games):
                 # every game steps, even after another failed: the forward pass moved each
                 # game's recurrent state one step on, and its chunk must say the same
                 try:
                     self._step(game, stacks[i], int(actions[i]), None if logps is None else float(logps[i]),
-                               version, chunk_steps)
+                               version, chunk_steps, None if qs is None else qs[i])
                 except GAME_ERRORS as e:
                     if not self._restart_game(game, e):
                         return False
@@ -181,6 +191,7 @@ class Actor:
         self.policy = Policy(net, seed, settings.games)
         try:
             self.arrays = self.policy.chunk_arrays(settings.arrays)
+            self.priority_gamma = settings.priority_gamma
         except ValueError as e:
             log.error("%s", e)
             self._close_games()

@@ -14,7 +14,7 @@ in this order, and the first rule broken names the refusal:
 6. arrays: exactly those the algorithm declares                      `missing_array`, `unknown_array`
 7. fields: 1 <= n_steps <= steps_per_message, not terminal and truncated together   `bad_field`
 8. layout: frames of the run's size, as many as the layout needs; LSTM state shapes `bad_shape`
-9. values: actions in range, finite rewards and states, log-probabilities <= 0      `bad_value`
+9. values: actions in range, finite rewards and states, log-probabilities <= 0, priorities finite and >= 0   `bad_value`
 10. episode: continues its stream's open episode, or opens a new one `bad_sequence`
 
 What passes comes out as a `Chunk`: the arrays, the stream it continues and what the
@@ -192,6 +192,8 @@ class Gate:
                 raise ProtocolError("bad_value", f"{name} not finite")
         if "behaviour_logp" in a and (a["behaviour_logp"] > 1e-6).any():
             raise ProtocolError("bad_value", "behaviour_logp must be <= 0")
+        if "priorities" in a and not (np.isfinite(a["priorities"]).all() and (a["priorities"] >= 0).all()):
+            raise ProtocolError("bad_value", "priorities must be finite and >= 0")
 
     def _continues(self, m: dict, stream: tuple) -> tuple:
         """(tail, step) the chunk continues from: (None, 0) for an episode's first chunk."""

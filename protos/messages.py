@@ -113,6 +113,9 @@ KINDS: dict[str, KindSpec] = {
             "behaviour_logp": ArraySpec("float32", ("n_steps",), required=False),
             "lstm_h": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
             "lstm_c": ArraySpec("float32", ("lstm_layers", "lstm_size"), required=False),
+            # Ape-X (--dqn.actor_priorities): each step's first replay priority, the actor's
+            # own one-step TD error, finite and >= 0.
+            "priorities": ArraySpec("float32", ("n_steps",), required=False),
         },
     ),
     # learner -> actor: you may send experience chunks numbered below `upto` (credit-based
@@ -251,7 +254,7 @@ REASONS = {
     "bad_sequence": ("a chunk that does not continue its stream's open episode (first with seq not 0)", CONTROL),
     "bad_game": ("a chunk whose `game` is not below the run's settings.games", CONTROL),
     "bad_value": ("an action outside [0, n_actions), a non-finite reward or LSTM state, behaviour_logp over 0, "
-                  "an epsilon outside [0, 1]", ANY),
+                  "a priority that is negative or not finite, an epsilon outside [0, 1]", ANY),
     # the policy service
     "no_weights": ("an act request before the service holds any weights", POLICY),
     # the actor, of what the learner sends (counted, reported in heartbeats as `rejected`)

@@ -8,6 +8,7 @@ nothing of the learner's own configuration.
      "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1)
      "game_timeout_s": 30.0,        # a game step that takes this long is killed and restarted
      "games": 1,                    # games each actor process plays side by side (optional, default 1)
+     "priority_gamma": 0.99,        # the discount of the priorities an actor computes (optional)
      "arrays": ["frames", ...]}     # the arrays each chunk carries (optional: absent, by the network)
 
 The welcome's `net` field (beside `settings`) describes the network to act with.
@@ -39,6 +40,7 @@ MAX_GAMES = 64
 # actor that does not know one does what the default says.
 OPTIONAL = {
     "games": (int, 1, MAX_GAMES, 1),
+    "priority_gamma": (float, 0.0, 1.0, 0.99),  # used only when settings.arrays lists priorities
 }
 
 
@@ -68,12 +70,13 @@ class ActorSettings:
     game_timeout_s: float
     games: int = 1
     arrays: tuple | None = None  # None: as the network's head implies (protocol 3's first actors did so)
+    priority_gamma: float = 0.99  # the discount of the priorities an actor computes (arrays lists "priorities")
     version: int = SETTINGS_VERSION
 
     def to_wire(self) -> dict:
         out = {"version": self.version, "env": dict(self.env), "steps_per_message": self.steps_per_message,
                "send_window": self.send_window, "seed": self.seed, "game_timeout_s": float(self.game_timeout_s),
-               "games": self.games}
+               "games": self.games, "priority_gamma": float(self.priority_gamma)}
         if self.arrays is not None:
             out["arrays"] = list(self.arrays)
         return out

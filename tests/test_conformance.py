@@ -25,7 +25,8 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 DOC = os.path.join(ROOT, "protos", "PROTOCOL.md")
 V = 3
 WELCOME = {"actor_id", "run_id", "algo", "settings", "net", "ports", "version", "credit_upto"}
-SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games", "arrays"}
+SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games", "priority_gamma",
+            "arrays"}
 ENV = {"scenario", "screen", "downsample", "grayscale", "delta_frames", "history", "action_repeat", "frame_skip",
        "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "ammo_cost", "buttons"}
 

@@ -39,14 +39,17 @@ def run_to_the_end(root: str, port: int, learner_flags: list, actor_flags: list)
 
 
 def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, base_port):
-    """...into a prioritized replay of packed frames, whose snapshot the audit reads unpacked."""
+    """...into a prioritized replay of packed frames, every transition at the priority its actor
+    computed (Ape-X), whose snapshot the audit reads unpacked."""
     audit = str(tmp_path / "audit")
     run_dir, last = run_to_the_end(str(tmp_path / "runs"), base_port,
                                    ["--dqn.learning_starts", "200", "--dqn.batch_size", "16", "--dqn.replay_snapshot",
                                     "true", "--dqn.epsilon_anneal_frames", "1000", "--run.total_observations", "1500",
-                                    "--dqn.replay_compress", "zlib", "--dqn.prioritized", "true"],
+                                    "--dqn.replay_compress", "zlib", "--dqn.prioritized", "true",
+                                    "--dqn.actor_priorities", "true"],
                                    ["--audit-dir", audit])
     assert last["charts/updates"] > 0 and last["charts/priorities_refused"] == 0, last
+    assert last["charts/priorities_from_actors"] >= 1500, last  # each came with its actor's (none refused: above)
     assert len(os.listdir(audit)) == GAMES  # one record file per game of the one actor process
     snap = replay_snapshot(os.path.join(run_dir, "checkpoints"))
     assert "frames" not in snap and "frame_blocks" in snap and "priorities" in snap  # packed, with priorities

@@ -104,7 +104,7 @@ class Algorithm:
     eval_observations: int  # thesis 5.4
     steps_per_message: Callable[[Config], int]
     games: int | None = None  # games `doomfleet train` plays at once, --run.games_per_actor to a process; None: a process per core
-    arrays: tuple = ()  # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays)
+    arrays: tuple | Callable[[Config], tuple] = ()  # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays); a function of the config where options add some
     eval_epsilon: Callable[[Config], float] = lambda cfg: 0.0  # exploration of an epsilon-greedy head while evaluated
     config: tuple | None = None  # (section name, dataclass): a section of its own beyond common/config.py's
 
@@ -112,14 +112,13 @@ class Algorithm:
     def trains(self) -> bool:
         return self.trainer is not None
 
-    @property
-    def chunk_arrays(self) -> tuple:
+    def chunk_arrays(self, cfg: Config) -> tuple:
         """Every array a chunk carries for it (the gate's rules, the welcome's settings.arrays)."""
-        return BASE_ARRAYS + self.arrays
+        return BASE_ARRAYS + tuple(self.arrays(cfg) if callable(self.arrays) else self.arrays)
 
     def rules(self, cfg: Config, spec: ObsSpec) -> Rules:
         """What the gate admits for this algorithm (learner/gate.py)."""
-        return Rules(spec, self.chunk_arrays, cfg.run.games_per_actor, self.steps_per_message(cfg),
+        return Rules(spec, self.chunk_arrays(cfg), cfg.run.games_per_actor, self.steps_per_message(cfg),
                      cfg.env.action_repeat)
 
 

@@ -70,4 +70,5 @@ def actor_settings(cfg: Config, algorithm: Algorithm) -> ActorSettings:
     """What an actor needs to play and stream (a welcome's `settings`), and nothing else."""
     return ActorSettings(env=dataclasses.asdict(cfg.env), steps_per_message=algorithm.steps_per_message(cfg),
                          send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s,
-                         games=cfg.run.games_per_actor, arrays=algorithm.chunk_arrays)
+                         games=cfg.run.games_per_actor, arrays=algorithm.chunk_arrays(cfg),
+                         priority_gamma=cfg.dqn.gamma)

@@ -271,3 +271,31 @@ def test_streams_are_per_game_and_bounded():
 
 def _with(msg: Message, **meta) -> Message:
     return Message("experience", {**msg.meta, **meta}, msg.arrays)
+
+
+# -- Ape-X's actor priorities (--dqn.actor_priorities) ---------------------------------------
+APEX = Rules(SPEC, BASE_ARRAYS + ("priorities",), games=2, steps_per_message=8, action_repeat=6)
+
+
+def test_priorities_pass_when_declared_and_are_refused_otherwise():
+    good = np.array([0.0, 0.5, 3.0], np.float32)
+    assert admitted(Gate(APEX), decode(encode("experience", chunk(3).meta, {**chunk(3).arrays, "priorities": good})))
+    assert reason(chunk(3), APEX) == "missing_array"  # declared, not sent
+    assert reason(chunk(3, priorities=good)) == "unknown_array"  # sent, not declared
+
+
+@pytest.mark.parametrize("bad", [[1.0, np.nan, 0.0], [1.0, np.inf, 0.0], [1.0, -0.5, 0.0]], ids=["nan", "inf", "negative"])
+def test_bad_value_of_a_priority(bad):
+    assert reason(chunk(3, priorities=np.array(bad, np.float32)), APEX) == "bad_value"
+
+
+def test_priorities_of_the_wrong_length_are_refused_by_the_codec_and_the_refusal_counted():
+    """One value a step: the codec checks the symbolic shape [n_steps] as it decodes, and the
+    gate counts its refusal under the sender's name."""
+    for n in (2, 4):
+        with pytest.raises(ProtocolError) as e:
+            decode(encode("experience", chunk(3).meta, {**chunk(3).arrays, "priorities": np.zeros(n, np.float32)}))
+        assert e.value.reason == "bad_shape"
+        gate = Gate(APEX)
+        v = gate.admit(None, e.value)
+        assert v.chunk is None and v.error.reason == "bad_shape"

@@ -160,3 +160,45 @@ def test_the_trainer_weights_its_loss_and_feeds_the_td_errors_back_as_priorities
             assert trainer.metrics()["charts/priority_beta"] == pytest.approx(0.4, abs=1e-3)
     assert losses["prioritized"] != pytest.approx(losses["uniform"], rel=1e-4)  # weighted, and other draws
     assert losses["prioritized+zlib"] == pytest.approx(losses["prioritized"], rel=1e-6)  # the same frames
+
+
+# -- Ape-X: first priorities from the actors (--dqn.actor_priorities) -------------------------
+def test_an_actors_priorities_are_its_one_step_td_errors():
+    from actor.game import one_step_priorities
+
+    q_taken, q_max, rewards = [1.0, 2.0, 0.5], [1.5, 2.5, 1.0], [0.0, 1.0, -1.0]
+    # |r_t + 0.9 * max Q(s_t+1) - Q(s_t, a_t)|, the last step bootstrapped from the state after the chunk (4.0)
+    want = [abs(0.0 + 0.9 * 2.5 - 1.0), abs(1.0 + 0.9 * 1.0 - 2.0), abs(-1.0 + 0.9 * 4.0 - 0.5)]
+    np.testing.assert_allclose(one_step_priorities(q_taken, q_max, rewards, False, 4.0, 0.9), want, rtol=1e-6)
+    # at a terminal state the last step has no future
+    want[-1] = abs(-1.0 - 0.5)
+    np.testing.assert_allclose(one_step_priorities(q_taken, q_max, rewards, True, 4.0, 0.9), want, rtol=1e-6)
+
+
+def test_an_epsilon_greedy_policy_gives_q_values_when_priorities_are_asked_and_a_recurrent_one_refuses():
+    from actor.policy import Policy
+
+    net = {"arch": "mnih2013", "history": 2, "height": 60, "width": 80, "n_actions": 3, "head": "q"}
+    p = Policy(net, seed=0, games=2)
+    assert p.chunk_arrays(("frames", "actions", "rewards", "raw_rewards", "priorities"))[-1] == "priorities"
+    p.act_all(np.zeros((2, 2, 60, 80), np.uint8))  # version -1: random actions, but the Q-values still come
+    assert p.last_q.shape == (2, 3) and np.isfinite(p.last_q).all()
+    assert p.state_value(np.zeros((2, 60, 80), np.uint8)) == pytest.approx(float(p.last_q[0].max()), rel=1e-5)
+    lstm = Policy({**net, "head": "lstm_actor_critic", "lstm_size": 8}, seed=0)
+    with pytest.raises(ValueError, match="priorities"):
+        lstm.chunk_arrays(("frames", "actions", "rewards", "raw_rewards", "behaviour_logp", "lstm_h", "lstm_c",
+                           "priorities"))
+
+
+def test_transitions_come_in_at_their_actors_priority():
+    spec = ObsSpec(H, W, 2, 1, 3)
+    replay = ReplayMemory(40, 2, (H, W), 1, seed=0, priorities=Priorities(40))
+    fed = Fed(Assembler(replay, spec), spec, arrays=("frames", "actions", "rewards", "raw_rewards", "priorities"))
+    msg = chunk("a", 1, 0, True, list(range(1, 7)), [0, 1, 2, 0])
+    given = np.array([0.0, 0.5, 2.0, 8.0], np.float32)
+    from protos import decode, encode
+
+    fed.add(decode(encode("experience", msg.meta, {**msg.arrays, "priorities": given})))
+    replay.priorities.flush()
+    np.testing.assert_allclose(replay.priorities.tree.get(np.arange(4)), (given + 1e-6) ** 0.6, rtol=1e-6)
+    assert replay.priorities.from_actors == 4 and replay.priorities.max_priority == 1.0  # the largest seen is the learner's

@@ -14,5 +14,10 @@ def network(cfg: Config, spec: ObsSpec) -> tuple:
     return describe(trunk(cfg, spec), cfg.dqn), spec
 
 
+def arrays(cfg: Config) -> tuple:
+    """Ape-X's first priorities from the actors, when asked (--dqn.actor_priorities)."""
+    return ("priorities",) if cfg.dqn.actor_priorities else ()
+
+
 ALGORITHM = Algorithm("dqn", network, DQNTrainer, "online", EPOCH_OBSERVATIONS, EVAL_OBSERVATIONS,
-                      lambda cfg: cfg.run.chunk_steps, eval_epsilon=lambda cfg: cfg.dqn.eval_epsilon)
+                      lambda cfg: cfg.run.chunk_steps, arrays=arrays, eval_epsilon=lambda cfg: cfg.dqn.eval_epsilon)

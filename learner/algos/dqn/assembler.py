@@ -25,6 +25,7 @@ class Assembler:
         else:
             tail, before = chunk.tail
         n, step = m["n_steps"], chunk.step
+        given = a.get("priorities")  # Ape-X: the actor's first priority of each step
         for i in range(n):
             last = i == n - 1
             terminal = bool(m["terminal"]) and last
@@ -34,7 +35,8 @@ class Assembler:
                 nxt = np.concatenate([tail, ids[pos:pos + k]])[-h:]
                 pos += k
             added = self.replay.add(tail, int(a["actions"][i]), float(a["rewards"][i]), terminal,
-                                    bool(m["truncated"]) and last, nxt, (m["episode_id"], step + i))
+                                    bool(m["truncated"]) and last, nxt, (m["episode_id"], step + i),
+                                    None if given is None else float(given[i]))
             if before is not None:
                 self.replay.link(before, added)
             tail, before = nxt, added

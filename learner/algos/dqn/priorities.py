@@ -6,7 +6,9 @@ weight (as Dopamine does: no second tree for the smallest priority), with beta a
 `priority_beta` to 1 over the run by the trainer.
 
 New transitions are noted and given their first priority together, before the next draw: one
-sum-tree write per batch of arrivals, not one per transition.
+sum-tree write per batch of arrivals, not one per transition. With Ape-X's actor priorities
+(`--dqn.actor_priorities`) that first priority is the one the actor computed (a chunk's
+`priorities` array, checked by the gate: finite, >= 0), plus eps, to the power alpha.
 
 Priorities come from the learner's own updates, so a bad value is a bug or a diverged network,
 never an attack; still, a TD error that is NaN or infinite would poison the tree (every draw
@@ -29,17 +31,24 @@ class Priorities:
         self.tree = SumTree(capacity)
         self.max_priority = 1.0  # the largest p seen (before the exponent alpha)
         self._fresh: list = []
+        self._given: list = []  # the first priority of each fresh slot; nan: the largest seen
         self.refused = 0  # batches of priorities refused (not finite, negative, wrong length)
+        self.from_actors = 0  # transitions that came with their actor's priority
 
-    def added(self, slot: int) -> None:
+    def added(self, slot: int, priority: float | None = None) -> None:
         self._fresh.append(slot)
+        self._given.append(np.nan if priority is None else priority)
+        self.from_actors += priority is not None
 
     def flush(self) -> None:
-        """Give the transitions added since the last draw the largest priority seen."""
+        """Give the transitions added since the last draw their first priority: their actor's,
+        or the largest priority seen."""
         if self._fresh:
             slots = np.fromiter(self._fresh, np.int64, len(self._fresh))
-            self._fresh = []
-            self.tree.set(slots, np.full(len(slots), self.max_priority ** self.alpha))
+            given = np.fromiter(self._given, np.float64, len(self._given))
+            self._fresh, self._given = [], []
+            first = np.where(np.isnan(given), self.max_priority, given + self.eps)
+            self.tree.set(slots, first ** self.alpha)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
         self.flush()
@@ -93,7 +102,7 @@ class Priorities:
     def restore(self, arrays: dict, size: int) -> None:
         """From a snapshot's arrays (checked by the caller); without them (a snapshot taken
         without --dqn.prioritized) every transition starts at priority 1."""
-        self._fresh = []
+        self._fresh, self._given = [], []
         self.tree.clear()
         if "priorities" in arrays:
             self.max_priority = float(arrays["priority_max"][0])

@@ -89,8 +89,9 @@ class ReplayMemory:
         self.frames[:len(frames)] = frames
 
     def add(self, state_ids, action: int, reward: float, terminal: bool, truncated: bool, next_ids,
-            origin: tuple = (0, 0)) -> tuple:
-        """Store one transition; returns its (slot, serial), for `link`."""
+            origin: tuple = (0, 0), priority: float | None = None) -> tuple:
+        """Store one transition; returns its (slot, serial), for `link`. priority: its first
+        priority, from its actor (prioritized replay only; None: the largest seen)."""
         i = self.cursor
         self.origins[i] = origin
         self.serials[i] = self.added
@@ -100,7 +101,7 @@ class ReplayMemory:
         self.actions[i], self.rewards[i] = action, reward
         self.terminals[i], self.truncations[i] = terminal, truncated
         if self.priorities is not None:
-            self.priorities.added(i)
+            self.priorities.added(i, priority)
         self.cursor = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1

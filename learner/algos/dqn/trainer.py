@@ -139,6 +139,9 @@ class DQNTrainer:
 
     def _replay(self, spec: ObsSpec, resolved: devices.Resolved) -> ReplayMemory:
         on_device = self.d.replay_device == "learner"
+        if self.d.actor_priorities and not self.d.prioritized:
+            raise ConfigError("--dqn.actor_priorities gives prioritized replay its first priorities: "
+                              "add --dqn.prioritized true")
         if on_device and self.d.replay_compress != "none":
             raise ConfigError("--dqn.replay_compress packs frames on the host: it does not go with "
                               "--dqn.replay_device learner (pick one)")
@@ -230,7 +233,8 @@ class DQNTrainer:
                 "charts/replay_frames_mb": self.replay.frame_bytes() / 2**20,
                 "charts/replay_valid": self.replay.valid_count(), "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
                 **({"charts/priority_beta": self.beta(self._observations),
-                    "charts/priorities_refused": self.replay.priorities.refused} if self.d.prioritized else {}),
+                    "charts/priorities_refused": self.replay.priorities.refused,
+                    "charts/priorities_from_actors": self.replay.priorities.from_actors} if self.d.prioritized else {}),
                 **{k: float(v) for k, v in self.last_losses.items()}}
 
     def replay_arrays(self) -> dict:
