@@ -69,15 +69,12 @@ class Blocks(list):
     def copy(self) -> "Blocks":
         return Blocks(self)
 
-    @property
-    def nbytes(self) -> int:
-        return sum(len(b) for b in self)
-
 
 def packed_blocks(snapshot: dict, frame_shape: tuple | None = None) -> tuple[str, list, np.ndarray]:
-    """(codec, the packed blocks as bytes, the staging block) of a compressed snapshot, every
-    block checked to unpack to one block of frames (ValueError otherwise); frame_shape: the
-    frames' (h, w) the reader expects (None: the snapshot's own)."""
+    """(codec, the packed blocks as bytes (None: never written), the staging block) of a
+    compressed snapshot, its layout checked (ValueError otherwise) but not its blocks: each is
+    checked where it is unpacked (check_blocks, snapshot_frames). frame_shape: the frames'
+    (h, w) the reader expects (None: the snapshot's own)."""
     try:
         codec = bytes(np.asarray(snapshot["frame_codec"], np.uint8)).decode("ascii")
     except (UnicodeDecodeError, ValueError, TypeError):
@@ -91,22 +88,25 @@ def packed_blocks(snapshot: dict, frame_shape: tuple | None = None) -> tuple[str
     if staging.dtype != np.uint8 or staging.shape[1:] != want or k < 1 or c.frame_capacity % k:
         raise ValueError(f"a staging block of shape {staging.shape} {staging.dtype}")
     sizes, data = np.asarray(snapshot["frame_block_sizes"]), snapshot["frame_blocks"]
-    if isinstance(data, Blocks):  # a snapshot in memory, not read back from its file
-        data = b"".join(data)
-    data = data if isinstance(data, (bytes, bytearray)) else np.asarray(data)
+    # a snapshot in memory holds its blocks; one read back from its file, their concatenation
+    data = np.frombuffer(b"".join(data), np.uint8) if isinstance(data, Blocks) else np.asarray(data)
+    if data.dtype != np.uint8 or data.ndim != 1:
+        raise ValueError("packed frames that are not one uint8 array")
     used = -(-min(c.next_frame_id, c.frame_capacity) // k)
     if sizes.dtype != np.int64 or sizes.shape != (used,) or (sizes < 0).any() or int(sizes.sum()) != len(data):
         raise ValueError("block sizes that do not fit the packed frames")
-    if not isinstance(data, (bytes, bytearray)) and (data.dtype != np.uint8 or data.ndim != 1):
-        raise ValueError("packed frames that are not one uint8 array")
-    view, blocks, at = memoryview(data if isinstance(data, (bytes, bytearray)) else np.ascontiguousarray(data)), [], 0
+    view, blocks, at = memoryview(np.ascontiguousarray(data)), [], 0
     for n in sizes.tolist():
-        block = bytes(view[at:at + n]) if n else None
-        if block is not None:
-            unpack(codec, block, staging.shape)  # ValueError if it does not hold one block
-        blocks.append(block)
+        blocks.append(bytes(view[at:at + n]) if n else None)
         at += n
     return codec, blocks, staging
+
+
+def check_blocks(codec: str, blocks: list, shape: tuple) -> None:
+    """ValueError unless every written block unpacks to one block of `shape`."""
+    for block in blocks:
+        if block is not None:
+            unpack(codec, block, shape)
 
 
 def snapshot_frames(snapshot: dict, frame_shape: tuple | None = None) -> np.ndarray:

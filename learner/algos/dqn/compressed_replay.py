@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.frame_codec import BLOCK_FRAMES, pack, unpack
-from common.replay_format import PACKED, Blocks, packed_blocks
+from common.replay_format import PACKED, Blocks, check_blocks, packed_blocks
 from learner.algos.dqn.replay import ReplayMemory
 
 
@@ -111,6 +111,7 @@ class CompressedReplayMemory(ReplayMemory):
             return super()._snapshot_frames(snap, used)
         if len(blocks) != -(-used // self.block):
             raise ValueError(f"{len(blocks)} packed blocks for {used} frames")
+        check_blocks(codec, blocks, self.block_shape)  # kept packed: each unpacked here once, to check it
         return blocks, staging
 
     def restore(self, snap: dict) -> None:
