@@ -5,6 +5,8 @@ into the network, and nowhere else.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 from torch import nn
@@ -31,13 +33,27 @@ class InputNorm(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))  # exact past 2^24 frames
 
     @torch.no_grad()
-    def observe(self, frames: torch.Tensor) -> None:
+    def observe(self, frames: torch.Tensor | None, reduce: Callable | None = None) -> None:
         """Fold a batch of uint8 stacks (N, history, H, W) into the statistics (Chan et al.'s
         parallel update of mean and variance). The batch's moments come from sums of the raw
-        values, since torch's var over the batch dimension is ten times slower."""
-        n, raw = frames.shape[0], frames.float()
-        mean = raw.sum(0).double().div_(255.0 * n)
-        var = (raw * raw).sum(0).double().div_(255.0 ** 2 * n).sub_(mean * mean).clamp_(min=0.0)
+        values, since torch's var over the batch dimension is ten times slower. reduce: a
+        learner group's sum over its ranks (learner/algos/group.py), so that every rank folds in
+        the union of their batches; frames None: a rank of a group with no batch this update."""
+        if frames is None:
+            n, total_raw = 0, torch.zeros(self.mean.shape, dtype=torch.float64, device=self.mean.device)
+            squares = torch.zeros_like(total_raw)
+        else:
+            n, raw = frames.shape[0], frames.float()
+            total_raw, squares = raw.sum(0).double(), (raw * raw).sum(0).double()
+        if reduce is not None:
+            packed = reduce(torch.cat([total_raw.reshape(-1), squares.reshape(-1),
+                                       torch.tensor([float(n)], dtype=torch.float64, device=total_raw.device)]))
+            k = total_raw.numel()
+            total_raw, squares, n = packed[:k].view_as(total_raw), packed[k:2 * k].view_as(squares), int(packed[-1])
+        if n == 0:
+            return
+        mean = total_raw.div_(255.0 * n)
+        var = squares.div_(255.0 ** 2 * n).sub_(mean * mean).clamp_(min=0.0)
         count = self.count  # a tensor on the frames' device: no wait for a GPU here
         total = count + n
         delta = mean - self.mean.double()
@@ -69,10 +85,11 @@ class ConvTrunk(nn.Module):
         self.fc = nn.Sequential(nn.Linear(n, hidden), nn.ReLU())
         self.out_dim = hidden
 
-    def observe(self, frames: torch.Tensor) -> None:
-        """Fold the frames of an update into the input statistics (a no-op without them)."""
+    def observe(self, frames: torch.Tensor | None, reduce: Callable | None = None) -> None:
+        """Fold the frames of an update into the input statistics (a no-op without them);
+        reduce and frames None: InputNorm.observe."""
         if self.norm is not None:
-            self.norm.observe(frames)
+            self.norm.observe(frames, reduce)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """uint8 stacks (N, history, H, W) -> features (N, out_dim). The stacks go channels-last

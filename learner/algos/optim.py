@@ -31,11 +31,20 @@ def make(params, cfg) -> torch.optim.Optimizer:
     return rmsprop(params, cfg.lr, cfg.rmsprop_alpha, cfg.rmsprop_eps)
 
 
-def step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, lr: float, clip: float) -> None:
-    """One step down `loss` at learning rate `lr`, its gradients clipped element-wise to clip."""
-    for group in optimizer.param_groups:
-        group["lr"] = lr
+def step(optimizer: torch.optim.Optimizer, loss: torch.Tensor | None, lr: float, clip: float,
+         group=None, weight: float = 1.0, mean: bool = True) -> bool:
+    """One step down `loss` at learning rate `lr`, its gradients clipped element-wise to clip.
+    group: a learner group (learner/algos/group.py): the gradient is first the group's, with this
+    rank's `weight` (its batch's size for a mean loss, `mean`; loss None: no batch here, weight
+    0), and the step is taken only if some rank had a batch. Returns whether a step was taken."""
+    for g in optimizer.param_groups:
+        g["lr"] = lr
     optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    clip_gradients((p for g in optimizer.param_groups for p in g["params"]), clip)
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    if loss is not None:
+        loss.backward()
+    if group is not None and not group.gradients(params, weight if loss is not None else 0.0, mean):
+        return False
+    clip_gradients(params, clip)
     optimizer.step()
+    return True

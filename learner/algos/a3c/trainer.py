@@ -42,18 +42,26 @@ def describe(net: dict, cfg: A3CConfig) -> dict:
     return {**net, "normalize_input": True} if cfg.normalize_input else net
 
 
-def normalized(x: torch.Tensor) -> torch.Tensor:
-    """x at mean 0 and standard deviation 1 (one value: centred only)."""
-    x = x - x.mean()
-    return x / (x.std() + 1e-8) if x.numel() > 1 else x
+def normalized(x: torch.Tensor | None, group=None) -> torch.Tensor | None:
+    """x at mean 0 and standard deviation 1 (one value: centred only). group: a learner group,
+    whose ranks' values together give the mean and deviation (x None: none on this rank)."""
+    if group is None:
+        x = x - x.mean()
+        return x / (x.std() + 1e-8) if x.numel() > 1 else x
+    mean, std, n = group.moments(x)
+    if x is None:
+        return None
+    x = x - mean.to(x.dtype)
+    return x / (std.to(x.dtype) + 1e-8) if n > 1 else x
 
 
 class A3C:
     def __init__(self, cfg: A3CConfig, net: dict, budget: int, seed: int = 1,
-                 device: devices.Resolved | None = None, amp: bool = False):
+                 device: devices.Resolved | None = None, amp: bool = False, group=None):
         """device: where the network, the optimizer and the update live (--run.device); amp:
-        --run.amp (bfloat16 autocast, CUDA only)."""
-        self.cfg, self.budget = cfg, budget
+        --run.amp (bfloat16 autocast, CUDA only); group: a learner group (learner/algos/group.py)
+        whose ranks take each update together."""
+        self.cfg, self.budget, self.group = cfg, budget, group
         self.resolved = device or devices.resolve("cpu")
         self.device = self.resolved.device
         self.to_device = ToDevice(self.device)
@@ -102,7 +110,7 @@ class A3C:
         after rollout, as they were sent."""
         b = self.to_device(host_batch(rollouts))
         if self.cfg.normalize_input:  # the rollouts' own frames, not the batch's padding
-            self.model.trunk.observe(b["states"])
+            self.model.trunk.observe(b["states"], None if self.group is None else self.group.reduce)
         logits, values = self._forward(rollouts, b)
         steps = b["rewards"].shape[0]
         lengths, terminal = b["lengths"], b["terminal"]
@@ -128,7 +136,7 @@ class A3C:
         if self.cfg.normalize_advantages:
             if pg_adv is None:
                 pg_adv = (returns - values).detach()
-            pg_adv = normalized(pg_adv)
+            pg_adv = normalized(pg_adv, self.group)
         out = a3c_loss(logits, values, actions, returns, self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
         with torch.no_grad():  # log pi/mu of each action taken: how far the learner's policy is from the actor's
             target = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1)
@@ -141,13 +149,15 @@ class A3C:
 
     def step(self, rollouts, observations: int) -> dict:
         """One step; its figures stay tensors on the device (read when a metrics row asks: on a
-        GPU, reading one waits for the update)."""
+        GPU, reading one waits for the update). In a group, every rank passes the group's
+        observations (the learning rate is one); the losses are sums, so the group's gradient is
+        the sum of the ranks'."""
         rollouts = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
         out = self.losses(rollouts)
         lr = self.learning_rate(observations)
-        optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip)
-        self.updates += 1
         n = float(sum(len(r.actions) for r in rollouts))
+        if optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip, self.group, n, mean=False):
+            self.updates += 1
         log_ratio = out["log_ratio"]
         return {"losses/policy_loss": out["policy_loss"].detach() / n,
                 "losses/value_loss": out["value_loss"].detach() / n,
@@ -155,6 +165,18 @@ class A3C:
                 # the actors' policy against the learner's, over the batch's actions: about 0 when
                 # the learner recomputes what the actors computed and the weights have not moved since
                 "offpolicy/log_ratio_abs": log_ratio.abs().mean(), "offpolicy/log_ratio_max": log_ratio.abs().max()}
+
+    def idle_step(self, observations: int) -> bool:
+        """A rank of a group with no rollouts takes its part in the group's update (the same
+        collectives as step's, contributing nothing); returns whether the group stepped."""
+        if self.cfg.normalize_input:
+            self.model.trunk.observe(None, self.group.reduce)
+        if self.cfg.normalize_advantages:
+            normalized(None, self.group)
+        stepped = optim.step(self.optimizer, None, self.learning_rate(observations), self.cfg.grad_clip,
+                             self.group, mean=False)
+        self.updates += int(stepped)
+        return stepped
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}

@@ -37,9 +37,10 @@ def describe(net: dict, cfg: DQNConfig) -> dict:
 
 
 class DQN:
-    def __init__(self, cfg: Config, net: dict, device: devices.Resolved | None = None):
-        """device: where the networks, the optimizer and the update live (--run.device)."""
-        self.cfg, self.d = cfg, cfg.dqn
+    def __init__(self, cfg: Config, net: dict, device: devices.Resolved | None = None, group=None):
+        """device: where the networks, the optimizer and the update live (--run.device); group:
+        a learner group (learner/algos/group.py) whose ranks take each update together."""
+        self.cfg, self.d, self.group = cfg, cfg.dqn, group
         self.budget = budget(cfg.run, EPOCH_OBSERVATIONS)
         self.resolved = device or devices.resolve("cpu")
         self.device = self.resolved.device
@@ -74,7 +75,8 @@ class DQN:
 
     def step(self, batch: dict, observations: int) -> dict:
         """One update from a batch of tensors on the device. Its figures stay tensors there: on a
-        GPU, reading one waits for the update, so they are read when a metrics row asks."""
+        GPU, reading one waits for the update, so they are read when a metrics row asks. In a
+        group, every rank passes the group's observations (the learning rate is one)."""
         states, next_states = batch["states"], batch["next_states"]
         actions, rewards, terminals = batch["actions"], batch["rewards"], batch["terminals"]
         gamma = batch["discounts"] if "discounts" in batch else self.d.gamma  # n-step: gamma^k
@@ -84,7 +86,8 @@ class DQN:
                 targets = double_td_targets(self.online(next_states).float(), next_target, rewards, terminals, gamma)
             else:
                 targets = td_targets(next_target, rewards, terminals, gamma)
-        self.online.trunk.observe(states)  # --dqn.normalize_input: the statistics of what it trains on
+        reduce = None if self.group is None else self.group.reduce
+        self.online.trunk.observe(states, reduce)  # --dqn.normalize_input: the statistics of what it trains on
         with devices.autocast(self.resolved, self.amp):
             q = self.online(states).float()
         weights = batch.get("weights")  # prioritized replay's importance weights
@@ -92,11 +95,22 @@ class DQN:
         if weights is not None:
             self.td_errors = (chosen_q(q, actions) - targets).detach()
         lr = self.learning_rate(observations)
-        optim.step(self.optimizer, loss, lr, self.d.grad_clip)
-        self.updates += 1
-        if self.updates % self.d.target_update_period == 0:
-            self.sync_target()
+        self._stepped(optim.step(self.optimizer, loss, lr, self.d.grad_clip, self.group, len(actions)))
         return {"losses/td_loss": loss.detach(), "losses/q_values": q.detach().mean(), "charts/learning_rate": lr}
+
+    def idle_step(self, observations: int) -> bool:
+        """A rank of a group with no batch takes its part in the group's update (the same
+        collectives as step's, contributing nothing); returns whether the group stepped."""
+        self.online.trunk.observe(None, self.group.reduce)
+        stepped = optim.step(self.optimizer, None, self.learning_rate(observations), self.d.grad_clip, self.group)
+        self._stepped(stepped)
+        return stepped
+
+    def _stepped(self, stepped: bool) -> None:
+        if stepped:
+            self.updates += 1
+            if self.updates % self.d.target_update_period == 0:
+                self.sync_target()
 
     @torch.no_grad()
     def sync_target(self) -> None:

@@ -1,0 +1,123 @@
+"""A learner group: K learner processes (ranks) that take every update together through
+torch.distributed (gloo between CPUs, NCCL between GPUs), as DD-PPO's and IMPALA's learners do.
+
+Each rank computes the gradient of its own batch. `Group.gradients` then sums over the ranks
+each gradient times its rank's weight, and the weights, in one all-reduce of one flat buffer:
+
+- a loss that is its batch's mean (DQN) gives weight n, its batch's size, and is divided by
+  the total: the gradient of the mean over the union of the ranks' batches, whatever their sizes;
+- a loss that is its batch's sum (A3C) is summed as it is: the gradient of the union's sum.
+
+A rank with no batch joins with weight 0. Every rank then takes the same optimizer step from
+the same gradient, so the weights, the optimizer's state and the update count stay equal on
+every rank: one update of the group is one update of a single learner on the union (a test
+checks it to float tolerance). What else a batch's numbers depend on is reduced the same way
+before the backward pass: the input statistics (`reduce`, --*.normalize_input) and the moments
+of A3C's normalized advantages (`moments`).
+
+Every rank must issue the same collectives in the same order: an update is one round, and a
+rank without a batch still takes part in each of its collectives (the algorithms' `idle_step`).
+While a collective waits for the other ranks, `waiting` is called (the service answers its
+actors meanwhile). K = 1 builds no group: a single learner runs as it always did.
+"""
+from __future__ import annotations
+
+import datetime
+import time
+from typing import Callable, Iterable
+
+import torch
+import torch.distributed as dist
+
+
+class Group:
+    def __init__(self, rank: int, size: int, device: torch.device | None = None,
+                 waiting: Callable[[], None] | None = None):
+        """A view of the process group this process joined (`join`); device: where the
+        update's tensors live (the buffers reduced are there; NCCL needs CUDA)."""
+        self.rank, self.size = rank, size
+        self.device = device or torch.device("cpu")
+        self.waiting = waiting  # called while a collective waits for the other ranks
+        self.collectives = 0  # collectives issued: equal on every rank after each round
+        self.wait_s = 0.0  # time spent waiting in them
+
+    @classmethod
+    def join(cls, init_method: str, rank: int, size: int, backend: str = "auto",
+             device: torch.device | None = None, timeout_s: float = 300.0) -> "Group":
+        """Join the group at `init_method` (tcp://HOST:PORT of rank 0, file://PATH, or env:// as
+        torchrun sets it) as `rank` of `size`; every rank waits here for all the others, up to
+        timeout_s, which also bounds each collective later."""
+        device = device or torch.device("cpu")
+        if backend == "auto":
+            backend = "nccl" if device.type == "cuda" else "gloo"
+        dist.init_process_group(backend, init_method=init_method, rank=rank, world_size=size,
+                                timeout=datetime.timedelta(seconds=timeout_s))
+        return cls(dist.get_rank(), dist.get_world_size(), device)
+
+    @staticmethod
+    def leave() -> None:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+
+    # -- collectives ------------------------------------------------------------------------
+    def sum_(self, tensor: torch.Tensor) -> torch.Tensor:
+        """Sum `tensor` over the ranks, in place; every rank gets the same values."""
+        self.collectives += 1
+        started = time.perf_counter()
+        if self.waiting is None:
+            dist.all_reduce(tensor)
+        else:
+            work = dist.all_reduce(tensor, async_op=True)
+            while not work.is_completed():
+                self.waiting()
+            work.wait()  # raises what the collective raised (a rank gone, a time-out)
+        self.wait_s += time.perf_counter() - started
+        return tensor
+
+    def gradients(self, params: Iterable[torch.Tensor], weight: float, mean: bool) -> float:
+        """Replace each parameter's gradient by the group's (module docstring) and return the
+        ranks' total weight; 0: no rank had a batch, and no step should be taken. A parameter
+        without a gradient contributes zeros (and gets the group's)."""
+        params = list(params)
+        sizes = [p.numel() for p in params]
+        flat = torch.zeros(sum(sizes) + 1, dtype=torch.float32, device=self.device)
+        at = 0
+        for p, n in zip(params, sizes):
+            if p.grad is not None and weight:
+                flat[at:at + n].copy_(p.grad.reshape(-1))
+                if mean:
+                    flat[at:at + n].mul_(weight)
+            at += n
+        flat[-1] = float(weight)
+        self.sum_(flat)
+        total = float(flat[-1])
+        if total == 0:
+            return 0.0
+        if mean:
+            flat[:-1].div_(total)
+        at = 0
+        for p, n in zip(params, sizes):
+            grad = flat[at:at + n].view_as(p)
+            if p.grad is None:
+                p.grad = grad.clone()
+            else:
+                p.grad.copy_(grad)
+            at += n
+        return total
+
+    def moments(self, x: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """Mean, standard deviation (unbiased, as torch.std) and count of the values all ranks
+        hold in x (None or empty: none here), in float64."""
+        buf = torch.zeros(3, dtype=torch.float64, device=self.device)
+        if x is not None and x.numel():
+            v = x.detach().double().reshape(-1)
+            buf[0], buf[1], buf[2] = v.sum(), (v * v).sum(), v.numel()
+        self.sum_(buf)
+        n = int(buf[2])
+        mean = buf[0] / max(n, 1)
+        var = (buf[1] - n * mean * mean) / max(n - 1, 1)
+        return mean, var.clamp(min=0.0).sqrt(), n
+
+    def reduce(self, tensor: torch.Tensor) -> torch.Tensor:
+        """The sum of a float64 tensor over the ranks (a copy: InputNorm's batch sums)."""
+        return self.sum_(tensor.clone())
