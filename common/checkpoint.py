@@ -56,7 +56,8 @@ def save_arrays(folder: str, name: str, arrays: dict) -> str:
     """numpy arrays to folder/name (.npz, uncompressed) atomically; returns the file's sha256,
     which the checkpoint that refers to it records. A value that is a list of bytes (a
     compressed replay's packed blocks, common/replay_format.Blocks) is saved as one uint8 array
-    of their concatenation, written block by block: it is never joined in memory."""
+    of their concatenation, written block by block: it is never joined in memory; so is one
+    marked `streamed` (shape, dtype and blocks(): a raw frame ring, learner/algos/dqn/frame_snapshot.py)."""
     path = os.path.join(folder, name)
     atomic_write(path, lambda fh: _write_npz(fh, arrays), durable=True)
     return _sha256(path)
@@ -67,7 +68,13 @@ def _write_npz(fh, arrays: dict) -> None:
     with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
         for key, value in arrays.items():
             with z.open(key + ".npy", "w", force_zip64=True) as out:
-                if isinstance(value, list):
+                if getattr(value, "streamed", False):  # written block by block as its producer hands them over
+                    header = {"descr": np.lib.format.dtype_to_descr(np.dtype(value.dtype)), "fortran_order": False,
+                              "shape": tuple(value.shape)}
+                    np.lib.format.write_array_header_2_0(out, header)
+                    for block in value.blocks():
+                        out.write(memoryview(np.ascontiguousarray(block)).cast("B"))
+                elif isinstance(value, list):
                     header = {"descr": "|u1", "fortran_order": False, "shape": (sum(len(b) for b in value),)}
                     np.lib.format.write_array_header_2_0(out, header)
                     for block in value:

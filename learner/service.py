@@ -131,7 +131,7 @@ class Learner:
 
     def save_checkpoint(self, final: bool = False, name: str | None = None, background: bool = False) -> str:
         """A checkpoint (with the replay snapshot, with --dqn.replay_snapshot); periodic ones in the background."""
-        arrays = self.replays.replay_arrays() if self.replays is not None else None
+        arrays = self.replays.replay_arrays(streamed=True) if self.replays is not None else None
         name = name or self.run_state.periodic_name(self.trainer.updates)
         return self.run_state.save(name, self.state_dict(), arrays, final, background)
 

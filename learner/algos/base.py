@@ -81,8 +81,9 @@ class Replays(Protocol):
 
     snapshots: bool  # whether the run asked for it (--dqn.replay_snapshot)
 
-    def replay_arrays(self) -> dict:
-        """The replay memory as numpy arrays (a view: copy it to keep it)."""
+    def replay_arrays(self, streamed: bool = False) -> dict:
+        """The replay memory as numpy arrays (a view: copy it to keep it); streamed: its frames
+        may be an object checkpoint.save_arrays streams (learner/algos/dqn/frame_snapshot.py)."""
 
     def restore_replay(self, arrays: dict) -> int:
         """Load arrays saved by replay_arrays (ValueError if they do not fit); returns the size."""

@@ -109,17 +109,27 @@ class RunState:
         """Write a checkpoint, and the replay arrays beside it if given. In the background, the
         loop only copies them (a fraction of a second for a full replay) and a thread writes
         them; any earlier write is finished first, so files never interleave."""
-        self.writer.wait()
         path = os.path.join(self.ckpt_dir, name)
-        if not background:
-            self._write(name, state, arrays, final)
-            return path
-        state = copy.deepcopy(state)  # tensors cloned: training goes on while it is written
-        arrays = None if arrays is None else {k: v.copy() for k, v in arrays.items()}
+        try:
+            self.writer.wait()
+            if not background:
+                self._write(name, state, arrays, final)
+                return path
+            state = copy.deepcopy(state)  # tensors cloned: training goes on while it is written
+            arrays = None if arrays is None else {k: v.copy() for k, v in arrays.items()}
+        except BaseException:
+            _end_streams(arrays)
+            raise
         self.writer.submit(f"checkpoint {name}", lambda: self._write(name, state, arrays, final))
         return path
 
     def _write(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:
+        try:
+            self._write_files(name, state, arrays, final)
+        finally:
+            _end_streams(arrays)
+
+    def _write_files(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:
         os.makedirs(self.ckpt_dir, exist_ok=True)
         snapshot = None
         if arrays is not None:
@@ -139,3 +149,11 @@ class RunState:
     def replay_snapshot(self, state: dict) -> dict:
         """The replay arrays a checkpoint names, verified (CheckpointError otherwise)."""
         return checkpoint.replay_snapshot(self.ckpt_dir, state)
+
+
+def _end_streams(arrays: dict | None) -> None:
+    """A streamed array (a raw frame ring's snapshot) not written to its end stops keeping the
+    ring as it was: the memory stops copying blocks for it."""
+    for v in (arrays or {}).values():
+        if getattr(v, "streamed", False):
+            v.close()

@@ -10,8 +10,9 @@
    weights), and of priority updates, batch 32 and 512, beside cpprb's PrioritizedReplayBuffer
    (C++ sum tree) at the same capacity; and whole batches (stacks built) of the preset's
    settings at 10^5, plain and packed;
-4. a snapshot of the full memory written (the loop's pause, the background write, the file),
-   and read back.
+4. a snapshot of the full memory written (the loop's pause, the background write, the file)
+   while the loop goes on writing a frame a millisecond (its longest write; the blocks a raw
+   ring's snapshot copied for them), and read back.
 
     python tests/bench/bench_replay.py [--big] [--seconds 2]
 
@@ -236,10 +237,20 @@ def snapshots(frames: dict, capacity: int) -> dict:
         with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR", "/var/tmp")) as run:
             state = RunState(run)
             t0 = time.perf_counter()
-            state.save("ckpt.pt", {"x": 1}, m.snapshot(), background=True)
+            snap = m.snapshot(streamed=True)
+            state.save("ckpt.pt", {"x": 1}, snap, background=True)
             paused = time.perf_counter() - t0
-            state.writer.wait()
+            # the loop goes on meanwhile, writing a frame every millisecond: its longest write
+            one, longest, k = frames["deathmatch preset"][:1], 0.0, 0
+            while state.writer.busy:
+                t1 = time.perf_counter()
+                m.add_frames(one)
+                longest = max(longest, time.perf_counter() - t1)
+                k += 1
+                time.sleep(0.001)
             written = time.perf_counter() - t0
+            copied = getattr(snap["frames"], "copied", 0)
+            del snap
             ref = state.load_latest()["replay_snapshot"]
             path = os.path.join(state.ckpt_dir, ref["file"])
             size = os.path.getsize(path)
@@ -250,9 +261,11 @@ def snapshots(frames: dict, capacity: int) -> dict:
             back.restore(load_arrays(path, ref["sha256"]))
             restored = time.perf_counter() - t0
         out[kind] = {"loop_pause_s": round(paused, 2), "write_s": round(written, 1), "file_gb": round(size / 1e9, 2),
-                     "restore_s": round(restored, 1)}
+                     "restore_s": round(restored, 1), "frames_written_meanwhile": k,
+                     "longest_frame_write_ms": round(longest * 1e3, 1), "blocks_copied": copied}
         print(f"  {kind:5s} loop paused {paused:5.2f} s, written in {written:5.1f} s, {size / 1e9:5.2f} GB, "
-              f"restored in {restored:5.1f} s")
+              f"restored in {restored:5.1f} s; meanwhile {k:,} frames written, the longest write "
+              f"{longest * 1e3:.1f} ms, {copied} blocks copied for them")
         del back
     return out
 

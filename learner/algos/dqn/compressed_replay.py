@@ -24,6 +24,7 @@ from learner.algos.dqn.replay import ReplayMemory
 
 
 class CompressedReplayMemory(ReplayMemory):
+    STREAMS_FRAMES = False  # its snapshot's blocks are immutable bytes already
     def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int, seed: int = 0,
                  frame_capacity: int | None = None, priorities=None, codec: str = "zlib", block: int | None = None):
         self.codec, self.block = codec, block or BLOCK_FRAMES[codec]

@@ -17,6 +17,7 @@ from learner.algos.dqn.replay import ReplayMemory
 
 
 class DeviceReplayMemory(ReplayMemory):
+    STREAMS_FRAMES = False  # a snapshot copies the ring to the host anyway
     def __init__(self, capacity: int, history: int, frame_shape: tuple, frames_per_step: int, seed: int = 0,
                  frame_capacity: int | None = None, device: torch.device = torch.device("cpu"), priorities=None):
         self.device = device

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.replay_format import ARRAYS, LINKS, ReplayCounters, snapshot_frames
+from learner.algos.dqn.frame_snapshot import FrameSnapshot
 from learner.algos.dqn.priorities import Priorities
 
 
@@ -53,6 +54,7 @@ class ReplayMemory:
         self.size = self.cursor = 0
         self.added = 0  # transitions ever added
         self.rng = np.random.default_rng(seed)
+        self._streaming: list = []  # snapshots of the frame ring still being written (frame_snapshot.py)
 
     @staticmethod
     def default_frame_capacity(capacity: int, history: int, frames_per_step: int) -> int:
@@ -65,7 +67,12 @@ class ReplayMemory:
         """Write frames into the ring; returns their absolute ids."""
         n = len(frames)
         ids = np.arange(self.next_frame_id, self.next_frame_id + n, dtype=np.int64)
-        self._write_frames(ids % self.frame_capacity, frames)
+        slots = ids % self.frame_capacity
+        if self._streaming:
+            self._streaming = [s for s in self._streaming if not s.closed]
+            for s in self._streaming:
+                s.before_write(slots)
+        self._write_frames(slots, frames)
         self.next_frame_id += n
         return ids
 
@@ -215,12 +222,19 @@ class ReplayMemory:
 
     # -- snapshots (--dqn.replay_snapshot) --------------------------------------------------
     ARRAYS, LINKS = ARRAYS, LINKS  # the snapshot's format (common/replay_format.py)
+    STREAMS_FRAMES = True  # a numpy ring on the host: snapshot(streamed=True) streams it
 
-    def snapshot(self) -> dict:
-        """Plain numpy arrays of the whole memory (frames still in the ring only)."""
+    def snapshot(self, streamed: bool = False) -> dict:
+        """Plain numpy arrays of the whole memory (frames still in the ring only): views, to be
+        copied to be kept. streamed: a raw frame ring on the host comes as a FrameSnapshot, kept
+        as it is now while the ring is written (frame_snapshot.py), for checkpoint.save_arrays."""
         used = min(self.next_frame_id, self.frame_capacity)
         out = {k: getattr(self, k)[:self.size] for k in {**self.ARRAYS, **self.LINKS}}
-        out.update(self._frame_arrays(used))
+        if streamed and self.STREAMS_FRAMES:
+            self._streaming.append(FrameSnapshot(self.frames, used))
+            out["frames"] = self._streaming[-1]
+        else:
+            out.update(self._frame_arrays(used))
         if self.priorities is not None:
             out.update(self.priorities.arrays(self.size))
         out["counters"] = ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,

@@ -251,8 +251,8 @@ class DQNTrainer:
                     "charts/priorities_from_actors": self.replay.priorities.from_actors} if self.d.prioritized else {}),
                 **{k: float(v) for k, v in self.last_losses.items()}}
 
-    def replay_arrays(self) -> dict:
-        return self.replay.snapshot()
+    def replay_arrays(self, streamed: bool = False) -> dict:
+        return self.replay.snapshot(streamed)
 
     def restore_replay(self, arrays: dict) -> int:
         self.replay.restore(arrays)
