@@ -131,9 +131,9 @@ class Learner:
 
     def save_checkpoint(self, final: bool = False, name: str | None = None, background: bool = False) -> str:
         """A checkpoint (with the replay snapshot, with --dqn.replay_snapshot); periodic ones in the background."""
+        name, state = name or self.run_state.periodic_name(self.trainer.updates), self.state_dict()
         arrays = self.replays.replay_arrays(streamed=True) if self.replays is not None else None
-        name = name or self.run_state.periodic_name(self.trainer.updates)
-        return self.run_state.save(name, self.state_dict(), arrays, final, background)
+        return self.run_state.save(name, state, arrays, final, background)
 
     # -- epochs (5.4) -------------------------------------------------------------------------
     def epochs_due(self) -> None:

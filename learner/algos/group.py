@@ -13,7 +13,9 @@ the same gradient, so the weights, the optimizer's state and the update count st
 every rank: one update of the group is one update of a single learner on the union (a test
 checks it to float tolerance). What else a batch's numbers depend on is reduced the same way
 before the backward pass: the input statistics (`reduce`, --*.normalize_input) and the moments
-of A3C's normalized advantages (`moments`).
+of A3C's normalized advantages (`moments`). One exception: prioritized replay scales each
+batch's importance weights by that batch's largest (priorities.py), so each shard's batch is
+scaled by its own largest, not the union's.
 
 Every rank must issue the same collectives in the same order: an update is one round, and a
 rank without a batch still takes part in each of its collectives (the algorithms' `idle_step`).
@@ -34,7 +36,9 @@ class Group:
     def __init__(self, rank: int, size: int, device: torch.device | None = None,
                  waiting: Callable[[], None] | None = None):
         """A view of the process group this process joined (`join`); device: where the
-        update's tensors live (the buffers reduced are there; NCCL needs CUDA)."""
+        update's tensors live (the buffers reduced are there; NCCL needs CUDA). waiting: called
+        again and again while a collective is in flight; it should block a little each time (a
+        socket poll with a time-out of a millisecond), or the wait spins a core."""
         self.rank, self.size = rank, size
         self.device = device or torch.device("cpu")
         self.waiting = waiting  # called while a collective waits for the other ranks
@@ -43,16 +47,17 @@ class Group:
 
     @classmethod
     def join(cls, init_method: str, rank: int, size: int, backend: str = "auto",
-             device: torch.device | None = None, timeout_s: float = 300.0) -> "Group":
+             device: torch.device | None = None, timeout_s: float = 300.0,
+             waiting: Callable[[], None] | None = None) -> "Group":
         """Join the group at `init_method` (tcp://HOST:PORT of rank 0, file://PATH, or env:// as
         torchrun sets it) as `rank` of `size`; every rank waits here for all the others, up to
-        timeout_s, which also bounds each collective later."""
+        timeout_s, which also bounds each collective later. waiting: see __init__."""
         device = device or torch.device("cpu")
         if backend == "auto":
             backend = "nccl" if device.type == "cuda" else "gloo"
         dist.init_process_group(backend, init_method=init_method, rank=rank, world_size=size,
                                 timeout=datetime.timedelta(seconds=timeout_s))
-        return cls(dist.get_rank(), dist.get_world_size(), device)
+        return cls(dist.get_rank(), dist.get_world_size(), device, waiting)
 
     @staticmethod
     def leave() -> None:
@@ -77,16 +82,20 @@ class Group:
     def gradients(self, params: Iterable[torch.Tensor], weight: float, mean: bool) -> float:
         """Replace each parameter's gradient by the group's (module docstring) and return the
         ranks' total weight; 0: no rank had a batch, and no step should be taken. A parameter
-        without a gradient contributes zeros (and gets the group's)."""
+        without a gradient here contributes zeros; one without a gradient on every rank keeps
+        none, as a single learner's would (its optimizer then leaves it)."""
         params = list(params)
         sizes = [p.numel() for p in params]
-        flat = torch.zeros(sum(sizes) + 1, dtype=torch.float32, device=self.device)
+        total_size = sum(sizes)
+        device = params[0].device if params else self.device
+        flat = torch.zeros(total_size + len(params) + 1, dtype=torch.float32, device=device)
         at = 0
-        for p, n in zip(params, sizes):
+        for i, (p, n) in enumerate(zip(params, sizes)):
             if p.grad is not None and weight:
                 flat[at:at + n].copy_(p.grad.reshape(-1))
                 if mean:
                     flat[at:at + n].mul_(weight)
+                flat[total_size + i] = 1.0  # this parameter has a gradient on this rank
             at += n
         flat[-1] = float(weight)
         self.sum_(flat)
@@ -94,14 +103,16 @@ class Group:
         if total == 0:
             return 0.0
         if mean:
-            flat[:-1].div_(total)
+            flat[:total_size].div_(total)
+        had = flat[total_size:-1].tolist()
         at = 0
-        for p, n in zip(params, sizes):
-            grad = flat[at:at + n].view_as(p)
-            if p.grad is None:
-                p.grad = grad.clone()
+        for p, n, h in zip(params, sizes, had):
+            if h == 0:
+                p.grad = None
+            elif p.grad is None:
+                p.grad = flat[at:at + n].view_as(p).clone()
             else:
-                p.grad.copy_(grad)
+                p.grad.copy_(flat[at:at + n].view_as(p))
             at += n
         return total
 

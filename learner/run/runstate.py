@@ -117,10 +117,10 @@ class RunState:
                 return path
             state = copy.deepcopy(state)  # tensors cloned: training goes on while it is written
             arrays = None if arrays is None else {k: v.copy() for k, v in arrays.items()}
+            self.writer.submit(f"checkpoint {name}", lambda: self._write(name, state, arrays, final))
         except BaseException:
             _end_streams(arrays)
             raise
-        self.writer.submit(f"checkpoint {name}", lambda: self._write(name, state, arrays, final))
         return path
 
     def _write(self, name: str, state: dict, arrays: dict | None, final: bool) -> None:

@@ -100,11 +100,16 @@ def allreduce_ms(numels: list, reps: int, size: int = 2) -> list:
     with tempfile.TemporaryDirectory() as tmp:
         procs = [ctx.Process(target=_rank, args=(r, size, os.path.join(tmp, "rv"), numels, reps, out))
                  for r in range(size)]
-        for p in procs:
-            p.start()
-        medians = out.get(timeout=600)
-        for p in procs:
-            p.join(60)
+        try:
+            for p in procs:
+                p.start()
+            medians = out.get(timeout=600)
+            for p in procs:
+                p.join(60)
+        finally:
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
     return medians
 
 

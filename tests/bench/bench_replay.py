@@ -223,7 +223,7 @@ def sampling(frames: dict, seconds: float) -> dict:
     return out
 
 
-def snapshots(frames: dict, capacity: int) -> dict:
+def snapshots(frames: dict, capacity: int, kinds=("plain", "zlib")) -> dict:
     """The full memory's snapshot through the learner's own writer: the loop's pause (what
     save(background=True) takes before it returns), the write, and the restore."""
     from common.checkpoint import load_arrays
@@ -231,7 +231,7 @@ def snapshots(frames: dict, capacity: int) -> dict:
 
     out = {}
     print(f"\n4. snapshots of a full memory of {capacity:,} transitions (the deathmatch preset's settings)")
-    for kind in ("plain", "zlib"):
+    for kind in kinds:
         m = filled(kind, capacity, 4, 1, frames["deathmatch preset"], prioritized=True)
         shape = m.frames.shape[1:]
         with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR", "/var/tmp")) as run:
@@ -249,7 +249,7 @@ def snapshots(frames: dict, capacity: int) -> dict:
                 k += 1
                 time.sleep(0.001)
             written = time.perf_counter() - t0
-            copied = getattr(snap["frames"], "copied", 0)
+            copied = getattr(snap.get("frames"), "copied", 0)
             del snap
             ref = state.load_latest()["replay_snapshot"]
             path = os.path.join(state.ckpt_dir, ref["file"])
@@ -275,12 +275,13 @@ def main() -> None:
     p.add_argument("--big", action="store_true", help="also 10^6 transitions in parts 2 and 4 (about 10 GB)")
     p.add_argument("--seconds", type=float, default=2.0, help="seconds per rate measured")
     p.add_argument("--parts", default="1234", help="which parts to run (default: all four)")
+    p.add_argument("--snapshot-kinds", default="plain,zlib", help="the memories part 4 snapshots (default: plain,zlib)")
     args = p.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     frames = {name: real_frames(cfg, 2400) for name, (cfg, _, _) in SETTINGS.items()}
     parts = {"1": ("codecs", lambda: codecs(frames)), "2": ("memory", lambda: memory(frames, [10**5] + [10**6] * args.big)),
              "3": ("sampling", lambda: sampling(frames, args.seconds)),
-             "4": ("snapshots", lambda: snapshots(frames, 10**6 if args.big else 10**5))}
+             "4": ("snapshots", lambda: snapshots(frames, 10**6 if args.big else 10**5, args.snapshot_kinds.split(",")))}
     result = {name: run() for key, (name, run) in parts.items() if key in args.parts}
     print(json.dumps(result))
 

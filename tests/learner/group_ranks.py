@@ -13,8 +13,9 @@ import numpy as np
 import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[0:1] = [os.path.dirname(os.path.dirname(HERE))]  # the project, before tests/'s folders of the same names
-sys.path += [HERE, os.path.dirname(HERE)]
+if __name__ == "__main__":  # run as a script: the project first, before tests/'s folders of the same names
+    sys.path[0:1] = [os.path.dirname(os.path.dirname(HERE))]
+    sys.path += [HERE, os.path.dirname(HERE)]
 
 from common.config import A3CConfig, Config  # noqa: E402
 from learner.algos.a3c.trainer import A3C  # noqa: E402
@@ -23,7 +24,9 @@ from learner.algos.group import Group  # noqa: E402
 
 NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
 # each round: how many transitions (DQN) or rollouts (A3C) each rank holds; 0: an idle step
-SHARES = [(3, 5), (4, 4), (6, 0), (0, 2)]
+# (both idle: no rank had a batch, and nobody steps)
+SHARES = [(3, 5), (4, 4), (6, 0), (0, 0), (0, 2), (2, 3)]
+ROUNDS = sum(1 for s in SHARES if sum(s))  # the updates taken
 
 
 def dqn() -> Config:
@@ -89,6 +92,8 @@ def state_of(learner, algo: str) -> dict:
     out = {f"p/{k}": v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
     if algo == "dqn":
         out.update({f"t/{k}": v.detach().cpu().numpy().copy() for k, v in learner.target.state_dict().items()})
+    out.update({f"g/{k}": p.grad.detach().cpu().numpy().copy() for k, p in model.named_parameters()
+                if p.grad is not None})  # the last update's gradient, reduced and clipped
     out["updates"] = np.array(learner.updates)
     return out
 

@@ -1,8 +1,8 @@
 """A learner group of 2 ranks, each a process of its own, on loopback (gloo): one update of the
 group, each rank on its own batch, is one update of a single learner on the union of the
 batches; the ranks end with the same weights, input statistics and update count, bit for bit.
-The rounds (group_ranks.py) split each union unevenly (3 and 5), and two leave one rank
-without a batch (its idle step)."""
+The rounds (group_ranks.py) split each union unevenly (3 and 5); two leave one rank without a
+batch (its idle step), and one leaves both without (nobody steps)."""
 import os
 import subprocess
 import sys
@@ -36,9 +36,9 @@ def single(algo: str) -> dict:
     torch.set_num_threads(1)
     learner = group_ranks.build(algo)
     before = group_ranks.state_of(learner, algo)
-    for k in range(len(group_ranks.SHARES)):
-        union = group_ranks.dqn_round(k) if algo == "dqn" else group_ranks.a3c_round(k)
-        learner.update(union, observations=0)
+    for k, shares in enumerate(group_ranks.SHARES):
+        if sum(shares):
+            learner.update(group_ranks.dqn_round(k) if algo == "dqn" else group_ranks.a3c_round(k), observations=0)
     return before, group_ranks.state_of(learner, algo)
 
 
@@ -50,9 +50,14 @@ def test_a_group_update_is_a_single_learners_update_on_the_union(algo, tmp_path)
     assert set(a) == set(want) | {"collectives"}
     for key in want:  # the ranks agree exactly: each applied the same reduced gradient
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    assert int(a["updates"]) == int(want["updates"]) == len(group_ranks.SHARES)
+    assert int(a["updates"]) == int(want["updates"]) == group_ranks.ROUNDS  # the round of no batches: no step
     assert int(a["collectives"]) == int(b["collectives"])
-    for key in set(want) - {"updates"}:
+    grads = {key for key in want if key.startswith("g/")}
+    assert grads
+    for key in grads:  # the last round's gradient is the union's: its scale too (a mean where A3C sums is half)
+        scale = float(np.abs(want[key]).max())
+        assert scale > 0 and float(np.abs(a[key] - want[key]).max()) <= 1e-3 * scale, key
+    for key in set(want) - {"updates"} - grads:
         # the group against the single learner: float rounding only (the sums go in another
         # order), under a hundredth of how far the rounds moved each tensor (about 4e-3; the
         # rounding here stayed under 5e-6). Unweighted means of the ranks' means would be off by

@@ -1,13 +1,16 @@
 """A snapshot of the replay's raw frame ring, streamed to its file while the loop goes on
-writing the ring, without a second copy of it (issue: a replay of 10^6 transitions).
+writing the ring, with no copy of the ring made on the loop (issue: a replay of 10^6
+transitions).
 
 The snapshot is the ring as it was when it was taken. The writer thread takes it block by block
-(`blocks()`: a block is copied, then written, so it holds one block at a time); before the loop
-writes frames into a block the writer has not taken yet, it copies that block as it still is
-(`before_write`), and the writer takes the copy instead. The loop overwrites the ring from its
-oldest frames, the order the writer takes it in, and the writer is far faster than the actors'
-frames arrive, so few blocks are ever copied (`copied`). A snapshot ends when the writer has
-taken every block or stops (`close`); the memory then forgets it.
+from its first slot (`blocks()`: a block is copied, then written, so it holds one block at a
+time); before the loop writes frames into a block the writer has not taken yet, it copies that
+block as it still is (`before_write`), and the writer takes the copy instead. So the blocks
+copied are those the loop writes into while the writer is behind them: about the frames that
+arrive during the write (a few hundred a second from a few actors, beside a writer that takes
+tens of thousands), and, if the disk stalls, up to the whole ring. `copied` counts them. A
+snapshot ends when the writer has taken every block or stops (`close`); the memory then
+forgets it.
 
 checkpoint.save_arrays writes it as one .npy member of the snapshot's shape and dtype (it reads
 as an ordinary array); copy() is itself, since a background write hands it over as it is.
@@ -45,13 +48,17 @@ class FrameSnapshot:
         if not len(touched):
             return
         with self._lock:
+            if self.closed:
+                return
             for b in touched.tolist():
                 if not self._taken[b] and b not in self._copies:
                     self._copies[b] = self.frames[b * self.block:min((b + 1) * self.block, self.shape[0])].copy()
                     self.copied += 1
 
     def blocks(self):
-        """The snapshot's frames, block after block (each an array the writer owns)."""
+        """The snapshot's frames, block after block (each an array the writer owns); once."""
+        if self.closed:
+            raise RuntimeError("this frame snapshot was already written or given up: take a new one")
         try:
             for b in range(self.n_blocks):
                 with self._lock:
