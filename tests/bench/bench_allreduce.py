@@ -32,13 +32,9 @@ import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
-from bench_update import timed  # noqa: E402
+from bench_update import NET, a3c_update, dqn_update, timed  # noqa: E402
 from harness import report  # noqa: E402
 
-from common.config import A3CConfig, Config  # noqa: E402
-from learner.algos.a3c.rollouts import Rollout  # noqa: E402
-from learner.algos.a3c.trainer import A3C  # noqa: E402
-from learner.algos.dqn.trainer import DQN  # noqa: E402
 
 LINKS_GBIT = (1, 10, 100)
 KS = (2, 4, 8, 16, 32, 64, 128)
@@ -47,27 +43,11 @@ NETWORKS = (("basic DQN", "dqn", 3, 0, 4), ("deathmatch DQN", "dqn", 7, 0, 4),
             ("basic A3C", "a3c", 3, 128, 128), ("deathmatch A3C", "a3c", 7, 256, 128))
 
 
-def net(actions: int) -> dict:
-    return {"arch": "mnih2013", "history": 4, "height": 60, "width": 80, "n_actions": actions}
-
-
 def learner_and_step(algo: str, actions: int, lstm: int):
-    rng = np.random.default_rng(0)
-    if algo == "dqn":
-        cfg = Config()
-        cfg.dqn.optimizer, cfg.dqn.double, cfg.dqn.dueling, cfg.dqn.loss = "adam", True, True, "huber"
-        dqn = DQN(cfg, net(actions))
-        batch = {"states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
-                 "next_states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
-                 "actions": rng.integers(0, actions, 32), "rewards": rng.standard_normal(32).astype(np.float32),
-                 "terminals": rng.random(32) < 0.1}
-        return dqn.online, lambda: dqn.update(batch, 0)
-    a3c = A3C(A3CConfig(lstm_size=lstm, optimizer="adam", lr=3e-4, correction="vtrace"), net(actions), budget=10**9)
-    z = np.zeros((1, lstm), np.float32)
-    rollouts = [Rollout(f"a{i}", rng.integers(0, 255, (17, 4, 60, 80), dtype=np.uint8), rng.integers(0, actions, 16),
-                        rng.standard_normal(16).astype(np.float32), np.full(16, -1.1, np.float32), z, z, False, False, 0)
-                for i in range(8)]
-    return a3c.model, lambda: a3c.update(rollouts, 0)
+    """(the network, one update's step) of a preset's shapes (bench_update.py's updates)."""
+    net = {**NET, "n_actions": actions}
+    step = dqn_update(False, net) if algo == "dqn" else a3c_update(False, [16] * 8, net=net, lstm=lstm)
+    return step.model, step
 
 
 def _rank(rank: int, size: int, rendezvous: str, numels: list, reps: int, out) -> None:

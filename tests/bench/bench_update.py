@@ -31,28 +31,39 @@ from learner.algos.a3c.rollouts import Rollout  # noqa: E402
 NET = {"arch": "mnih2013", "history": 4, "height": 60, "width": 80, "n_actions": 3}
 
 
-def dqn_update(normalize: bool):
+def dqn_update(normalize: bool, net: dict = NET):
+    """One update's step (a function), its network as `step.model`."""
     cfg = Config()
     cfg.dqn.batch_size, cfg.dqn.optimizer, cfg.dqn.double, cfg.dqn.dueling = 32, "adam", True, True
     cfg.dqn.loss, cfg.dqn.normalize_input, cfg.dqn.target_update_period = "huber", normalize, 250
-    dqn, rng = DQN(cfg, NET), np.random.default_rng(0)
+    dqn, rng, n = DQN(cfg, net), np.random.default_rng(0), net["n_actions"]
     batch = {"states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
              "next_states": rng.integers(0, 255, (32, 4, 60, 80), dtype=np.uint8),
-             "actions": rng.integers(0, 3, 32), "rewards": rng.standard_normal(32).astype(np.float32),
+             "actions": rng.integers(0, n, 32), "rewards": rng.standard_normal(32).astype(np.float32),
              "terminals": rng.random(32) < 0.1}
-    return lambda: dqn.update(batch, 0)
+
+    def step():
+        return dqn.update(batch, 0)
+
+    step.model = dqn.online
+    return step
 
 
-def a3c_update(normalize: bool, lengths: list, full: int = 16):
+def a3c_update(normalize: bool, lengths: list, full: int = 16, net: dict = NET, lstm: int = 128):
     """An update over rollouts of `lengths` steps: a full one bootstraps from the state after
-    it, a shorter one ended in a terminal (no state after it)."""
-    a3c = A3C(A3CConfig(lstm_size=128, optimizer="adam", lr=3e-4, correction="vtrace", normalize_input=normalize),
-              NET, budget=10**9)
-    rng, z = np.random.default_rng(0), np.zeros((1, 128), np.float32)
+    it, a shorter one ended in a terminal (no state after it). Its network as `step.model`."""
+    a3c = A3C(A3CConfig(lstm_size=lstm, optimizer="adam", lr=3e-4, correction="vtrace", normalize_input=normalize),
+              net, budget=10**9)
+    rng, z = np.random.default_rng(0), np.zeros((1, lstm), np.float32)
     rollouts = [Rollout(f"a{i}", rng.integers(0, 255, (t + int(t >= full), 4, 60, 80), dtype=np.uint8),
-                        rng.integers(0, 3, t), rng.standard_normal(t).astype(np.float32), np.full(t, -1.1, np.float32),
-                        z, z, t < full, False, 0) for i, t in enumerate(lengths)]
-    return lambda: a3c.update(rollouts, 0)
+                        rng.integers(0, net["n_actions"], t), rng.standard_normal(t).astype(np.float32),
+                        np.full(t, -1.1, np.float32), z, z, t < full, False, 0) for i, t in enumerate(lengths)]
+
+    def step():
+        return a3c.update(rollouts, 0)
+
+    step.model = a3c.model
+    return step
 
 
 def timed(step, n: int) -> float:
