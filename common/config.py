@@ -171,6 +171,18 @@ class ServiceConfig:
 
 
 @dataclass
+class GroupConfig:
+    """Several learners that take every update together (learner/algos/group.py,
+    learner/lockstep.py). One learner (learners 1) is a single learner as it always was."""
+
+    learners: int = opt(1, "learner processes (ranks) of the group; every update averages their gradients over torch.distributed (gloo on CPUs, NCCL on GPUs), so all hold the same weights; each serves its own actors and, for DQN, keeps their replay (a shard). torchrun's WORLD_SIZE sets it where this is 1", min=1, max=1024)
+    rank: int = opt(-1, "this learner's rank, 0 to learners - 1; -1 = torchrun's RANK, else 0. Rank 0 writes the run's records and checkpoints", min=-1, max=1023)
+    rendezvous: str = opt("", "where the ranks meet: tcp://HOST:PORT of rank 0 (a port of its own), or file://PATH on a shared filesystem; empty = torchrun's MASTER_ADDR and MASTER_PORT, else tcp://127.0.0.1:(--service.port + 9)")
+    port_stride: int = opt(10, "rank r binds --service.port + r * port_stride (and its metrics port likewise): ranks on one host need ports of their own; 0 where each rank has an address of its own (a StatefulSet's pods)", min=0, max=1000)
+    timeout_s: float = opt(300.0, "how long a rank waits for the others, to meet and at each collective, before it gives up (and exits: the launcher starts the group again)", min=1.0)
+
+
+@dataclass
 class PolicyConfig:
     """The policy service (beside the learner on port+3, or `doomfleet serve`): dynamic batching
     and sessions."""
@@ -192,6 +204,7 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    group: GroupConfig = field(default_factory=GroupConfig)
 
     def __getattr__(self, name: str):
         """A section added with add_section (an algorithm's own), made at its first use."""

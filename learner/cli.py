@@ -6,6 +6,7 @@ import logging
 import os
 import signal
 import subprocess
+import sys
 
 from common.checkpoint import CheckpointError
 from common import devices
@@ -14,7 +15,9 @@ from common.flags import add_flags, flags_to_dict
 from common.logs import add_log_level, setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
 from common.stopping import stop_on_signals
+from learner import lockstep
 from learner.algos import registry
+from learner.algos.group import Group
 from learner.run import rundir
 from learner.run.evaluations import random_baseline
 from learner.service import Learner
@@ -58,9 +61,11 @@ def resolve_config(args) -> Config:
     return cfg
 
 
-def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False, beside: int = 0) -> Learner:
+def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False, beside: int = 0,
+            group: Group | None = None, run_id: str | None = None) -> Learner:
     """The learner service with its hooks: the policy service beside it on port+3 (serving/),
-    unless --service.policy_service false. beside: actor processes on this host (Learner)."""
+    unless --service.policy_service false. beside: actor processes on this host (Learner);
+    group, run_id: a rank of a learner group (learner/lockstep.py)."""
     hooks = ()
     if cfg.service.policy_service:
         from serving.hook import PolicyHook
@@ -70,51 +75,96 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
         server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed,
                               device=devices.resolve(cfg.run.device).device)
         hooks = (PolicyHook(server, cfg.service.port + 3),)
-    return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside)
+    return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside, group=group,
+                   run_id=run_id)
+
+
+def _ranks_beside(where: lockstep.Place, argv: list) -> list:
+    """`doomfleet learner --group.learners K` on one host, with no rank given: this process is
+    rank 0 and starts ranks 1 .. K-1 beside it, each the same command with its --group.rank."""
+    argv = argv[1:] if argv[:1] == ["learner"] else argv  # `doomfleet learner ...`: the same flags
+    return [subprocess.Popen([sys.executable, "-m", "learner", *argv, "--group.rank", str(r)], start_new_session=True)
+            for r in range(1, where.size)]
+
+
+def _stop(procs: list) -> None:
+    """SIGTERM, then SIGKILL after 15 s, to processes started beside the learner."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def _group_run_dir(args, cfg: Config, where: lockstep.Place) -> tuple:
+    """(this rank's run directory, the group's run id, whether it resumes): the group's is
+    --run-dir or --resume RUN, named the same on every rank; rank r > 0 keeps its records in
+    RUN/rank{r}."""
+    run = (args.resume or getattr(args, "run_dir", None) or "").rstrip("/")
+    if not run:
+        raise ConfigError("a group of learners needs one run directory every rank is given: --run-dir RUN")
+    mine = run if where.lead else os.path.join(run, f"rank{where.rank}")
+    if rundir.has_checkpoint(mine):
+        return mine, os.path.basename(run), True
+    if args.resume:
+        raise ConfigError(f"--resume {run}: rank {where.rank} finds no checkpoint in {mine}")
+    return rundir.create_at(mine, cfg), os.path.basename(run), False
 
 
 def run(args, children=None, beside=None) -> int:
     """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
     `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done.
     `beside(cfg)`: how many actor processes they start on this host (their cores are theirs)."""
+    ranks: list = []
     try:
         cfg = resolve_config(args)
         algorithm = registry.of(cfg)
-        devices.resolve(cfg.run.device)  # a device this host lacks: said now, before a run directory is made
+        device = devices.resolve(cfg.run.device)  # a device this host lacks: said now, before a run directory is made
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
-        resume = resumed_run(args)
-        if resume:
-            run_dir = resume
-        elif getattr(args, "run_dir", None):
-            run_dir = rundir.create_at(args.run_dir.rstrip("/"), cfg)
+        where, group, run_id = lockstep.place(cfg), None, None
+        if where is not None:
+            if cfg.group.rank < 0 and "RANK" not in os.environ:
+                ranks = _ranks_beside(where, getattr(args, "argv", None) or sys.argv[1:])
+            lockstep.own_ports(cfg, where)
+            run_dir, run_id, resume = _group_run_dir(args, cfg, where)
+            log.info("rank %d of a group of %d learners, meeting at %s", where.rank, where.size, where.rendezvous)
+            group = Group.join(where.rendezvous, where.rank, where.size, device=device.device,
+                               timeout_s=cfg.group.timeout_s)
         else:
-            run_dir = rundir.create(cfg)
+            resume = resumed_run(args)
+            if resume:
+                run_dir = resume
+            elif getattr(args, "run_dir", None):
+                run_dir = rundir.create_at(args.run_dir.rstrip("/"), cfg)
+            else:
+                run_dir = rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
-        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume), beside=beside(cfg) if beside else 0)
+        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume), beside=beside(cfg) if beside else 0,
+                          group=group, run_id=run_id)
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
+        _stop(ranks)
         return 2
     except CheckpointError as e:
         log.error("cannot resume: %s", e)
+        _stop(ranks)
         return 2
     if resume:  # only once the checkpoint is known to fit the (possibly overridden) config
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
     stop_on_signals(lambda: setattr(learner, "stopping", True))
-    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
+    procs = ranks + [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
     try:
         learner.run()
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        if group is not None:
+            Group.leave()
+        _stop(procs)
     log.info("done: %s", run_dir)
     return 0
 

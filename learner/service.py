@@ -22,21 +22,23 @@ import zmq
 
 from common import devices
 from common.checkpoint import CheckpointError
-from common.config import EVAL_SEED, Config
+from common.config import EVAL_SEED, Config, ConfigError
 from common.cores import available_cores
 from common.heap import keep_freed_memory
 from common.logs import Rejections
 from common.networks import to_arrays
 from learner.actors import ActorTable
 from learner.algos import registry
-from learner.algos.base import Explores, Paced, Replays
+from learner.algos.base import Explores, Grouped, Paced, Replays
+from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
+from learner.lockstep import READ, Lockstep
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
-from learner.run.runstate import RunState
+from learner.run.runstate import RunCounters, RunState
 from learner.telemetry import Telemetry
 from learner.wire import Wire
 from protos.experience import ObsSpec
@@ -46,10 +48,11 @@ log = logging.getLogger("learner")
 
 class Learner:
     def __init__(self, cfg: Config, run_dir: str, spec: ObsSpec, action_names: list, resume: bool = False,
-                 hooks: tuple[Hook, ...] = (), beside: int = 0):
+                 hooks: tuple[Hook, ...] = (), beside: int = 0, group: Group | None = None, run_id: str | None = None):
         """beside: actor processes on this host (`doomfleet train`'s); with --run.torch_threads 0 the
         learner's torch threads take only the cores they leave (at least 1): a thread more than the
-        cores waits at every parallel op for one descheduled."""
+        cores waits at every parallel op for one descheduled. group: the learner group this is a
+        rank of (learner/lockstep.py; its ports already its own), run_id: the group's run."""
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
         self.algorithm = registry.of(cfg)
         self.net, self.spec = self.algorithm.network(cfg, spec)
@@ -62,14 +65,16 @@ class Learner:
         self.explores = self.trainer if isinstance(self.trainer, Explores) else None
         self.paced = self.trainer if isinstance(self.trainer, Paced) else None
         self.replays = self.trainer if isinstance(self.trainer, Replays) and self.trainer.snapshots else None
-        self.run_state = RunState(run_dir, cfg.run.keep_checkpoints)
+        self.lockstep = None if group is None else self._grouped(group)
+        self.run_state = RunState(run_dir, cfg.run.keep_checkpoints, run_id)
+        self.tally = self.c if group is None else RunCounters()  # where ingest counts: the run's counters, or a rank's reads since its last turn
         self.actors = ActorTable(cfg.service.actor_timeout_s, bind_keys=bool(cfg.service.keys))
         self.stats = Stats()
         self.live_actors = 0  # as of the last report: the pace's slack (a chunk per actor) need not be exact
         self.rejected = Rejections(log, "message")
         self.epoch_log = EpochLog(run_dir)
         self.evals = Evaluations(self.epoch_log, os.path.join(run_dir, "config.json"), registry.eval_size(cfg),
-                                 cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate,
+                                 cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate and (group is None or group.rank == 0),
                                  epsilon=self.algorithm.eval_epsilon(cfg))
         self.hooks = list(hooks)
         s = cfg.service
@@ -88,7 +93,7 @@ class Learner:
             self._restore(self.run_state.load_latest())
             self.evals.pending_from_disk(self.c.epoch)
 
-    c = property(lambda self: self.run_state.c)  # the run's counters
+    c = property(lambda self: self.run_state.c)  # the run's counters (a group's: every rank's, as of the last turn)
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory
 
     def update_epsilon(self) -> None:
@@ -163,9 +168,10 @@ class Learner:
         got = self.trainer.ingest(chunk, self.run_state.progress())
         summary = self.gate.applied(chunk, got.tail)
         episodes = [] if summary is None else [summary]
-        self.c.observations += got.transitions
-        self.c.frames += chunk.frames_played
-        self.c.episodes += len(episodes)
+        t = self.tally
+        t.observations += got.transitions
+        t.frames += chunk.frames_played
+        t.episodes += len(episodes)
         self.stats.chunk(chunk.lag, episodes)
 
     def facts(self) -> Facts:
@@ -241,14 +247,22 @@ class Learner:
                 now = time.monotonic()
                 if telemetry is not None:
                     telemetry.last_beat = now
-                if max_seconds is not None and now - started > max_seconds:
-                    break
+                if max_seconds is not None and now - started > max_seconds and self.lockstep is None:
+                    break  # (a group's ranks stop at the turn they agree on)
                 desk.serve_control(self.facts())
                 ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c.version)
-                self.c.wire_bytes += wire.take_bytes_in()
-                self.update_epsilon()
-                trained = self.trainer.train(self.run_state.progress())
-                if now - last_pub >= r.publish_interval_s and self.weights_changed():
+                self.tally.wire_bytes += wire.take_bytes_in()
+                publish = now - last_pub >= r.publish_interval_s and self.weights_changed()
+                checkpoint = now - last_ckpt >= r.checkpoint_interval_s and not self.run_state.writer.busy
+                if self.lockstep is None:
+                    self.update_epsilon()
+                    trained = self.trainer.train(self.run_state.progress())
+                else:
+                    late = max_seconds is not None and now - started > max_seconds
+                    trained, publish, checkpoint, stop = self._turn(publish, checkpoint, late)
+                    if stop:
+                        break
+                if publish:
                     self.publish()
                     last_pub = now
                 if now - last_progress >= r.progress_interval_s:
@@ -257,7 +271,7 @@ class Learner:
                     self.evals.poll()
                 if ingested:
                     self.epochs_due()
-                if now - last_ckpt >= r.checkpoint_interval_s and not self.run_state.writer.busy:
+                if checkpoint:
                     self.run_state.bank_time()
                     self.save_checkpoint(background=True)
                     last_ckpt = now
@@ -291,6 +305,36 @@ class Learner:
                 ctx.destroy(linger=0)
             self.evals.finish(self.finished, should_stop=lambda: self.stopping)
         return row
+
+    # -- in a learner group (learner/lockstep.py) ----------------------------------------------
+    def _grouped(self, group: Group) -> Lockstep:
+        if not isinstance(self.trainer, Grouped):
+            raise ConfigError(f"{self.algorithm.name} cannot learn in a group of learners: --group.learners 1")
+        self.trainer.grouped(group)
+        group.waiting = self._while_waiting
+        return Lockstep(group)
+
+    def _while_waiting(self) -> None:
+        """While a collective waits for slower ranks: this rank's actors are answered."""
+        if self.wire.control is not None:
+            self.desk.serve_control(self.facts())
+        time.sleep(0.0005)
+
+    def _turn(self, publish: bool, checkpoint: bool, late: bool) -> tuple:
+        """The group's turn: its counters, its update (a round every rank takes), rank 0's
+        decisions; returns (updated, publish, checkpoint, stop)."""
+        at = self.run_state.progress()
+        t = self.lockstep.turn(self.tally.as_dict(), {"wants_update": self.trainer.wants_update(at),
+                                                        "stopping": self.stopping or late},
+                               {"publish": publish, "checkpoint": checkpoint})
+        self.tally = RunCounters()
+        for k in READ:
+            setattr(self.c, k, getattr(self.c, k) + t[k])
+        self.update_epsilon()
+        if t["observations"]:
+            self.epochs_due()
+        updated = t["wants_update"] > 0 and self.trainer.group_round(self.run_state.progress())
+        return updated, t["publish"], t["checkpoint"], t["stopping"] > 0
 
     def _beat(self, telemetry: Telemetry | None) -> None:
         if telemetry is not None:

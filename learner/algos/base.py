@@ -76,6 +76,21 @@ class Paced(Protocol):
 
 
 @runtime_checkable
+class Grouped(Protocol):
+    """A trainer that can learn in a group of learners (learner/lockstep.py): every rank asks
+    it the same questions at the same turns."""
+
+    def grouped(self, group) -> None:
+        """Take the group (learner/algos/group.py) its updates reduce over."""
+
+    def wants_update(self, at: Progress) -> bool:
+        """This rank's vote for an update this turn (the group updates if any rank votes)."""
+
+    def group_round(self, at: Progress) -> bool:
+        """This rank's part of the group's update: its batch, or an idle step without one."""
+
+
+@runtime_checkable
 class Replays(Protocol):
     """A trainer with a replay memory that can be saved beside a checkpoint."""
 

@@ -49,9 +49,11 @@ class RunCounters:
 
 
 class RunState:
-    def __init__(self, run_dir: str, keep_checkpoints: int = 3):
+    def __init__(self, run_dir: str, keep_checkpoints: int = 3, run_id: str | None = None):
+        """run_id: the run's name where run_dir is not named after it (a group's rank r > 0
+        keeps its records in RUN/rank{r}: learner/lockstep.py)."""
         self.run_dir = run_dir
-        self.run_id = os.path.basename(run_dir.rstrip("/"))
+        self.run_id = run_id or os.path.basename(run_dir.rstrip("/"))
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         self.keep = keep_checkpoints
         self.c = RunCounters()

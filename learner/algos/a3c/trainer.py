@@ -223,6 +223,22 @@ class A3CTrainer:
             trained = True
         return trained
 
+    # -- in a learner group (learner/lockstep.py): every rank calls these at the same turns ----
+    def grouped(self, group) -> None:
+        self.algo.group = group
+
+    def wants_update(self, at: Progress) -> bool:
+        """This rank has a batch of rollouts waiting (the group updates if any rank has)."""
+        return len(self.pending) >= self.cfg.batch_rollouts
+
+    def group_round(self, at: Progress) -> bool:
+        """This rank's part of the group's update: its waiting batch, or an idle step."""
+        if len(self.pending) >= self.cfg.batch_rollouts:
+            batch, self.pending = self.pending[:self.cfg.batch_rollouts], self.pending[self.cfg.batch_rollouts:]
+            self.last_losses = self.algo.step(batch, at.observations)
+            return True
+        return self.algo.idle_step(at.observations)
+
     def metrics(self) -> dict:
         return {"charts/rollouts_dropped_for_lag": self.stale, "charts/rollouts_before_learning": self.unlearned,
                 "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,

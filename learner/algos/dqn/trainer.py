@@ -150,6 +150,8 @@ class DQNTrainer:
         self._learning = None  # unknown until the first call in this process
         self._obs0 = self._updates0 = 0  # the replay ratio counts from here
         self._observations = 0  # as of the last update (prioritized replay's beta)
+        self.ranks = 1  # learners in its group (learner/lockstep.py)
+        self._round0 = None  # in a group: (observations, updates) when learning started
 
     def _replay(self, spec: ObsSpec, resolved: devices.Resolved) -> ReplayMemory:
         on_device = self.d.replay_device == "learner"
@@ -217,12 +219,19 @@ class DQNTrainer:
 
     def may_ingest(self, at: Progress, live_actors: int) -> bool:
         ratio = self.d.replay_ratio
-        if ratio <= 0 or not self.learning(at):
+        if ratio <= 0:
             return True
+        if self.ranks > 1:  # the group's counters and updates, each update a batch of every rank
+            if self._round0 is None:
+                return True
+            (obs0, updates0), slack = self._round0, self.cfg.run.chunk_steps * max(1, live_actors) * self.ranks
+        elif not self.learning(at):
+            return True
+        else:
+            obs0, updates0, slack = self._obs0, self._updates0, self.cfg.run.chunk_steps * max(1, live_actors)
         # Ahead on data by more than a chunk per actor: stop reading; without credits the
         # actors wait for the learner.
-        slack = self.cfg.run.chunk_steps * max(1, live_actors)
-        return at.observations - self._obs0 <= (self.algo.updates - self._updates0) / ratio + slack
+        return at.observations - obs0 <= self.ranks * (self.algo.updates - updates0) / ratio + slack
 
     def train(self, at: Progress) -> bool:
         """One update if one is due; returns whether it trained."""
@@ -231,6 +240,33 @@ class DQNTrainer:
             return False
         if ratio > 0 and self.algo.updates - self._updates0 >= ratio * (at.observations - self._obs0):
             return False
+        return self._update(at)
+
+    # -- in a learner group (learner/lockstep.py): every rank calls these at the same turns ----
+    def grouped(self, group) -> None:
+        self.algo.group, self.ranks = group, group.size
+
+    def wants_update(self, at: Progress) -> bool:
+        """Whether the group's update is due: the same answer on every rank, from the group's
+        counters and updates (each a batch of every rank: the replay ratio counts them so)."""
+        if at.observations < self.d.learning_starts:
+            return False
+        if self._round0 is None:
+            self._round0 = (at.observations, self.algo.updates)
+            log.info("training starts at %d observations of the group", at.observations)
+        obs0, updates0 = self._round0
+        return self.d.replay_ratio <= 0 or \
+            self.ranks * (self.algo.updates - updates0) < self.d.replay_ratio * (at.observations - obs0)
+
+    def group_round(self, at: Progress) -> bool:
+        """This rank's part of the group's update: a batch of its shard, or an idle step while
+        the shard holds fewer than its share of learning_starts."""
+        if len(self.replay) >= max(1, min(self.d.learning_starts // self.ranks, self.d.replay_capacity)):
+            return self._update(at)
+        self._observations = at.observations
+        return self.algo.idle_step(at.observations)
+
+    def _update(self, at: Progress) -> bool:
         self._observations = at.observations
         batch = self.batches.take()
         drawn = batch.pop("indices", None)

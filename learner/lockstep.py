@@ -1,0 +1,100 @@
+"""A learner group's loops in step (--group.learners K): which rank this process is, where the
+ranks meet, and the turn every rank takes together.
+
+Each turn of the learner's loop, every rank calls `Lockstep.turn` once: one all-reduce of a
+short float64 vector (exact for counts below 2^53) holding
+- what this rank read since its last turn: observations, frames, episodes, experience bytes;
+- its votes: whether it wants an update now (A3C: a batch of rollouts is waiting), whether it
+  is stopping (a signal, its time limit);
+- rank 0's decisions for the group: publish the weights now, write a checkpoint now.
+
+After it every rank holds the same group counters and the same decisions, so each takes the
+same epochs, the same budget's end, the same updates (learner/algos/group.py: one round of
+collectives each, a rank without a batch taking an idle step) and publishes the same weights
+under the same version: nothing else needs to be agreed. A turn that waits for a slower rank
+answers this rank's actors meanwhile (Group.waiting).
+
+The cost is a collective of a few bytes a turn (tests/bench/bench_allreduce.py: its latency on
+loopback), and each turn lasts as long as the slowest rank's.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+
+from common.config import Config, ConfigError
+from learner.algos.group import Group
+
+READ = ("observations", "frames", "episodes", "wire_bytes")  # summed over the ranks
+VOTES = ("wants_update", "stopping")  # summed: how many ranks say so
+LEAD = ("publish", "checkpoint")  # rank 0's say only
+
+
+@dataclass(frozen=True)
+class Place:
+    """This process's place in its group."""
+
+    rank: int
+    size: int
+    rendezvous: str
+
+    @property
+    def lead(self) -> bool:
+        return self.rank == 0
+
+
+def place(cfg: Config, env=os.environ) -> Place | None:
+    """Where this learner stands: None for a single learner; else its rank, the group's size and
+    where the ranks meet, from --group.* or torchrun's variables (RANK, WORLD_SIZE, MASTER_ADDR,
+    MASTER_PORT). ConfigError for a rank outside the group."""
+    g = cfg.group
+    size = g.learners if g.learners > 1 else _int(env.get("WORLD_SIZE"), "WORLD_SIZE", 1)
+    if size <= 1:
+        return None
+    rank = g.rank if g.rank >= 0 else _int(env.get("RANK"), "RANK", 0)
+    if not 0 <= rank < size:
+        raise ConfigError(f"--group.rank {rank} is outside a group of {size} learners (0 to {size - 1})")
+    where = g.rendezvous
+    if not where:
+        if env.get("MASTER_ADDR") and env.get("MASTER_PORT"):
+            where = f"tcp://{env['MASTER_ADDR']}:{_int(env['MASTER_PORT'], 'MASTER_PORT', 0)}"
+        else:
+            where = f"tcp://127.0.0.1:{cfg.service.port + 9}"
+    if not where.startswith(("tcp://", "file://", "env://")):
+        raise ConfigError(f"--group.rendezvous {where!r}: give tcp://HOST:PORT or file://PATH")
+    return Place(rank, size, where)
+
+
+def _int(value, name: str, default: int) -> int:
+    if value in (None, ""):
+        return default
+    try:
+        return int(value)
+    except ValueError:
+        raise ConfigError(f"the environment's {name}={value!r} is not a number") from None
+
+
+def own_ports(cfg: Config, where: Place) -> None:
+    """Rank r binds --service.port + r * --group.port_stride (and its metrics port likewise)."""
+    step = where.rank * cfg.group.port_stride
+    cfg.service.port += step
+    if cfg.service.metrics_port:
+        cfg.service.metrics_port += step
+
+
+class Lockstep:
+    def __init__(self, group: Group):
+        self.group = group
+        self.turns = 0
+
+    def turn(self, read: dict, votes: dict, lead: dict) -> dict:
+        """The group's sums of `read` and `votes` and rank 0's `lead` (module docstring)."""
+        own = self.group.rank == 0
+        v = torch.tensor([float(read.get(k, 0)) for k in READ] + [float(bool(votes.get(k))) for k in VOTES]
+                         + [float(bool(lead.get(k))) if own else 0.0 for k in LEAD], dtype=torch.float64)
+        self.group.sum_(v)
+        self.turns += 1
+        out = dict(zip(READ + VOTES + LEAD, v.tolist()))
+        return {k: int(x) if k in READ or k in VOTES else bool(x) for k, x in out.items()}
