@@ -13,6 +13,7 @@ ahead on data: no credits go back, so the actors wait (never an unbounded queue)
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -81,6 +82,8 @@ class Learner:
         self.wire = Wire(s)
         self.gate = Gate(self.algorithm.rules(cfg, self.spec), self.actors)
         settings = registry.actor_settings(cfg, self.algorithm)
+        if group is not None:  # each rank's actors play other games than another rank's
+            settings = dataclasses.replace(settings, seed=settings.seed + 1_000_003 * group.rank)
         self.desk = Desk(self.wire, self.actors, self.gate, self.rejected, {
             "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
             "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
