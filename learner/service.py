@@ -255,17 +255,17 @@ class Learner:
                 desk.serve_control(self.facts())
                 ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c.version)
                 self.tally.wire_bytes += wire.take_bytes_in()
-                publish = now - last_pub >= r.publish_interval_s and self.weights_changed()
-                checkpoint = now - last_ckpt >= r.checkpoint_interval_s and not self.run_state.writer.busy
+                publish, checkpoint = now - last_pub >= r.publish_interval_s, \
+                    now - last_ckpt >= r.checkpoint_interval_s and not self.run_state.writer.busy
                 if self.lockstep is None:
                     self.update_epsilon()
                     trained = self.trainer.train(self.run_state.progress())
-                else:
+                else:  # the group's turn: rank 0's publish and checkpoint are everybody's
                     late = max_seconds is not None and now - started > max_seconds
                     trained, publish, checkpoint, stop = self._turn(publish, checkpoint, late)
                     if stop:
                         break
-                if publish:
+                if publish and self.weights_changed():
                     self.publish()
                     last_pub = now
                 if now - last_progress >= r.progress_interval_s:
