@@ -17,7 +17,7 @@ import zmq
 from common.config import EnvConfig, from_known_fields
 from common.logs import Rejections
 from common.networks import check_description
-from common.sockets import connected, recv_frames
+from common.sockets import connected, parse_address, recv_frames
 from protos import ProtocolError, decode, encode
 from protos.settings import ActorSettings, read_settings
 
@@ -58,13 +58,8 @@ UNANSWERED = (" no answer yet: is it up, and does --keys hold this learner's pub
 class Link:
     def __init__(self, ctx: zmq.Context, address: str, host: str, actor_id: str, keys=None):
         self.ctx, self.address, self.host, self.actor_id, self.keys = ctx, address, host, actor_id, keys
-        # immediate: nothing queues for a learner that is away (heartbeats and hellos would all
-        # arrive at once when it came back)
-        self.control = connected(ctx, zmq.DEALER, address, identity=actor_id.encode(), sndhwm=16, rcvhwm=64,
-                                 curve=keys, immediate=True)
-        # with keys, the handshake's failures are the one sign of a key the learner does not list
-        # (CURVE answers an unlisted peer with nothing at all)
-        self._handshakes = self.control.get_monitor_socket(REFUSALS) if keys is not None else None
+        self.moved = False  # a learner group's rank 0 placed it at another rank (one move a life)
+        self._open_control()
         self._refusal_logged = -30.0
         self.weights = self.push = None
         self.poller = zmq.Poller()
@@ -84,6 +79,31 @@ class Link:
         self._last_request = self._last_beat = self._last_hello = 0.0
         self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
         self.on_word = lambda: None  # called on each message from the learner that decodes
+
+    def _open_control(self) -> None:
+        # immediate: nothing queues for a learner that is away (heartbeats and hellos would all
+        # arrive at once when it came back)
+        self.control = connected(self.ctx, zmq.DEALER, self.address, identity=self.actor_id.encode(), sndhwm=16,
+                                 rcvhwm=64, curve=self.keys, immediate=True)
+        # with keys, the handshake's failures are the one sign of a key the learner does not list
+        # (CURVE answers an unlisted peer with nothing at all)
+        self._handshakes = self.control.get_monitor_socket(REFUSALS) if self.keys is not None else None
+
+    def _move(self, address) -> bool:
+        """Follow a welcome's redirect (a learner group's rank 0 balancing its ranks): join the
+        rank at `address` instead, once. False, and it stays, for an address it cannot use."""
+        try:
+            host, _ = parse_address(address if isinstance(address, str) else "")
+        except ValueError as e:
+            self.rejected("bad_field", f"a redirect this actor cannot follow ({e}); it stays", "learner")
+            return False
+        log.info("the learner group placed this actor at %s", address)
+        self._stop_watching_handshakes()
+        self.control.close(linger=0)
+        self.address, self.host, self.moved = address, host, True
+        self._open_control()
+        self._last_hello = 0.0
+        return True
 
     # -- joining ------------------------------------------------------------------------------
     def _send_control(self, kind: str, meta: dict) -> None:
@@ -113,6 +133,9 @@ class Link:
                 self.on_word()
                 if msg.kind == "error":
                     raise SystemExit(f"learner refused this actor: {msg.meta['reason']}: {msg.meta['detail']}")
+                if msg.kind == "welcome" and msg.meta.get("redirect") and not self.moved and \
+                        self._move(msg.meta["redirect"]):
+                    continue  # the hello goes to the rank it was placed at
                 self._stop_watching_handshakes()
                 return msg.meta
             self._check_refusal()

@@ -41,6 +41,7 @@ class Desk:
         algo, settings, net, ports); window: settings.send_window."""
         self.wire, self.actors, self.gate, self.rejected = wire, actors, gate, rejected
         self.welcome, self.window = welcome, window
+        self.place = None  # a learner group's rank 0: () -> the address of the rank a new actor should join, or None
 
     # -- control ------------------------------------------------------------------------------
     def serve_control(self, facts: Facts, timeout_ms: int = 0) -> None:
@@ -73,11 +74,16 @@ class Desk:
                                     "(role \"actor\"); policy clients use the policy port", kind=kind)
             if m.get("next_chunk", 0) >= MAX_CHUNK:  # grants beyond it would not fit a uint64
                 raise ProtocolError("bad_field", f"next_chunk must be below 2^63, got {m['next_chunk']}", kind=kind)
+            new = m["actor_id"] not in self.actors
             if self.actors.hello(m["actor_id"], m["host"], m["pid"], r.key, m.get("next_chunk"), self.window,
                                  r.version):
                 raise ProtocolError("wrong_peer", "this actor id was registered by another key", kind=kind)
-            return "welcome", {**self.welcome, "actor_id": m["actor_id"], "version": facts.version,
-                               "credit_upto": self.actors.upto(m["actor_id"])}
+            welcome = {**self.welcome, "actor_id": m["actor_id"], "version": facts.version,
+                       "credit_upto": self.actors.upto(m["actor_id"])}
+            elsewhere = self.place() if new and self.place is not None else None
+            if elsewhere:  # a learner group's rank 0 balances its ranks (an actor that stays is served here)
+                welcome["redirect"] = elsewhere
+            return "welcome", welcome
         if kind == "heartbeat":
             registered = self.actors.heartbeat(m["actor_id"], m, r.key)
             return "status", {"registered": registered, "version": facts.version, "epsilon": facts.epsilon,

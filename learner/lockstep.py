@@ -89,12 +89,42 @@ class Lockstep:
         self.group = group
         self.turns = 0
 
-    def turn(self, read: dict, votes: dict, lead: dict) -> dict:
-        """The group's sums of `read` and `votes` and rank 0's `lead` (module docstring)."""
-        own = self.group.rank == 0
+    def turn(self, read: dict, votes: dict, lead: dict, actors: int = 0) -> dict:
+        """The group's sums of `read` and `votes`, rank 0's `lead` (module docstring), and
+        "actors": the live actors of each rank (a list by rank), for placing new ones."""
+        own, size = self.group.rank == 0, self.group.size
+        slots = [0.0] * size
+        slots[self.group.rank] = float(actors)
         v = torch.tensor([float(read.get(k, 0)) for k in READ] + [float(bool(votes.get(k))) for k in VOTES]
-                         + [float(bool(lead.get(k))) if own else 0.0 for k in LEAD], dtype=torch.float64)
+                         + [float(bool(lead.get(k))) if own else 0.0 for k in LEAD] + slots, dtype=torch.float64)
         self.group.sum_(v)
         self.turns += 1
-        out = dict(zip(READ + VOTES + LEAD, v.tolist()))
-        return {k: int(x) if k in READ or k in VOTES else bool(x) for k, x in out.items()}
+        values = v.tolist()
+        named = dict(zip(READ + VOTES + LEAD, values))
+        out = {k: int(x) if k in READ or k in VOTES else bool(x) for k, x in named.items()}
+        out["actors"] = [int(x) for x in values[-size:]]
+        return out
+
+
+class Placer:
+    """Rank 0's choice of a rank for each new actor: the one with the fewest live actors (as of
+    the last turn), counting the actors sent to each in the last `settle_s` seconds (they show
+    up there a turn or two later) and not counting, here, those sent away (rank 0 registered
+    them before it answered; they go silent and time out). Ties stay on rank 0."""
+
+    def __init__(self, size: int, address, settle_s: float):
+        self.address, self.settle_s = address, settle_s  # address(rank) -> str
+        self.loads = [0] * size
+        self.sent: list = []  # (monotonic time, rank)
+
+    def __call__(self, now: float) -> str | None:
+        self.sent = [(t, r) for t, r in self.sent if now - t < self.settle_s]
+        loads = list(self.loads)
+        for _, r in self.sent:
+            loads[r] += 1
+            loads[0] -= 1  # a ghost here
+        best = min(range(len(loads)), key=lambda r: (loads[r], r))
+        if loads[0] <= loads[best]:
+            return None
+        self.sent.append((now, best))
+        return self.address(best)

@@ -35,7 +35,7 @@ from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
-from learner.lockstep import READ, Lockstep
+from learner.lockstep import READ, Lockstep, Placer
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
@@ -88,6 +88,12 @@ class Learner:
             "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
             "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
         self._published_updates = -1
+        self.placer = None
+        if group is not None and group.rank == 0:  # rank 0 sends each new actor to the rank with the fewest
+            g = cfg.group
+            self.placer = Placer(group.size, lambda r: g.addresses.format(rank=r, port=s.port + r * g.port_stride),
+                                 cfg.service.actor_timeout_s)
+            self.desk.place = lambda: self.placer(time.monotonic())
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
         self.epsilon = 0.0
@@ -329,8 +335,10 @@ class Learner:
         at = self.run_state.progress()
         t = self.lockstep.turn(self.tally.as_dict(), {"wants_update": self.trainer.wants_update(at),
                                                         "stopping": self.stopping or late},
-                               {"publish": publish, "checkpoint": checkpoint})
+                               {"publish": publish, "checkpoint": checkpoint}, len(self.actors.live()))
         self.tally = RunCounters()
+        if self.placer is not None:
+            self.placer.loads = t["actors"]
         for k in READ:
             setattr(self.c, k, getattr(self.c, k) + t[k])
         self.update_epsilon()

@@ -69,6 +69,7 @@ KINDS: dict[str, KindSpec] = {
         "actor_id": ("id", R), "run_id": ("str", R), "algo": ("str", R),
         "settings": ("map", R), "net": ("map", R), "ports": ("map", R), "version": ("uint", R),
         "credit_upto": ("uint", O),  # experience chunks numbered below this may be sent
+        "redirect": ("str", O),  # a learner group's rank 0: join the rank at this address instead (an actor that does not know it stays)
     }, open=True),
     # actor -> learner, about once a second: liveness and counters.
     "heartbeat": KindSpec(meta={

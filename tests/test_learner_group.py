@@ -1,7 +1,7 @@
 """A group of 2 learners (`--group.learners 2`: rank 0 starts rank 1 beside it; gloo on
-loopback) trains DQN on basic to its budget, each rank with an actor of its own: both ranks read
-experience and train, every update is the group's, and they end with the same counters, the same
-weights and the same version."""
+loopback) trains DQN on basic to its budget with 2 actors given rank 0's address: rank 0 places
+one on each rank, both ranks read experience and train, every update is the group's, and they
+end with the same counters, the same weights and the same version."""
 import os
 import subprocess
 import sys
@@ -26,9 +26,10 @@ def test_two_learners_train_as_one_each_with_its_own_actor(tmp_path, base_port):
                                 "--run-dir", run, "--service.port", str(base_port), "--group.learners", "2",
                                 "--group.port_stride", "4", "--group.rendezvous", f"file://{tmp_path}/rendezvous"],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    actors = [subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port + 4 * r}",
+    # both actors are given rank 0's address: rank 0 keeps the first and sends the second to rank 1
+    actors = [subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
                                 "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-              for r in range(2)]
+              for _ in range(2)]
     try:
         out, _ = learner.communicate(timeout=300)
         actor_rcs = [a.wait(60) for a in actors]
