@@ -106,6 +106,21 @@ class Lockstep:
         return out
 
 
+def agree(group: Group, counts: dict) -> None:
+    """Check that every rank starts from the same counts (its updates, the group's
+    observations): ranks resume each from its own checkpoint, written at the same turn.
+    CheckpointError on every rank otherwise, naming what each rank holds."""
+    from common.checkpoint import CheckpointError
+
+    keys = sorted(counts)
+    mine = torch.tensor([float(counts[k]) for k in keys], dtype=torch.float64)
+    every = [t.tolist() for t in group.gather(mine)]
+    if any(v != every[0] for v in every):
+        held = "; ".join(f"rank {r}: " + ", ".join(f"{k} {int(x)}" for k, x in zip(keys, v)) for r, v in enumerate(every))
+        raise CheckpointError(f"the ranks' checkpoints are not of one turn ({held}): resume every rank from the "
+                              "same turn's checkpoint (each rank's RUN/rank{r}/checkpoints/latest.json names its own)")
+
+
 class Placer:
     """Rank 0's choice of a rank for each new actor: the one with the fewest live actors (as of
     the last turn), counting the actors sent to each in the last `settle_s` seconds (they show

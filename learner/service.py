@@ -35,7 +35,7 @@ from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
-from learner.lockstep import READ, Lockstep, Placer
+from learner.lockstep import READ, Lockstep, Placer, agree
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
@@ -101,6 +101,8 @@ class Learner:
         if resume:
             self._restore(self.run_state.load_latest())
             self.evals.pending_from_disk(self.c.epoch)
+        if group is not None:  # the ranks start from one turn: the same counts everywhere
+            agree(group, {"updates": self.trainer.updates, "observations": self.c.observations, "version": self.c.version})
 
     c = property(lambda self: self.run_state.c)  # the run's counters (a group's: every rank's, as of the last turn)
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory

@@ -129,6 +129,13 @@ class Group:
         var = (buf[1] - n * mean * mean) / max(n - 1, 1)
         return mean, var.clamp(min=0.0).sqrt(), n
 
+    def gather(self, tensor: torch.Tensor) -> list:
+        """Every rank's `tensor` (same shape and dtype on each), by rank."""
+        self.collectives += 1
+        out = [torch.empty_like(tensor) for _ in range(self.size)]
+        dist.all_gather(out, tensor)
+        return out
+
     def reduce(self, tensor: torch.Tensor) -> torch.Tensor:
         """The sum of a float64 tensor over the ranks (a copy: InputNorm's batch sums)."""
         return self.sum_(tensor.clone())
