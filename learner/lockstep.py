@@ -106,6 +106,31 @@ class Lockstep:
         return out
 
 
+SLOTS = 16  # checkpoints of each rank compared when the group resumes
+
+
+def common_turn(group: Group, mine: list) -> int | None:
+    """The newest turn (a checkpoint's update count) for which every rank holds a checkpoint:
+    what the group resumes from, each rank from its own file of that turn (a rank killed while
+    it wrote the newest has only the one before). `mine`: this rank's. None: no rank holds one
+    (the group starts afresh). CheckpointError on every rank where some hold checkpoints but of
+    no turn in common."""
+    from common.checkpoint import CheckpointError
+
+    newest = sorted(set(int(u) for u in mine))[-SLOTS:]
+    slots = torch.full((SLOTS,), -1.0, dtype=torch.float64)
+    slots[:len(newest)] = torch.tensor([float(u) for u in newest], dtype=torch.float64)
+    every = [{int(x) for x in t.tolist() if x >= 0} for t in group.gather(slots)]
+    if not any(every):
+        return None
+    common = set.intersection(*every)
+    if not common:
+        held = "; ".join(f"rank {r}: {sorted(s)[-3:] or 'none'}" for r, s in enumerate(every))
+        raise CheckpointError(f"the ranks hold checkpoints of no turn in common (the updates of their newest: {held}); "
+                              "give every rank its own RUN/rank{r} of the same run")
+    return max(common)
+
+
 def agree(group: Group, counts: dict) -> None:
     """Check that every rank starts from the same counts (its updates, the group's
     observations): ranks resume each from its own checkpoint, written at the same turn.

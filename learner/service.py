@@ -35,7 +35,7 @@ from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
-from learner.lockstep import READ, Lockstep, Placer, agree
+from learner.lockstep import READ, Lockstep, Placer, agree, common_turn
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
@@ -98,8 +98,11 @@ class Learner:
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
         self.epsilon = 0.0
         self.update_epsilon()
+        if group is not None:  # a group resumes from the newest turn every rank holds
+            turn = common_turn(group, list(self.run_state.checkpoints_by_updates()))
+            resume = turn is not None
         if resume:
-            self._restore(self.run_state.load_latest())
+            self._restore(self.run_state.load_latest() if group is None else self.run_state.load_at(turn))
             self.evals.pending_from_disk(self.c.epoch)
         if group is not None:  # the ranks start from one turn: the same counts everywhere
             agree(group, {"updates": self.trainer.updates, "observations": self.c.observations, "version": self.c.version})

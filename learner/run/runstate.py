@@ -148,6 +148,23 @@ class RunState:
     def load_latest(self) -> dict:
         return checkpoint.load_latest(self.ckpt_dir)
 
+    def checkpoints_by_updates(self) -> dict:
+        """{updates: file} of the periodic and final checkpoints on disk (their names say)."""
+        out = {}
+        for name in os.listdir(self.ckpt_dir) if os.path.isdir(self.ckpt_dir) else ():
+            parts = name[:-3].split("_") if name.startswith("ckpt_") and name.endswith(".pt") else []
+            if len(parts) == 4 and parts[2].isdigit():
+                out[int(parts[2])] = name
+        return out
+
+    def load_at(self, updates: int) -> dict:
+        """The checkpoint taken at `updates` (the latest's checksum checked where it is that one)."""
+        name = self.checkpoints_by_updates()[updates]
+        latest = checkpoint.latest_file(self.ckpt_dir) if os.path.isfile(os.path.join(self.ckpt_dir, "latest.json")) else ""
+        if os.path.basename(latest) == name:
+            return self.load_latest()
+        return checkpoint.load_file(os.path.join(self.ckpt_dir, name))
+
     def replay_snapshot(self, state: dict) -> dict:
         """The replay arrays a checkpoint names, verified (CheckpointError otherwise)."""
         return checkpoint.replay_snapshot(self.ckpt_dir, state)
