@@ -79,12 +79,17 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
                    run_id=run_id)
 
 
-def _ranks_beside(where: lockstep.Place, argv: list) -> list:
-    """`doomfleet learner --group.learners K` on one host, with no rank given: this process is
-    rank 0 and starts ranks 1 .. K-1 beside it, each the same command with its --group.rank."""
+def _as_torchrun(cfg: Config, where: lockstep.Place, argv: list):
+    """`doomfleet learner --group.learners K` on one host, with no rank given: become torchrun's
+    elastic agent for K ranks of this same command (each reads its rank from RANK). When a rank
+    fails, the agent stops the others and starts the group again, --group.restarts times at
+    most; each rank then resumes from the newest turn all hold (learner/lockstep.common_turn)."""
     argv = argv[1:] if argv[:1] == ["learner"] else argv  # `doomfleet learner ...`: the same flags
-    return [subprocess.Popen([sys.executable, "-m", "learner", *argv, "--group.rank", str(r)], start_new_session=True)
-            for r in range(1, where.size)]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nnodes", "1",
+           "--nproc-per-node", str(where.size), "--max-restarts", str(cfg.group.restarts), "-m", "learner", *argv]
+    log.info("starting %d learner ranks under torchrun (restarted together up to %d times)", where.size,
+             cfg.group.restarts)
+    os.execv(sys.executable, cmd)
 
 
 def _stop(procs: list) -> None:
@@ -119,7 +124,6 @@ def run(args, children=None, beside=None) -> int:
     """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
     `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done.
     `beside(cfg)`: how many actor processes they start on this host (their cores are theirs)."""
-    ranks: list = []
     try:
         cfg = resolve_config(args)
         algorithm = registry.of(cfg)
@@ -127,8 +131,11 @@ def run(args, children=None, beside=None) -> int:
         spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         where, group, run_id = lockstep.place(cfg), None, None
         if where is not None:
+            if children is not None:
+                raise ConfigError("doomfleet train runs one learner: start a group with `doomfleet learner "
+                                  "--group.learners K --run-dir RUN` and its actors with `doomfleet actor`")
             if cfg.group.rank < 0 and "RANK" not in os.environ:
-                ranks = _ranks_beside(where, getattr(args, "argv", None) or sys.argv[1:])
+                _as_torchrun(cfg, where, getattr(args, "argv", None) or sys.argv[1:])  # does not return
             lockstep.own_ports(cfg, where)
             run_dir, run_id, resume = _group_run_dir(args, cfg, where)
             log.info("rank %d of a group of %d learners, meeting at %s", where.rank, where.size, where.rendezvous)
@@ -148,17 +155,15 @@ def run(args, children=None, beside=None) -> int:
                           group=group, run_id=run_id)
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
-        _stop(ranks)
         return 2
     except CheckpointError as e:
         log.error("cannot resume: %s", e)
-        _stop(ranks)
         return 2
     if resume:  # only once the checkpoint is known to fit the (possibly overridden) config
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
     stop_on_signals(lambda: setattr(learner, "stopping", True))
-    procs = ranks + [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
+    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
     try:
         learner.run()
     finally:

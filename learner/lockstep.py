@@ -59,7 +59,7 @@ def place(cfg: Config, env=os.environ) -> Place | None:
     where = g.rendezvous
     if not where:
         if env.get("MASTER_ADDR") and env.get("MASTER_PORT"):
-            where = f"tcp://{env['MASTER_ADDR']}:{_int(env['MASTER_PORT'], 'MASTER_PORT', 0)}"
+            where = "env://"  # torchrun's: its agent may hold the store already
         else:
             where = f"tcp://127.0.0.1:{cfg.service.port + 9}"
     if not where.startswith(("tcp://", "file://", "env://")):

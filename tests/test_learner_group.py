@@ -1,4 +1,4 @@
-"""A group of 2 learners (`--group.learners 2`: rank 0 starts rank 1 beside it; gloo on
+"""A group of 2 learners (`--group.learners 2`: torchrun's agent starts both ranks; gloo on
 loopback) trains DQN on basic to its budget with 2 actors given rank 0's address: rank 0 places
 one on each rank, both ranks read experience and train, every update is the group's, and they
 end with the same counters, the same weights and the same version."""
@@ -24,7 +24,7 @@ def test_two_learners_train_as_one_each_with_its_own_actor(tmp_path, base_port):
     env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo"}
     learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "1600",
                                 "--run-dir", run, "--service.port", str(base_port), "--group.learners", "2",
-                                "--group.port_stride", "4", "--group.rendezvous", f"file://{tmp_path}/rendezvous"],
+                                "--group.port_stride", "4"],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     # both actors are given rank 0's address: rank 0 keeps the first and sends the second to rank 1
     actors = [subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
