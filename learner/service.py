@@ -330,7 +330,8 @@ class Learner:
 
     def _while_waiting(self) -> None:
         """While a collective waits for slower ranks: this rank's actors are answered."""
-        if self.wire.control is not None:
+        wire = getattr(self, "wire", None)  # (collectives of the start come before the sockets)
+        if wire is not None and wire.control is not None:
             self.desk.serve_control(self.facts())
         time.sleep(0.0005)
 
