@@ -226,7 +226,7 @@ def test_to_dict_from_dict_round_trip():
     c.run.seed = 99
     c.service.host = "0.0.0.0"
     d = c.to_dict()
-    assert set(d) == {"env", "net", "dqn", "a3c", "run", "service", "policy"}
+    assert set(d) == {"env", "net", "dqn", "a3c", "run", "service", "policy", "group"}
     assert d["env"]["history"] == 4
     back = Config.from_dict(d)
     assert back == c
