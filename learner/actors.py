@@ -100,6 +100,7 @@ class ActorTable:
         self.actors[actor_id].update(seen=time.monotonic(), frames=meta["frames"], version=meta["version"],
                                      restarts=meta.get("restarts", 0), dropped=meta["dropped"],
                                      blocked_s=float(meta.get("blocked_s", 0.0)), rejected=meta.get("rejected", 0))
+        self.actors[actor_id].pop("sent_away", None)  # it stayed
         return True
 
     def credited(self, actor_id: str, alive: bool = True) -> None:
@@ -109,6 +110,18 @@ class ActorTable:
             a["credits"] += 1
             if alive:
                 a["seen"] = time.monotonic()
+                a.pop("sent_away", None)
+
+    def sent_away(self, actor_id: str) -> None:
+        """A learner group's rank 0 sent this actor to another rank: not counted as staying
+        (`staying`) unless it is heard from again."""
+        a = self.actors.get(actor_id)
+        if a is not None:
+            a["sent_away"] = True
+
+    def staying(self) -> int:
+        """Live actors, less those sent to another rank and not heard from since."""
+        return sum(1 for a in self.live() if not a.get("sent_away"))
 
     def live(self) -> list:
         now = time.monotonic()

@@ -83,6 +83,7 @@ class Desk:
             elsewhere = self.place() if new and self.place is not None else None
             if elsewhere:  # a learner group's rank 0 balances its ranks (an actor that stays is served here)
                 welcome["redirect"] = elsewhere
+                self.actors.sent_away(m["actor_id"])
             return "welcome", welcome
         if kind == "heartbeat":
             registered = self.actors.heartbeat(m["actor_id"], m, r.key)

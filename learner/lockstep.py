@@ -147,24 +147,36 @@ def agree(group: Group, counts: dict) -> None:
 
 
 class Placer:
-    """Rank 0's choice of a rank for each new actor: the one with the fewest live actors (as of
-    the last turn), counting the actors sent to each in the last `settle_s` seconds (they show
-    up there a turn or two later) and not counting, here, those sent away (rank 0 registered
-    them before it answered; they go silent and time out). Ties stay on rank 0."""
+    """Rank 0's choice of a rank for each new actor: the one with the fewest live actors, as of
+    the last turn, counting also the actors it placed that no turn shows yet (at rank 0 they
+    are counted from the next turn; elsewhere once they said hello there, a turn or two later).
+    A placement stops being counted so when the turns show its rank's actors grow, or after
+    `settle_s`. Ties go to the lowest rank: rank 0 keeps an actor unless another has fewer.
+    Rank 0 counts in its own slot neither the actors it sent away (they go silent here) nor
+    lost ones; an actor that ignored a redirect is counted again once it is heard from."""
 
-    def __init__(self, size: int, address, settle_s: float):
+    def __init__(self, size: int, address, settle_s: float = 10.0):
         self.address, self.settle_s = address, settle_s  # address(rank) -> str
         self.loads = [0] * size
-        self.sent: list = []  # (monotonic time, rank)
+        self.pending: list = []  # (monotonic time, rank) of placements no turn shows yet
+
+    def counted(self, loads: list) -> None:
+        """The live actors of each rank, as this turn shows them."""
+        grew = [max(0, new - old) for old, new in zip(self.loads, loads)]
+        waiting = []
+        for t, r in self.pending:
+            if grew[r]:
+                grew[r] -= 1
+            else:
+                waiting.append((t, r))
+        self.pending, self.loads = waiting, list(loads)
 
     def __call__(self, now: float) -> str | None:
-        self.sent = [(t, r) for t, r in self.sent if now - t < self.settle_s]
+        """The address of the rank a new actor should join; None: this one (rank 0)."""
+        self.pending = [(t, r) for t, r in self.pending if now - t < self.settle_s]
         loads = list(self.loads)
-        for _, r in self.sent:
+        for _, r in self.pending:
             loads[r] += 1
-            loads[0] -= 1  # a ghost here
         best = min(range(len(loads)), key=lambda r: (loads[r], r))
-        if loads[0] <= loads[best]:
-            return None
-        self.sent.append((now, best))
-        return self.address(best)
+        self.pending.append((now, best))
+        return None if best == 0 else self.address(best)

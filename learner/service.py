@@ -67,6 +67,7 @@ class Learner:
         self.paced = self.trainer if isinstance(self.trainer, Paced) else None
         self.replays = self.trainer if isinstance(self.trainer, Replays) and self.trainer.snapshots else None
         self.lockstep = None if group is None else self._grouped(group)
+        self.drift = 0.0  # in a group: this rank's largest difference from rank 0's weights at the last alignment
         self.run_state = RunState(run_dir, cfg.run.keep_checkpoints, run_id)
         self.tally = self.c if group is None else RunCounters()  # where ingest counts: the run's counters, or a rank's reads since its last turn
         self.actors = ActorTable(cfg.service.actor_timeout_s, bind_keys=bool(cfg.service.keys))
@@ -91,8 +92,7 @@ class Learner:
         self.placer = None
         if group is not None and group.rank == 0:  # rank 0 sends each new actor to the rank with the fewest
             g = cfg.group
-            self.placer = Placer(group.size, lambda r: g.addresses.format(rank=r, port=s.port + r * g.port_stride),
-                                 cfg.service.actor_timeout_s)
+            self.placer = Placer(group.size, lambda r: g.addresses.format(rank=r, port=s.port + r * g.port_stride))
             self.desk.place = lambda: self.placer(time.monotonic())
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
@@ -105,7 +105,10 @@ class Learner:
             self._restore(self.run_state.load_latest() if group is None else self.run_state.load_at(turn))
             self.evals.pending_from_disk(self.c.epoch)
         if group is not None:  # the ranks start from one turn: the same counts everywhere
-            agree(group, {"updates": self.trainer.updates, "observations": self.c.observations, "version": self.c.version})
+            agree(group, {"updates": self.trainer.updates, "observations": self.c.observations})
+            # and above every version any rank published (a rank that outlived another by a turn may have published one more)
+            self.c.version = max(int(v) for v in group.gather(torch.tensor([float(self.c.version)], dtype=torch.float64)))
+            self.align()  # and from rank 0's weights, to the last bit
 
     c = property(lambda self: self.run_state.c)  # the run's counters (a group's: every rank's, as of the last turn)
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory
@@ -222,6 +225,9 @@ class Learner:
                **self.wire.figures()}
         for part in (*self.hooks, self.trainer):
             row.update(part.metrics())
+        if self.lockstep is not None:
+            row.update({"group/rank": self.lockstep.group.rank, "group/drift": self.drift,
+                        "group/wait_s": self.lockstep.group.wait_s})
         row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
         return row
 
@@ -257,7 +263,8 @@ class Learner:
             log.info("run %s is over (%d of %d observations)", self.run_state.run_id, self.c.observations, budget)
         ended = stay = False  # ended: the loop ran out without an error; stay: --run.when_done serve, after it
         try:
-            while not self.stopping and self.c.observations < budget:
+            # a group's ranks stop at the turn they agree on (its stopping vote), never alone
+            while (self.lockstep is not None or not self.stopping) and self.c.observations < budget:
                 now = time.monotonic()
                 if telemetry is not None:
                     telemetry.last_beat = now
@@ -286,6 +293,7 @@ class Learner:
                 if ingested:
                     self.epochs_due()
                 if checkpoint:
+                    self.align()
                     self.run_state.bank_time()
                     self.save_checkpoint(background=True)
                     last_ckpt = now
@@ -298,7 +306,8 @@ class Learner:
                 telemetry.ready = self.finished and r.when_done == "serve"
             self.run_state.bank_time()
             try:
-                if not over:
+                if not over and (ended or self.lockstep is None):  # a group that broke resumes from a turn all ranks hold
+                    self.align()
                     if self.finished and self.weights_changed():
                         self.publish()  # the final weights, to the actors and to the policy service
                     self.save_checkpoint(final=True)
@@ -328,6 +337,13 @@ class Learner:
         group.waiting = self._while_waiting
         return Lockstep(group)
 
+    def align(self) -> None:
+        """In a group: every rank's weights and optimizer state made rank 0's (Group.align),
+        where the ranks must hold the same to the last bit (the start, each checkpoint); a
+        rank's drift from rank 0 before it is its metrics' group/drift."""
+        if self.lockstep is not None:
+            self.drift = self.trainer.align()
+
     def _while_waiting(self) -> None:
         """While a collective waits for slower ranks: this rank's actors are answered."""
         wire = getattr(self, "wire", None)  # (collectives of the start come before the sockets)
@@ -341,10 +357,10 @@ class Learner:
         at = self.run_state.progress()
         t = self.lockstep.turn(self.tally.as_dict(), {"wants_update": self.trainer.wants_update(at),
                                                         "stopping": self.stopping or late},
-                               {"publish": publish, "checkpoint": checkpoint}, len(self.actors.live()))
+                               {"publish": publish, "checkpoint": checkpoint}, self.actors.staying())
         self.tally = RunCounters()
         if self.placer is not None:
-            self.placer.loads = t["actors"]
+            self.placer.counted(t["actors"])
         for k in READ:
             setattr(self.c, k, getattr(self.c, k) + t[k])
         self.update_epsilon()

@@ -1,52 +1,144 @@
 """A group of 2 learners (`--group.learners 2`: torchrun's agent starts both ranks; gloo on
-loopback) trains DQN on basic to its budget with 2 actors given rank 0's address: rank 0 places
-one on each rank, both ranks read experience and train, every update is the group's, and they
-end with the same counters, the same weights and the same version."""
+loopback) trains DQN on basic with 2 actors given rank 0's address: rank 0 places one on each
+rank, both ranks read experience and train, every update is the group's, and they end with the
+same counters, the same weights and the same version. The group resumes from its checkpoints,
+and a rank killed outright brings the group back from the last turn both ranks hold, the same
+actor processes rejoining their ranks."""
+import glob
 import os
+import re
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
 
 from common import checkpoint
-from procs import metrics_rows, stop
+from procs import children, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
 SMALL = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "200",
          "--dqn.batch_size", "16", "--dqn.replay_ratio", "0.25", "--run.publish_interval_s", "0.2",
          "--run.progress_interval_s", "0.5", "--run.evaluate", "false", "--service.policy_service", "false"]
+RESUMED = re.compile(r"resumed run at (\d+) observations, (\d+) updates")
 
 
-def test_two_learners_train_as_one_each_with_its_own_actor(tmp_path, base_port):
-    run = str(tmp_path / "run")
-    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo"}
-    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "1600",
-                                "--run-dir", run, "--service.port", str(base_port), "--group.learners", "2",
-                                "--group.port_stride", "4"],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    # both actors are given rank 0's address: rank 0 keeps the first and sends the second to rank 1
-    actors = [subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                                "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-              for _ in range(2)]
+def group(run: str, base_port: int, *flags: str, resume: bool = False) -> subprocess.Popen:
+    where = ["--resume", run] if resume else ["--run-dir", run]
+    return subprocess.Popen([sys.executable, "-m", "learner", *SMALL, *where, "--service.port", str(base_port),
+                             "--group.learners", "2", "--group.port_stride", "4", *flags],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "GLOO_SOCKET_IFNAME": "lo"})
+
+
+def actors(base_port: int) -> list:
+    """Two actor processes, both given rank 0's address."""
+    return [subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                              "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for _ in range(2)]
+
+
+def to_the_end(learner, acts, timeout=300) -> tuple:
     try:
-        out, _ = learner.communicate(timeout=300)
-        actor_rcs = [a.wait(60) for a in actors]
+        out, _ = learner.communicate(timeout=timeout)
+        acts_out = [a.communicate(timeout=60)[0] for a in acts]
     finally:
-        stop(learner, *actors)
+        stop(learner, *acts)
     assert learner.returncode == 0, out[-4000:]
-    assert actor_rcs == [0, 0]  # each left when its rank told it the run is over
+    assert [a.returncode for a in acts] == [0, 0], acts_out  # each left when its rank told it the run is over
+    return out, acts_out
+
+
+def ranks_agree(run: str) -> dict:
+    """The ranks' last rows and final checkpoints hold the same counters, weights and version."""
     first, second = metrics_rows(run)[-1], metrics_rows(os.path.join(run, "rank1"))[-1]
     for key in ("charts/observations", "charts/frames", "charts/episodes", "charts/updates", "charts/weights_version"):
         assert first[key] == second[key], key  # the group's counters, on every rank
-    assert first["charts/observations"] >= 1600 and first["charts/updates"] > 0
-    # both ranks read their own actor's experience
-    for rank_dir in (run, os.path.join(run, "rank1")):
-        assert any(r["charts/actors"] == 1 for r in metrics_rows(rank_dir)), rank_dir
     a = checkpoint.load_latest(os.path.join(run, "checkpoints"))
     b = checkpoint.load_latest(os.path.join(run, "rank1", "checkpoints"))
     assert a["counters"] == b["counters"] | {"elapsed_s": a["counters"]["elapsed_s"]}
     assert a["run_id"] == b["run_id"] == "run"
-    for key, tensor in a["algo"]["online"].items():
+    for key, tensor in a["algo"]["online"].items():  # aligned at each checkpoint: to the last bit
         assert torch.equal(tensor, b["algo"]["online"][key]), key
+    # and between checkpoints, rank 1 took the same steps as rank 0, to rounding
+    assert max(r["group/drift"] for r in metrics_rows(os.path.join(run, "rank1"))) < 1e-5
+    return first
+
+
+def test_two_learners_train_as_one_each_with_its_own_actor_and_resume_as_one(tmp_path, base_port):
+    run = str(tmp_path / "run")
+    first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "1600"), actors(base_port))
+    last = ranks_agree(run)
+    assert last["charts/observations"] >= 1600 and last["charts/updates"] > 0
+    for rank_dir in (run, os.path.join(run, "rank1")):  # both ranks read their own actor's experience
+        assert any(r["charts/actors"] == 1 for r in metrics_rows(rank_dir)), rank_dir
+    assert "rank 1 of a group of 2 learners" in first_out
+
+    # --resume RUN: each rank from its own final checkpoint, the group's counters going on
+    n_before = len(metrics_rows(run))
+    out, _ = to_the_end(group(run, base_port, "--run.total_observations", "2400", resume=True), actors(base_port))
+    resumed = RESUMED.findall(out)
+    assert len(resumed) == 2 and resumed[0] == resumed[1], out[-3000:]  # both ranks, at the same turn
+    assert int(resumed[0][0]) == last["charts/observations"] and int(resumed[0][1]) == last["charts/updates"]
+    end = ranks_agree(run)
+    assert end["charts/observations"] >= 2400 and end["charts/updates"] > last["charts/updates"]
+    after = metrics_rows(run)[n_before:]
+    assert min(r["charts/observations"] for r in after) >= last["charts/observations"]  # nothing counted again
+    assert min(r["charts/weights_version"] for r in after) >= last["charts/weights_version"]
+
+
+def rank_process(agent: int, rank: int) -> int | None:
+    """The pid of the given rank among torchrun's agent's children (their environment says)."""
+    for pid in children(agent):
+        try:
+            with open(f"/proc/{pid}/environ", "rb") as fh:
+                env = dict(kv.split(b"=", 1) for kv in fh.read().split(b"\0") if b"=" in kv)
+        except OSError:
+            continue
+        if env.get(b"RANK") == str(rank).encode() and b"TORCHELASTIC_RUN_ID" in env:
+            return pid
+    return None
+
+
+def updates_held(ckpt_dir: str) -> set:
+    return {int(os.path.basename(f).split("_")[2]) for f in glob.glob(os.path.join(ckpt_dir, "ckpt_*.pt"))}
+
+
+def test_a_rank_killed_brings_the_group_back_from_the_last_turn_both_hold(tmp_path, base_port):
+    run = str(tmp_path / "run")
+    learner = group(run, base_port, "--run.total_observations", "2000", "--run.checkpoint_interval_s", "1")
+    acts = actors(base_port)
+    try:
+        deadline = time.time() + 150
+        while time.time() < deadline:
+            rows = metrics_rows(os.path.join(run, "rank1"))
+            if updates_held(os.path.join(run, "rank1", "checkpoints")) and any(r["charts/updates"] > 10 for r in rows):
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("the group did not get going")
+        victim = rank_process(learner.pid, 1)
+        assert victim is not None, "torchrun's rank 1 not found"
+        os.kill(victim, signal.SIGKILL)  # no final checkpoint, no goodbye
+        time.sleep(0.2)
+        # the turns both ranks hold: rank 1 writes no more, and rank 0 only newer ones
+        held = updates_held(os.path.join(run, "rank1", "checkpoints")) & updates_held(os.path.join(run, "checkpoints"))
+        n_before = {d: len(metrics_rows(d)) for d in (run, os.path.join(run, "rank1"))}
+        most_before = max(r["charts/updates"] for d in n_before for r in metrics_rows(d))
+    except BaseException:
+        stop(learner, *acts)
+        raise
+    out, acts_out = to_the_end(learner, acts)
+    assert all("restarting" not in a for a in acts_out)  # the same actor processes and workers carried on
+    resumed = RESUMED.findall(out)
+    assert len(resumed) == 2 and resumed[0] == resumed[1], out[-3000:]  # both ranks came back, at one turn
+    turn = int(resumed[0][1])
+    assert turn == max(held), (turn, held)
+    end = ranks_agree(run)
+    assert end["charts/observations"] >= 2000
+    for d, n in n_before.items():  # each rank's actor rejoined it once the group was back
+        again = [r for r in metrics_rows(d)[n:] if r["charts/updates"] > most_before]
+        assert again and any(r["charts/actors"] == 1 for r in again), d

@@ -89,6 +89,9 @@ class Grouped(Protocol):
     def group_round(self, at: Progress) -> bool:
         """This rank's part of the group's update: its batch, or an idle step without one."""
 
+    def align(self) -> float:
+        """Make its weights and optimizer state rank 0's (Group.align); how far they were."""
+
 
 @runtime_checkable
 class Replays(Protocol):

@@ -25,6 +25,7 @@ actors meanwhile). K = 1 builds no group: a single learner runs as it always did
 from __future__ import annotations
 
 import datetime
+import os
 import time
 from typing import Callable, Iterable
 
@@ -55,8 +56,12 @@ class Group:
         device = device or torch.device("cpu")
         if backend == "auto":
             backend = "nccl" if device.type == "cuda" else "gloo"
-        dist.init_process_group(backend, init_method=init_method, rank=rank, world_size=size,
-                                timeout=datetime.timedelta(seconds=timeout_s))
+        timeout = datetime.timedelta(seconds=timeout_s)
+        store = _attempt_store(init_method, rank, size, timeout, os.environ)
+        if store is None:
+            dist.init_process_group(backend, init_method=init_method, rank=rank, world_size=size, timeout=timeout)
+        else:
+            dist.init_process_group(backend, store=store, rank=rank, world_size=size, timeout=timeout)
         return cls(dist.get_rank(), dist.get_world_size(), device, waiting)
 
     @staticmethod
@@ -107,12 +112,7 @@ class Group:
         had = flat[total_size:-1].tolist()
         at = 0
         for p, n, h in zip(params, sizes, had):
-            if h == 0:
-                p.grad = None
-            elif p.grad is None:
-                p.grad = flat[at:at + n].view_as(p).clone()
-            else:
-                p.grad.copy_(flat[at:at + n].view_as(p))
+            p.grad = None if h == 0 else flat[at:at + n].view_as(p)
             at += n
         return total
 
@@ -129,6 +129,29 @@ class Group:
         var = (buf[1] - n * mean * mean) / max(n - 1, 1)
         return mean, var.clamp(min=0.0).sqrt(), n
 
+    def align(self, tensors: Iterable[torch.Tensor]) -> float:
+        """Make `tensors` (on this group's device; the same list on every rank: a model's
+        parameters and buffers, its optimizer's state) rank 0's, in one broadcast, and return
+        how far this rank's were from them (the largest absolute difference; 0 on rank 0).
+        Every rank takes the same steps from the same gradients, but not always to the last
+        bit: which elements a vectorized kernel rounds how is not pinned down across processes.
+        So the group is aligned where it matters that it be exact: at its start (each rank
+        resumed from its own file) and at each checkpoint (every rank's file the same)."""
+        tensors = [t for t in tensors if t.is_floating_point() and t.device == self.device]
+        if not tensors:
+            return 0.0
+        flat = torch.cat([t.detach().reshape(-1).double() for t in tensors])
+        mine = flat.clone() if self.rank else None
+        self.collectives += 1
+        dist.broadcast(flat, src=0)
+        at = 0
+        for t in tensors:
+            n = t.numel()
+            with torch.no_grad():
+                t.copy_(flat[at:at + n].view_as(t))
+            at += n
+        return 0.0 if mine is None else float((mine - flat).abs().max())
+
     def gather(self, tensor: torch.Tensor) -> list:
         """Every rank's `tensor` (same shape and dtype on each), by rank."""
         self.collectives += 1
@@ -139,3 +162,24 @@ class Group:
     def reduce(self, tensor: torch.Tensor) -> torch.Tensor:
         """The sum of a float64 tensor over the ranks (a copy: InputNorm's batch sums)."""
         return self.sum_(tensor.clone())
+
+
+def _attempt_store(init_method: str, rank: int, size: int, timeout: datetime.timedelta, env) -> "dist.Store | None":
+    """Under torchrun's elastic agent (env://), the store where this attempt's ranks meet: the
+    agent's, under a prefix of its restart count. The agent keeps one store across the restarts
+    of its group, so ranks started again would otherwise read the addresses the ranks of the
+    failed attempt left there, and fail to connect to them. None elsewhere (init_method as it is)."""
+    attempt = env.get("TORCHELASTIC_RESTART_COUNT")
+    if init_method != "env://" or attempt is None:
+        return None
+    hosts = env.get("TORCHELASTIC_USE_AGENT_STORE") != "True" and rank == 0  # else the agent hosts it
+    store = dist.TCPStore(env["MASTER_ADDR"], int(env["MASTER_PORT"]), size, is_master=hosts, timeout=timeout,
+                          multi_tenant=hosts)
+    return dist.PrefixStore(f"doomfleet/attempt{attempt}/", store)
+
+
+def shared_tensors(modules: Iterable[torch.nn.Module], optimizer: torch.optim.Optimizer) -> list:
+    """What every rank of a group holds equal: the modules' parameters and buffers, and the
+    optimizer's state (Group.align)."""
+    out = [t for m in modules for t in (*m.parameters(), *m.buffers())]
+    return out + [v for state in optimizer.state.values() for v in state.values() if torch.is_tensor(v)]

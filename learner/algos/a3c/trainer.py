@@ -27,6 +27,7 @@ from learner.algos.a3c.rollouts import Rollout, RolloutAssembler, host_batch
 from learner.algos.a3c.vtrace import vtrace_batch
 from learner.algos.base import Ingested, Progress, budget as run_budget
 from learner.algos.feed import ToDevice
+from learner.algos.group import shared_tensors
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -178,6 +179,10 @@ class A3C:
         self.updates += int(stepped)
         return stepped
 
+    def tensors(self) -> list:
+        """What every rank of a group holds equal (Group.align)."""
+        return shared_tensors((self.model,), self.optimizer)
+
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "updates": self.updates}
 
@@ -230,6 +235,9 @@ class A3CTrainer:
     def wants_update(self, at: Progress) -> bool:
         """This rank has a batch of rollouts waiting (the group updates if any rank has)."""
         return len(self.pending) >= self.cfg.batch_rollouts
+
+    def align(self) -> float:
+        return self.algo.group.align(self.algo.tensors())
 
     def group_round(self, at: Progress) -> bool:
         """This rank's part of the group's update: its waiting batch, or an idle step."""

@@ -20,6 +20,7 @@ from learner.algos.dqn.losses import chosen_q, dqn_loss, double_td_targets, td_t
 from learner.algos.dqn.priorities import Priorities
 from learner.algos.dqn.replay import ReplayMemory
 from learner.algos.feed import Prefetch, ToDevice
+from learner.algos.group import shared_tensors
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
@@ -105,6 +106,10 @@ class DQN:
         stepped = optim.step(self.optimizer, None, self.learning_rate(observations), self.d.grad_clip, self.group)
         self._stepped(stepped)
         return stepped
+
+    def tensors(self) -> list:
+        """What every rank of a group holds equal (Group.align)."""
+        return shared_tensors((self.online, self.target), self.optimizer)
 
     def _stepped(self, stepped: bool) -> None:
         if stepped:
@@ -222,8 +227,8 @@ class DQNTrainer:
         if ratio <= 0:
             return True
         if self.ranks > 1:  # the group's counters and updates, each update a batch of every rank
-            if self._round0 is None:
-                return True
+            if self._round0 is None or len(self.replay) < self._share():
+                return True  # (a shard that cannot give batches yet fills)
             (obs0, updates0), slack = self._round0, self.cfg.run.chunk_steps * max(1, live_actors) * self.ranks
         elif not self.learning(at):
             return True
@@ -247,24 +252,39 @@ class DQNTrainer:
         self.algo.group, self.ranks = group, group.size
 
     def wants_update(self, at: Progress) -> bool:
-        """Whether the group's update is due: the same answer on every rank, from the group's
-        counters and updates (each a batch of every rank: the replay ratio counts them so)."""
-        if at.observations < self.d.learning_starts:
+        """This rank's vote for the group's update: once its shard holds its share of
+        learning_starts, whether an update is due by the group's counters and updates (each a
+        batch of every rank: the replay ratio counts them so). The pace counts from the
+        group's first update in this process, as a single learner's counts from its start."""
+        if at.observations < self.d.learning_starts or len(self.replay) < self._share():
             return False
-        if self._round0 is None:
-            self._round0 = (at.observations, self.algo.updates)
-            log.info("training starts at %d observations of the group", at.observations)
+        if self._round0 is None or self.d.replay_ratio <= 0:
+            return True
         obs0, updates0 = self._round0
-        return self.d.replay_ratio <= 0 or \
-            self.ranks * (self.algo.updates - updates0) < self.d.replay_ratio * (at.observations - obs0)
+        return self.ranks * (self.algo.updates - updates0) < self.d.replay_ratio * (at.observations - obs0)
+
+    def align(self) -> float:
+        return self.algo.group.align(self.algo.tensors())
 
     def group_round(self, at: Progress) -> bool:
         """This rank's part of the group's update: a batch of its shard, or an idle step while
-        the shard holds fewer than its share of learning_starts."""
-        if len(self.replay) >= max(1, min(self.d.learning_starts // self.ranks, self.d.replay_capacity)):
-            return self._update(at)
-        self._observations = at.observations
-        return self.algo.idle_step(at.observations)
+        the shard holds fewer than its share of learning_starts (a restart without a replay
+        snapshot empties it: it fills again meanwhile, unpaced)."""
+        before = self.algo.updates
+        if len(self.replay) >= self._share():
+            self._update(at)
+        else:
+            self._observations = at.observations
+            self.algo.idle_step(at.observations)
+        stepped = self.algo.updates > before
+        if stepped and self._round0 is None:  # the same turn on every rank
+            self._round0 = (at.observations, before)
+            log.info("training starts at %d observations of the group", at.observations)
+        return stepped
+
+    def _share(self) -> int:
+        """What a shard holds before it gives batches: its share of learning_starts."""
+        return max(1, min(self.d.learning_starts // self.ranks, self.d.replay_capacity))
 
     def _update(self, at: Progress) -> bool:
         self._observations = at.observations
