@@ -179,7 +179,7 @@ class GroupConfig:
     rank: int = opt(-1, "this learner's rank, 0 to learners - 1; -1 = torchrun's RANK, else 0. Rank 0 writes the run's records and checkpoints", min=-1, max=1023)
     rendezvous: str = opt("", "where the ranks meet: tcp://HOST:PORT of rank 0 (a port of its own), or file://PATH on a shared filesystem; empty = torchrun's MASTER_ADDR and MASTER_PORT, else tcp://127.0.0.1:(--service.port + 9)")
     port_stride: int = opt(10, "rank r binds --service.port + r * port_stride (and its metrics port likewise): ranks on one host need ports of their own; 0 where each rank has an address of its own (a StatefulSet's pods)", min=0, max=1000)
-    addresses: str = opt("tcp://127.0.0.1:{port}", "where actors reach rank {rank}, its control port {port} (--service.port + rank * port_stride): rank 0 sends each new actor to the rank with the fewest, so actors need rank 0's address only; e.g. tcp://learner-{rank}.learner:{port} for a StatefulSet's pods")
+    addresses: str = opt("tcp://127.0.0.1:{port}", "where actors reach each rank: a template of its {rank} and its control port {port} (--service.port + rank * port_stride), e.g. tcp://learner-{rank}.learner:{port} for a StatefulSet's pods, or one address per rank, comma-separated (tcp://gpu1:5555,tcp://gpu2:5555). Rank 0 sends each new actor to the rank with the fewest, so actors need rank 0's address only")
     restarts: int = opt(3, "doomfleet learner --group.learners K on one host runs its ranks under torchrun: how many times the group is started again after a rank fails", min=0, max=1000)
     timeout_s: float = opt(300.0, "how long a rank waits for the others, to meet and at each collective, before it gives up (and exits: the launcher starts the group again)", min=1.0)
 

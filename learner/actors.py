@@ -119,9 +119,9 @@ class ActorTable:
         if a is not None:
             a["sent_away"] = True
 
-    def staying(self) -> int:
+    def staying(self) -> list:
         """Live actors, less those sent to another rank and not heard from since."""
-        return sum(1 for a in self.live() if not a.get("sent_away"))
+        return [a for a in self.live() if not a.get("sent_away")]
 
     def live(self) -> list:
         now = time.monotonic()
@@ -136,8 +136,8 @@ class ActorTable:
         return len(old)
 
     def figures(self) -> dict:
-        """The live actors' figures for a metrics row."""
-        live = self.live()
+        """The live actors' figures for a metrics row (those sent to another rank not among them)."""
+        live = self.staying()
         return {
             "charts/actors": len(live),
             "charts/actor_version_min": min((a["version"] for a in live), default=None),

@@ -19,12 +19,15 @@ loopback), and each turn lasts as long as the slowest rank's.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import dataclass
 
 import torch
 
 from common.config import Config, ConfigError
+from common.sockets import parse_address
 from learner.algos.group import Group
 
 READ = ("observations", "frames", "episodes", "wire_bytes")  # summed over the ranks
@@ -64,7 +67,25 @@ def place(cfg: Config, env=os.environ) -> Place | None:
             where = f"tcp://127.0.0.1:{cfg.service.port + 9}"
     if not where.startswith(("tcp://", "file://", "env://")):
         raise ConfigError(f"--group.rendezvous {where!r}: give tcp://HOST:PORT or file://PATH")
+    listed = [a for a in g.addresses.split(",") if a.strip()]
+    if "," in g.addresses and len(listed) != size:
+        raise ConfigError(f"--group.addresses lists {len(listed)} addresses for a group of {size} learners: "
+                          "give one per rank, or a template with {rank} and {port}")
+    for r in range(size):
+        try:
+            parse_address(rank_address(g.addresses, r, cfg.service.port + r * g.port_stride))
+        except (KeyError, IndexError, ValueError) as e:
+            raise ConfigError(f"--group.addresses {g.addresses!r} gives no tcp://HOST:PORT for rank {r} ({e}): "
+                              "a template may name {rank} and {port} only") from None
     return Place(rank, size, where)
+
+
+def rank_address(addresses: str, rank: int, port: int) -> str:
+    """Where actors reach `rank` (--group.addresses): the rank's own of a comma-separated list,
+    or the template with its {rank} and {port} (its control port) filled in."""
+    if "," in addresses:
+        return addresses.split(",")[rank].strip().format(rank=rank, port=port)
+    return addresses.format(rank=rank, port=port)
 
 
 def _int(value, name: str, default: int) -> int:
@@ -129,6 +150,19 @@ def common_turn(group: Group, mine: list) -> int | None:
         raise CheckpointError(f"the ranks hold checkpoints of no turn in common (the updates of their newest: {held}); "
                               "give every rank its own RUN/rank{r} of the same run")
     return max(common)
+
+
+def learn_alike(group: Group, learning: dict) -> None:
+    """Check that every rank learns the same way (`learning`: the algorithm, its network and
+    settings, the game's, the budget): ranks that do not would issue collectives of other sizes.
+    ConfigError on every rank otherwise, naming the ranks that differ from rank 0."""
+    text = json.dumps(learning, sort_keys=True, default=str).encode()
+    digest = float(int.from_bytes(hashlib.sha256(text).digest()[:6], "big"))  # exact in a float64
+    every = [float(t.item()) for t in group.gather(torch.tensor([digest], dtype=torch.float64))]
+    others = [r for r, d in enumerate(every) if d != every[0]]
+    if others:
+        raise ConfigError(f"ranks {others} of the group do not learn as rank 0 does (another algorithm, network, "
+                          "game or budget setting): give every rank the same --config and flags, but --group.rank")
 
 
 def agree(group: Group, counts: dict) -> None:

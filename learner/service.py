@@ -35,7 +35,7 @@ from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
-from learner.lockstep import READ, Lockstep, Placer, agree, common_turn
+from learner.lockstep import READ, Lockstep, Placer, agree, common_turn, learn_alike, rank_address
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
@@ -92,7 +92,7 @@ class Learner:
         self.placer = None
         if group is not None and group.rank == 0:  # rank 0 sends each new actor to the rank with the fewest
             g = cfg.group
-            self.placer = Placer(group.size, lambda r: g.addresses.format(rank=r, port=s.port + r * g.port_stride))
+            self.placer = Placer(group.size, lambda r: rank_address(g.addresses, r, s.port + r * g.port_stride))
             self.desk.place = lambda: self.placer(time.monotonic())
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
@@ -333,6 +333,9 @@ class Learner:
     def _grouped(self, group: Group) -> Lockstep:
         if not isinstance(self.trainer, Grouped):
             raise ConfigError(f"{self.algorithm.name} cannot learn in a group of learners: --group.learners 1")
+        every = self.cfg.to_dict()
+        learn_alike(group, {"algo": self.algorithm.name, "net": self.net, "section": every.get(self.cfg.run.algo),
+                            "env": every["env"], "budget": registry.run_budget(self.cfg), "seed": self.cfg.run.seed})
         self.trainer.grouped(group)
         group.waiting = self._while_waiting
         return Lockstep(group)
@@ -357,7 +360,7 @@ class Learner:
         at = self.run_state.progress()
         t = self.lockstep.turn(self.tally.as_dict(), {"wants_update": self.trainer.wants_update(at),
                                                         "stopping": self.stopping or late},
-                               {"publish": publish, "checkpoint": checkpoint}, self.actors.staying())
+                               {"publish": publish, "checkpoint": checkpoint}, len(self.actors.staying()))
         self.tally = RunCounters()
         if self.placer is not None:
             self.placer.counted(t["actors"])

@@ -6,7 +6,7 @@ import os
 import re
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-PREFIXES = "time|charts|losses|offpolicy|policy|rejected|actors|train|eval"
+PREFIXES = "time|charts|losses|offpolicy|policy|rejected|actors|group|train|eval"
 CODE = ("learner", "serving", "actor", "common", "doomfleet")
 
 

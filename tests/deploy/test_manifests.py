@@ -17,7 +17,7 @@ from doomfleet.cli import build_parser
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "..")
 DEPLOY = os.path.join(ROOT, "deploy")
-OVERLAYS = ["base", "overlays/dev", "overlays/prod", "overlays/gpu"]
+OVERLAYS = ["base", "overlays/dev", "overlays/prod", "overlays/gpu", "overlays/group"]
 BIN = os.path.dirname(sys.executable)
 
 
@@ -61,9 +61,14 @@ def test_manifests_are_valid_kubernetes(built, tmp_path):
     assert r.returncode == 0 and "ERROR" not in r.stdout + r.stderr, r.stdout + r.stderr
 
 
-def args_of(c: dict) -> list:
-    """A container's arguments as the kubelet passes them: $(NAME) replaced by its env value."""
-    env = {e["name"]: e["value"] for e in c.get("env", [])}
+POD_INDEX = "metadata.labels['apps.kubernetes.io/pod-index']"
+
+
+def args_of(c: dict, pod_index: int = 1) -> list:
+    """A container's arguments as the kubelet passes them: $(NAME) replaced by its env value
+    (one from the pod's index: that of the pod given)."""
+    env = {e["name"]: e["value"] if "value" in e else str(pod_index) for e in c.get("env", [])
+           if "value" in e or e["valueFrom"].get("fieldRef", {}).get("fieldPath") == POD_INDEX}
     return [re.sub(r"\$\((\w+)\)", lambda m: env[m[1]], a) for a in c["args"]]
 
 
@@ -76,7 +81,7 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     name, _, docs = built
     learner = of_kind(docs, "StatefulSet", "doomfleet-learner")
     spec, pod = learner["spec"], learner["spec"]["template"]["spec"]
-    assert spec["replicas"] == 1
+    assert spec["replicas"] == (2 if name == "overlays/group" else 1)
     headless = of_kind(docs, "Service", spec["serviceName"])
     assert headless["spec"]["clusterIP"] == "None"
     assert [t["metadata"]["name"] for t in spec["volumeClaimTemplates"]] == ["runs"]
@@ -92,7 +97,7 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     assert "initialDelaySeconds" not in c["livenessProbe"]
     assert "--service.metrics_port=9100" in args
     assert of_kind(docs, "PodDisruptionBudget", "doomfleet-learner")["spec"]["minAvailable"] == 1
-    if name in ("overlays/prod", "overlays/gpu"):  # scheduled first, preempting nothing
+    if name in ("overlays/prod", "overlays/gpu", "overlays/group"):  # scheduled first, preempting nothing
         priority = of_kind(docs, "PriorityClass", "doomfleet-learner")
         assert pod["priorityClassName"] == priority["metadata"]["name"] and priority["preemptionPolicy"] == "Never"
     else:  # a cluster-wide object: not in every overlay, where deleting one would take prod's
@@ -100,7 +105,8 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     actor = of_kind(docs, "Job", "doomfleet-actor")
     (a,) = actor["spec"]["template"]["spec"]["containers"]
     parses(args_of(a))
-    assert f"--learner=tcp://{headless['metadata']['name']}:5555" in args_of(a)
+    learner_at = "doomfleet-learner-0.doomfleet-learner" if name == "overlays/group" else headless["metadata"]["name"]
+    assert f"--learner=tcp://{learner_at}:5555" in args_of(a)  # a group's actors are given rank 0, which places them
     # its probes ask the port its supervisor serves, on an address the kubelet reaches
     port = {p["name"]: p["containerPort"] for p in a["ports"]}["health"]
     assert {f"--health-port={port}", "--health-host=0.0.0.0"} <= set(args_of(a))
@@ -156,14 +162,18 @@ def test_the_common_labels_reach_the_pods(built):
 
 
 def test_only_actors_and_clients_reach_the_learner_each_on_its_ports(built):
-    _, _, docs = built
+    name, _, docs = built
     policy = of_kind(docs, "NetworkPolicy", "doomfleet-learner")
     assert policy["spec"]["podSelector"]["matchLabels"] == {"app.kubernetes.io/component": "learner"}
-    rules = {str(p.get("podSelector", p.get("namespaceSelector"))["matchLabels"]): sorted(q["port"] for q in r["ports"])
+    rules = {str(p.get("podSelector", p.get("namespaceSelector"))["matchLabels"]):
+             sorted(q["port"] for q in r["ports"]) if "ports" in r else "every port"
              for r in policy["spec"]["ingress"] for p in r["from"]}
-    assert rules == {str({"app.kubernetes.io/component": "actor"}): [5555, 5556, 5557],
-                     str({"doomfleet/client": "true"}): [5555, 5558],
-                     str({"kubernetes.io/metadata.name": "monitoring"}): [9100]}
+    expected = {str({"app.kubernetes.io/component": "actor"}): [5555, 5556, 5557],
+                str({"doomfleet/client": "true"}): [5555, 5558],
+                str({"kubernetes.io/metadata.name": "monitoring"}): [9100]}
+    if name == "overlays/group":  # the ranks reach each other (gloo picks its ports)
+        expected[str({"app.kubernetes.io/component": "learner"})] = "every port"
+    assert rules == expected
 
 
 def test_overlays_differ_where_they_say(built):
@@ -192,7 +202,20 @@ def test_overlays_differ_where_they_say(built):
         assert {"key": "nvidia.com/gpu", "operator": "Exists", "effect": "NoSchedule"} in pod["tolerations"]
         (a,) = of_kind(docs, "Job", "doomfleet-actor")["spec"]["template"]["spec"]["containers"]
         assert "cuda" not in a["image"] and "nvidia.com/gpu" not in str(a["resources"])  # actors stay on CPUs
-    namespaces = {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet", "overlays/gpu": "doomfleet"}
+    if name == "overlays/group":  # prod's run with 2 learners that take every update together
+        spec = of_kind(docs, "StatefulSet", "doomfleet-learner")["spec"]
+        assert spec["podManagementPolicy"] == "Parallel"  # rank 1 need not wait for rank 0 to be ready
+        assert of_kind(docs, "Service", "doomfleet-learner")["spec"]["publishNotReadyAddresses"]  # nor to be named
+        for rank in (0, 1):
+            args = args_of(c, pod_index=rank)
+            parses(args)
+            assert {"--group.learners=2", f"--group.rank={rank}", "--group.port_stride=0",
+                    "--group.rendezvous=tcp://doomfleet-learner-0.doomfleet-learner:29500",
+                    "--group.addresses=tcp://doomfleet-learner-{rank}.doomfleet-learner:{port}"} <= set(args)
+        assert {"name": "rendezvous", "containerPort": 29500} in c["ports"]
+        assert actors == 32 and config.endswith("/configs/deathmatch.toml")
+    namespaces = {"overlays/dev": "doomfleet-dev", "overlays/prod": "doomfleet", "overlays/gpu": "doomfleet",
+                  "overlays/group": "doomfleet"}
     cluster_wide = ("Namespace", "PriorityClass")
     assert all(d["metadata"].get("namespace", "") == namespaces.get(name, "") for d in docs if d["kind"] not in cluster_wide)
 
