@@ -32,7 +32,7 @@ NET = {"arch": "mnih2013", "history": 4, "height": 60, "width": 80, "n_actions":
 
 
 def dqn_update(normalize: bool, net: dict = NET):
-    """One update's step (a function), its network as `step.model`."""
+    """One update's step (a function), its network as `step.model`, its DQN as `step.algo`."""
     cfg = Config()
     cfg.dqn.batch_size, cfg.dqn.optimizer, cfg.dqn.double, cfg.dqn.dueling = 32, "adam", True, True
     cfg.dqn.loss, cfg.dqn.normalize_input, cfg.dqn.target_update_period = "huber", normalize, 250
@@ -45,13 +45,14 @@ def dqn_update(normalize: bool, net: dict = NET):
     def step():
         return dqn.update(batch, 0)
 
-    step.model = dqn.online
+    step.model, step.algo = dqn.online, dqn
     return step
 
 
 def a3c_update(normalize: bool, lengths: list, full: int = 16, net: dict = NET, lstm: int = 128):
     """An update over rollouts of `lengths` steps: a full one bootstraps from the state after
-    it, a shorter one ended in a terminal (no state after it). Its network as `step.model`."""
+    it, a shorter one ended in a terminal (no state after it). Its network as `step.model`, its
+    A3C as `step.algo`."""
     a3c = A3C(A3CConfig(lstm_size=lstm, optimizer="adam", lr=3e-4, correction="vtrace", normalize_input=normalize),
               net, budget=10**9)
     rng, z = np.random.default_rng(0), np.zeros((1, lstm), np.float32)
@@ -62,7 +63,7 @@ def a3c_update(normalize: bool, lengths: list, full: int = 16, net: dict = NET, 
     def step():
         return a3c.update(rollouts, 0)
 
-    step.model = a3c.model
+    step.model, step.algo = a3c.model, a3c
     return step
 
 
