@@ -21,10 +21,8 @@ computing.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -33,7 +31,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from bench_update import NET, a3c_update, dqn_update, timed  # noqa: E402
-from harness import report  # noqa: E402
+from harness import report, run_ranks  # noqa: E402
 
 
 LINKS_GBIT = (1, 10, 100)
@@ -74,23 +72,7 @@ def _rank(rank: int, size: int, rendezvous: str, numels: list, reps: int, out) -
 
 
 def allreduce_ms(numels: list, reps: int, size: int = 2) -> list:
-    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")  # loopback only
-    ctx = mp.get_context("spawn")
-    out = ctx.Queue()
-    with tempfile.TemporaryDirectory() as tmp:
-        procs = [ctx.Process(target=_rank, args=(r, size, os.path.join(tmp, "rv"), numels, reps, out))
-                 for r in range(size)]
-        try:
-            for p in procs:
-                p.start()
-            medians = out.get(timeout=600)
-            for p in procs:
-                p.join(60)
-        finally:
-            for p in procs:
-                if p.is_alive():
-                    p.terminate()
-    return medians
+    return run_ranks(_rank, size, (numels, reps), 600)
 
 
 def ring_ms(nbytes: float, k: int, gbit: float, latency_us: float) -> float:

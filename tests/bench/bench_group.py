@@ -14,10 +14,8 @@ On a host with fewer cores than K x threads the ranks share them, and the figure
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import sys
-import tempfile
 import time
 
 import torch
@@ -25,7 +23,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from bench_update import NET, a3c_update, dqn_update  # noqa: E402
-from harness import report  # noqa: E402
+from harness import report, run_ranks  # noqa: E402
 
 from common.cores import available_cores  # noqa: E402
 
@@ -61,22 +59,7 @@ def _rank(rank: int, size: int, rendezvous: str, algo: str, threads: int, second
 
 
 def group_speed(algo: str, size: int, threads: int, seconds: float) -> dict:
-    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")  # loopback only
-    ctx = mp.get_context("spawn")
-    out = ctx.Queue()
-    with tempfile.TemporaryDirectory() as tmp:
-        procs = [ctx.Process(target=_rank, args=(r, size, os.path.join(tmp, "rv"), algo, threads, seconds, out))
-                 for r in range(size)]
-        try:
-            for p in procs:
-                p.start()
-            got = out.get(timeout=seconds * 10 + 300)
-            for p in procs:
-                p.join(60)
-        finally:
-            for p in procs:
-                if p.is_alive():
-                    p.terminate()
+    got = run_ranks(_rank, size, (algo, threads, seconds), seconds * 10 + 300)
     per_s = got["updates"] / got["elapsed_s"]
     return {"algo": algo, "ranks": size, "threads_per_rank": threads, "updates": got["updates"],
             "updates_per_s": per_s, "learned_per_s": per_s * LEARNS[algo] * size,

@@ -27,3 +27,28 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:,.1f}" if abs(v) >= 10 else f"{v:.3f}"
     return "" if v is None else str(v)
+
+
+def run_ranks(target, size: int, args: tuple, timeout_s: float):
+    """Start `size` processes (spawned) of target(rank, size, rendezvous, *args, out), meeting at
+    a file rendezvous of their own, over gloo on loopback; returns the first thing one of them
+    puts on `out` (rank 0's report), after they have ended (those still running are stopped)."""
+    import multiprocessing as mp
+    import tempfile
+
+    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")  # loopback only
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = [ctx.Process(target=target, args=(r, size, os.path.join(tmp, "rv"), *args, out)) for r in range(size)]
+        try:
+            for p in procs:
+                p.start()
+            got = out.get(timeout=timeout_s)
+            for p in procs:
+                p.join(60)
+        finally:
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+    return got
