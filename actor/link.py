@@ -25,6 +25,7 @@ log = logging.getLogger("actor")
 
 HEARTBEAT_S = 1.0
 STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
+MOVE_BACK_S = 60.0  # a rank it was redirected to that has not welcomed it by then: back to the address it was given
 HELLO_BACKOFF_S = 2.0  # at most one hello this often: each welcome re-grants credit
 NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
 
@@ -59,6 +60,7 @@ class Link:
     def __init__(self, ctx: zmq.Context, address: str, host: str, actor_id: str, keys=None):
         self.ctx, self.address, self.host, self.actor_id, self.keys = ctx, address, host, actor_id, keys
         self.moved = False  # a learner group's rank 0 placed it at another rank (one move a life)
+        self.moved_at, self.origin = None, None  # when it moved, before it was welcomed there; (address, host) before
         self._open_control()
         self._refusal_logged = -30.0
         self.weights = self.push = None
@@ -80,30 +82,52 @@ class Link:
         self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
         self.on_word = lambda: None  # called on each message from the learner that decodes
 
-    def _open_control(self) -> None:
+    def _open_control(self, address: str | None = None) -> None:
         # immediate: nothing queues for a learner that is away (heartbeats and hellos would all
         # arrive at once when it came back)
-        self.control = connected(self.ctx, zmq.DEALER, self.address, identity=self.actor_id.encode(), sndhwm=16,
-                                 rcvhwm=64, curve=self.keys, immediate=True)
+        control = connected(self.ctx, zmq.DEALER, address or self.address, identity=self.actor_id.encode(),
+                            sndhwm=16, rcvhwm=64, curve=self.keys, immediate=True)
+        self.control = control
         # with keys, the handshake's failures are the one sign of a key the learner does not list
         # (CURVE answers an unlisted peer with nothing at all)
         self._handshakes = self.control.get_monitor_socket(REFUSALS) if self.keys is not None else None
 
     def _move(self, address) -> bool:
         """Follow a welcome's redirect (a learner group's rank 0 balancing its ranks): join the
-        rank at `address` instead, once. False, and it stays, for an address it cannot use."""
+        rank at `address` instead, once. False, and it stays, for an address it cannot use
+        (not tcp://HOST:PORT, or one ZeroMQ refuses)."""
         try:
             host, _ = parse_address(address if isinstance(address, str) else "")
         except ValueError as e:
             self.rejected("bad_field", f"a redirect this actor cannot follow ({e}); it stays", "learner")
             return False
+        old, old_handshakes = self.control, self._handshakes
+        try:
+            self._open_control(address)
+        except zmq.ZMQError as e:
+            self.control, self._handshakes = old, old_handshakes
+            self.rejected("bad_field", f"a redirect to {address!r} this actor cannot connect to ({e}); it stays",
+                          "learner")
+            return False
         log.info("the learner group placed this actor at %s", address)
-        self._stop_watching_handshakes()
-        self.control.close(linger=0)
-        self.address, self.host, self.moved = address, host, True
-        self._open_control()
+        if old_handshakes is not None:
+            old.disable_monitor()
+            old_handshakes.close(linger=0)
+        old.close(linger=0)
+        self.origin = self.origin or (self.address, self.host)
+        self.address, self.host, self.moved, self.moved_at = address, host, True, time.monotonic()
         self._last_hello = 0.0
         return True
+
+    def _move_back(self) -> None:
+        """A rank it was placed at that never answered (MOVE_BACK_S): back to the address it was
+        given, which serves it (it follows no redirect again)."""
+        log.warning("the rank at %s never answered in %.0f s; back to %s", self.address, MOVE_BACK_S, self.origin[0])
+        self._stop_watching_handshakes()
+        self.control.close(linger=0)
+        (self.address, self.host), self.moved_at = self.origin, None
+        self._open_control()
+        self._last_hello = 0.0
 
     # -- joining ------------------------------------------------------------------------------
     def _send_control(self, kind: str, meta: dict) -> None:
@@ -137,8 +161,11 @@ class Link:
                         self._move(msg.meta["redirect"]):
                     continue  # the hello goes to the rank it was placed at
                 self._stop_watching_handshakes()
+                self.moved_at = None
                 return msg.meta
             self._check_refusal()
+            if self.moved_at is not None and time.monotonic() - self.moved_at > MOVE_BACK_S:
+                self._move_back()
             waited += 1
             if waited % 5 == 1:
                 log.info("waiting for the learner at %s (%.0f s) ...%s", self.address, time.monotonic() - t0,

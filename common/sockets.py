@@ -59,7 +59,11 @@ def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
         s.setsockopt(zmq.IDENTITY, identity)
     if immediate:
         s.setsockopt(zmq.IMMEDIATE, 1)
-    s.connect(address)
+    try:
+        s.connect(address)
+    except zmq.ZMQError:
+        s.close(linger=0)  # an address ZeroMQ refuses (a host it cannot parse): no socket left behind
+        raise
     return s
 
 

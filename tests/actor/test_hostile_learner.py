@@ -46,6 +46,7 @@ class HostileLearner:
         self.beat: dict = {}
         self.chunks = 0
         self.latest = 0  # the version the status replies announce
+        self.redirect = None  # a welcome's redirect (a learner group's rank 0 sends one)
 
     def weights(self, version: int, net: dict | None = None, poison: bool = False) -> list:
         torch.manual_seed(version)
@@ -68,7 +69,8 @@ class HostileLearner:
                         "settings": {"version": 1, "env": dataclasses.asdict(self.cfg.env), "steps_per_message": 8,
                                      "send_window": 2, "seed": 1, "game_timeout_s": 30.0},
                         "net": self.net, "version": 0,
-                        "ports": {"experience": self.experience_port, "weights": self.weights_port}}))
+                        "ports": {"experience": self.experience_port, "weights": self.weights_port},
+                        **({"redirect": self.redirect} if self.redirect else {})}))
                 elif msg.kind == "heartbeat":
                     self.beat = msg.meta
                     self.router.send_multipart([ident] + encode("status", {
@@ -171,3 +173,30 @@ def test_an_actor_that_cannot_use_the_learners_network_says_so_and_is_not_restar
         learner.close()
     assert actor.returncode == 1, out[-3000:]
     assert "the learner's network expects" in out and "not restarting" in out and "restarting (" not in out, out[-3000:]
+
+
+def test_an_actor_redirected_where_it_cannot_connect_stays_and_plays():
+    """A welcome's redirect (a learner group's placing) to an address ZeroMQ refuses: the actor
+    says so, keeps its link to this learner and plays with this welcome."""
+    fake = HostileLearner()
+    fake.redirect = "tcp://no such host:5555"  # tcp://HOST:PORT in form, refused by libzmq's connect
+    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{fake.port}",
+                               "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        good = fake.weights(1)
+        fake.latest = 1
+        end = time.monotonic() + 90
+        while fake.chunks == 0 and time.monotonic() < end:
+            fake.pump(0.5, on_request=lambda: good)
+            fake.pub.send_multipart(good)
+        assert fake.chunks > 0 and actors.poll() is None, "the actor did not stay and play"
+    finally:
+        actors.terminate()
+        try:
+            _, err = actors.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            actors.kill()
+            err = ""
+        fake.close()
+    assert "Traceback" not in err, err[-3000:]
+    assert "cannot connect to" in err and "it stays" in err, err[-3000:]
