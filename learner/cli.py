@@ -86,7 +86,9 @@ def _as_torchrun(cfg: Config, where: lockstep.Place, argv: list):
     most; each rank then resumes from the newest turn all hold (learner/lockstep.common_turn)."""
     argv = argv[1:] if argv[:1] == ["learner"] else argv  # `doomfleet learner ...`: the same flags
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nnodes", "1",
-           "--nproc-per-node", str(where.size), "--max-restarts", str(cfg.group.restarts), "-m", "learner", *argv]
+           "--nproc-per-node", str(where.size), "--max-restarts", str(cfg.group.restarts),
+           "--shutdown-timeout", "180",  # (its default 30 s could kill a rank writing its final checkpoint)
+           "-m", "learner", *argv]
     log.info("starting %d learner ranks under torchrun (restarted together up to %d times)", where.size,
              cfg.group.restarts)
     os.execv(sys.executable, cmd)
@@ -137,6 +139,12 @@ def run(args, children=None, beside=None) -> int:
             if cfg.group.rank < 0 and "RANK" not in os.environ:
                 _as_torchrun(cfg, where, getattr(args, "argv", None) or sys.argv[1:])  # does not return
             lockstep.own_ports(cfg, where)
+            if device.device.type == "cuda" and device.device.index is None:  # ranks on one host: a GPU each, as many as it has
+                import torch
+
+                local = int(os.environ.get("LOCAL_RANK", where.rank)) % max(1, torch.cuda.device_count())
+                cfg.run.device = f"cuda:{local}"
+                device = devices.resolve(cfg.run.device)
             run_dir, run_id, resume = _group_run_dir(args, cfg, where)
             log.info("rank %d of a group of %d learners, meeting at %s", where.rank, where.size, where.rendezvous)
             group = Group.join(where.rendezvous, where.rank, where.size, device=device.device,

@@ -53,7 +53,10 @@ def place(cfg: Config, env=os.environ) -> Place | None:
     where the ranks meet, from --group.* or torchrun's variables (RANK, WORLD_SIZE, MASTER_ADDR,
     MASTER_PORT). ConfigError for a rank outside the group."""
     g = cfg.group
-    size = g.learners if g.learners > 1 else _int(env.get("WORLD_SIZE"), "WORLD_SIZE", 1)
+    # torchrun's WORLD_SIZE only under torchrun (its agent sets TORCHELASTIC_RUN_ID): a launcher
+    # that sets WORLD_SIZE for other reasons (SLURM, accelerate) does not make a learner a group
+    under_torchrun = "TORCHELASTIC_RUN_ID" in env
+    size = g.learners if g.learners > 1 or not under_torchrun else _int(env.get("WORLD_SIZE"), "WORLD_SIZE", 1)
     if size <= 1:
         return None
     rank = g.rank if g.rank >= 0 else _int(env.get("RANK"), "RANK", 0)
@@ -130,26 +133,27 @@ class Lockstep:
 SLOTS = 16  # checkpoints of each rank compared when the group resumes
 
 
-def common_turn(group: Group, mine: list) -> int | None:
-    """The newest turn (a checkpoint's update count) for which every rank holds a checkpoint:
-    what the group resumes from, each rank from its own file of that turn (a rank killed while
-    it wrote the newest has only the one before). `mine`: this rank's. None: no rank holds one
-    (the group starts afresh). CheckpointError on every rank where some hold checkpoints but of
-    no turn in common."""
+def common_turn(group: Group, mine: list) -> tuple | None:
+    """The newest turn, (observations, updates) as a checkpoint's name says, for which every
+    rank holds a checkpoint: what the group resumes from, each rank from its own file of that
+    turn (a rank killed while it wrote the newest has only the one before). `mine`: this
+    rank's turns. None: no rank holds one (the group starts afresh). CheckpointError on every
+    rank where some hold checkpoints but of no turn in common."""
     from common.checkpoint import CheckpointError
 
-    newest = sorted(set(int(u) for u in mine))[-SLOTS:]
-    slots = torch.full((SLOTS,), -1.0, dtype=torch.float64)
-    slots[:len(newest)] = torch.tensor([float(u) for u in newest], dtype=torch.float64)
-    every = [{int(x) for x in t.tolist() if x >= 0} for t in group.gather(slots)]
+    newest = sorted(set((int(o), int(u)) for o, u in mine), key=lambda t: (t[1], t[0]))[-SLOTS:]
+    slots = torch.full((SLOTS, 2), -1.0, dtype=torch.float64)
+    for i, (o, u) in enumerate(newest):
+        slots[i, 0], slots[i, 1] = float(o), float(u)
+    every = [{(int(o), int(u)) for o, u in t.tolist() if u >= 0} for t in group.gather(slots)]
     if not any(every):
         return None
     common = set.intersection(*every)
     if not common:
-        held = "; ".join(f"rank {r}: {sorted(s)[-3:] or 'none'}" for r, s in enumerate(every))
-        raise CheckpointError(f"the ranks hold checkpoints of no turn in common (the updates of their newest: {held}); "
-                              "give every rank its own RUN/rank{r} of the same run")
-    return max(common)
+        held = "; ".join(f"rank {r}: {sorted(s, key=lambda t: t[1])[-3:] or 'none'}" for r, s in enumerate(every))
+        raise CheckpointError(f"the ranks hold checkpoints of no turn in common (the (observations, updates) of their "
+                              f"newest: {held}); give every rank its own RUN/rank{{r}} of the same run")
+    return max(common, key=lambda t: (t[1], t[0]))
 
 
 def learn_alike(group: Group, learning: dict) -> None:

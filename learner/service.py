@@ -98,11 +98,11 @@ class Learner:
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
         self.epsilon = 0.0
         self.update_epsilon()
-        if group is not None:  # a group resumes from the newest turn every rank holds
-            turn = common_turn(group, list(self.run_state.checkpoints_by_updates()))
-            resume = turn is not None
+        if group is not None:  # a group resumes from the newest turn every rank holds and loads
+            state = self._group_resume(group)
+            resume = state is not None
         if resume:
-            self._restore(self.run_state.load_latest() if group is None else self.run_state.load_at(turn))
+            self._restore(self.run_state.load_latest() if group is None else state)
             self.evals.pending_from_disk(self.c.epoch)
         if group is not None:  # the ranks start from one turn: the same counts everywhere
             agree(group, {"updates": self.trainer.updates, "observations": self.c.observations})
@@ -273,14 +273,13 @@ class Learner:
                 desk.serve_control(self.facts())
                 ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c.version)
                 self.tally.wire_bytes += wire.take_bytes_in()
-                publish, checkpoint = now - last_pub >= r.publish_interval_s, \
-                    now - last_ckpt >= r.checkpoint_interval_s and not self.run_state.writer.busy
+                publish, checkpoint = now - last_pub >= r.publish_interval_s, None
                 if self.lockstep is None:
                     self.update_epsilon()
                     trained = self.trainer.train(self.run_state.progress())
                 else:  # the group's turn: rank 0's publish and checkpoint are everybody's
                     late = max_seconds is not None and now - started > max_seconds
-                    trained, publish, checkpoint, stop = self._turn(publish, checkpoint, late)
+                    trained, publish, checkpoint, stop = self._turn(publish, self._checkpoint_due(now, last_ckpt), late)
                     if stop:
                         break
                 if publish and self.weights_changed():
@@ -292,7 +291,7 @@ class Learner:
                     self.evals.poll()
                 if ingested:
                     self.epochs_due()
-                if checkpoint:
+                if (self._checkpoint_due(now, last_ckpt) if checkpoint is None else checkpoint):
                     self.align()
                     self.run_state.bank_time()
                     self.save_checkpoint(background=True)
@@ -337,8 +336,33 @@ class Learner:
         learn_alike(group, {"algo": self.algorithm.name, "net": self.net, "section": every.get(self.cfg.run.algo),
                             "env": every["env"], "budget": registry.run_budget(self.cfg), "seed": self.cfg.run.seed})
         self.trainer.grouped(group)
+        self.paced = self.trainer if isinstance(self.trainer, Paced) else None  # (a grouped trainer may pace)
         group.waiting = self._while_waiting
         return Lockstep(group)
+
+    def _group_resume(self, group: Group) -> dict | None:
+        """The checkpoint of the newest turn every rank holds and can read; a turn some rank's
+        file of fails to load (damaged, its checksum wrong) is set aside and the one before
+        tried. None: no rank holds one (the group starts afresh)."""
+        turns, tried = self.run_state.checkpoints_by_turn(), set()
+        while True:
+            turn = common_turn(group, [t for t in turns if t not in tried])
+            if turn is None:
+                if tried:
+                    raise CheckpointError(f"no turn every rank holds a readable checkpoint of (tried {sorted(tried)})")
+                return None
+            try:
+                state, ok = self.run_state.load_at(turn), 1.0
+            except CheckpointError as e:
+                log.error("this rank's checkpoint of the turn at %d observations, %d updates does not load (%s); "
+                          "the group tries the turn before", turn[0], turn[1], e)
+                state, ok = None, 0.0
+            if all(t.item() for t in group.gather(torch.tensor([ok], dtype=torch.float64))):
+                return state
+            tried.add(turn)
+
+    def _checkpoint_due(self, now: float, last: float) -> bool:
+        return now - last >= self.cfg.run.checkpoint_interval_s and not self.run_state.writer.busy
 
     def align(self) -> None:
         """In a group: every rank's weights and optimizer state made rank 0's (Group.align),

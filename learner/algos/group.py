@@ -54,8 +54,8 @@ class Group:
         torchrun sets it) as `rank` of `size`; every rank waits here for all the others, up to
         timeout_s, which also bounds each collective later. waiting: see __init__."""
         device = device or torch.device("cpu")
-        if backend == "auto":
-            backend = "nccl" if device.type == "cuda" else "gloo"
+        if backend == "auto":  # NCCL for the update's CUDA tensors, gloo for the turns' small CPU ones
+            backend = "cpu:gloo,cuda:nccl" if device.type == "cuda" else "gloo"
         timeout = datetime.timedelta(seconds=timeout_s)
         store = _attempt_store(init_method, rank, size, timeout, os.environ)
         if store is None:

@@ -148,18 +148,20 @@ class RunState:
     def load_latest(self) -> dict:
         return checkpoint.load_latest(self.ckpt_dir)
 
-    def checkpoints_by_updates(self) -> dict:
-        """{updates: file} of the periodic and final checkpoints on disk (their names say)."""
+    def checkpoints_by_turn(self) -> dict:
+        """{(observations, updates): file} of the periodic and final checkpoints on disk (their
+        names say; of two at one turn, the newer)."""
         out = {}
-        for name in os.listdir(self.ckpt_dir) if os.path.isdir(self.ckpt_dir) else ():
+        for name in sorted(os.listdir(self.ckpt_dir)) if os.path.isdir(self.ckpt_dir) else ():
             parts = name[:-3].split("_") if name.startswith("ckpt_") and name.endswith(".pt") else []
-            if len(parts) == 4 and parts[2].isdigit():
-                out[int(parts[2])] = name
+            if len(parts) == 4 and parts[1].isdigit() and parts[2].isdigit():
+                out[(int(parts[1]), int(parts[2]))] = name
         return out
 
-    def load_at(self, updates: int) -> dict:
-        """The checkpoint taken at `updates` (the latest's checksum checked where it is that one)."""
-        name = self.checkpoints_by_updates()[updates]
+    def load_at(self, turn: tuple) -> dict:
+        """The checkpoint taken at `turn`, (observations, updates) (the latest's checksum checked
+        where it is that one)."""
+        name = self.checkpoints_by_turn()[turn]
         latest = checkpoint.latest_file(self.ckpt_dir) if os.path.isfile(os.path.join(self.ckpt_dir, "latest.json")) else ""
         if os.path.basename(latest) == name:
             return self.load_latest()

@@ -96,7 +96,7 @@ def test_the_learner_survives_rescheduling_and_actors_find_it(built):
     assert c["startupProbe"]["periodSeconds"] * c["startupProbe"]["failureThreshold"] >= 300
     assert "initialDelaySeconds" not in c["livenessProbe"]
     assert "--service.metrics_port=9100" in args
-    assert of_kind(docs, "PodDisruptionBudget", "doomfleet-learner")["spec"]["minAvailable"] == 1
+    assert of_kind(docs, "PodDisruptionBudget", "doomfleet-learner")["spec"]["minAvailable"] == spec["replicas"]
     if name in ("overlays/prod", "overlays/gpu", "overlays/group"):  # scheduled first, preempting nothing
         priority = of_kind(docs, "PriorityClass", "doomfleet-learner")
         assert pod["priorityClassName"] == priority["metadata"]["name"] and priority["preemptionPolicy"] == "Never"

@@ -57,8 +57,11 @@ def test_where_a_learner_stands_from_its_flags_or_torchruns_variables():
     assert place(group_config(), {}) is None  # a single learner
     at = place(group_config(learners=2, rank=1), {})
     assert (at.rank, at.size, at.rendezvous, at.lead) == (1, 2, "tcp://127.0.0.1:5564", False)  # --service.port + 9
-    at = place(group_config(), {"WORLD_SIZE": "4", "RANK": "3", "MASTER_ADDR": "h", "MASTER_PORT": "1"})
+    torchrun = {"WORLD_SIZE": "4", "RANK": "3", "MASTER_ADDR": "h", "MASTER_PORT": "1", "TORCHELASTIC_RUN_ID": "x"}
+    at = place(group_config(), torchrun)
     assert (at.rank, at.size, at.rendezvous) == (3, 4, "env://")
+    # another launcher's WORLD_SIZE (SLURM's, accelerate's) leaves a single learner single
+    assert place(group_config(), {k: v for k, v in torchrun.items() if k != "TORCHELASTIC_RUN_ID"}) is None
     for bad in (dict(learners=2, rank=2), dict(learners=2, addresses="tcp://a:1,tcp://b:2,tcp://c:3"),
                 dict(learners=2, addresses="tcp://{host}:{port}"), dict(learners=2, rendezvous="udp://x:1")):
         with pytest.raises(ConfigError):

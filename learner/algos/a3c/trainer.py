@@ -231,6 +231,13 @@ class A3CTrainer:
     # -- in a learner group (learner/lockstep.py): every rank calls these at the same turns ----
     def grouped(self, group) -> None:
         self.algo.group = group
+        self.may_ingest = self._paced_in_group  # (a single learner drains every batch each turn: no pace)
+
+    def _paced_in_group(self, at: Progress, live_actors: int) -> bool:
+        """In a group a rank applies one batch a turn: it reads on while it holds less than two
+        (one waiting, one filling), and then its actors wait for credit, as DQN's replay ratio
+        makes them."""
+        return len(self.pending) < 2 * self.cfg.batch_rollouts
 
     def wants_update(self, at: Progress) -> bool:
         """This rank has a batch of rollouts waiting (the group updates if any rank has)."""

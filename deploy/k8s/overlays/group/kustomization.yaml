@@ -28,6 +28,10 @@ patches:
       - {op: add, path: /spec/template/spec/containers/0/args/-, value: "--group.addresses=tcp://doomfleet-learner-{rank}.doomfleet-learner:{port}"}
       - {op: add, path: /spec/template/spec/containers/0/args/-, value: --group.port_stride=0}  # a pod each: the same ports
       - {op: add, path: /spec/template/spec/containers/0/ports/-, value: {name: rendezvous, containerPort: 29500}}
+  # a node drain waits (as for one learner): an evicted rank would stop the whole group
+  - target: {kind: PodDisruptionBudget, name: doomfleet-learner}
+    patch: |-
+      - {op: replace, path: /spec/minAvailable, value: 2}
   # the ranks find each other by name before they are ready (they become ready only together)
   - target: {kind: Service, name: doomfleet-learner}
     patch: |-
