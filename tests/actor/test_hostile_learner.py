@@ -90,10 +90,27 @@ class HostileLearner:
         self.ctx.destroy(linger=0)
 
 
+def actor_of(fake: HostileLearner) -> subprocess.Popen:
+    """`doomfleet actor` with one worker, given the fake learner's address (its stderr kept)."""
+    return subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{fake.port}",
+                             "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def stop_actor(actors: subprocess.Popen, fake: HostileLearner) -> str:
+    """Stop the actor and the fake learner; the actor's stderr ("" if it had to be killed)."""
+    actors.terminate()
+    try:
+        _, err = actors.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        actors.kill()
+        err = ""
+    fake.close()
+    return err
+
+
 def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
     fake = HostileLearner()
-    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{fake.port}",
-                               "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    actors = actor_of(fake)
     try:
         good = fake.weights(1)
         fake.latest = 1
@@ -141,13 +158,7 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
             fake.pump(0.5, on_request=lambda: good7)
         assert fake.beat["version"] == 7 and fake.chunks > chunks, "the actor no longer works"
     finally:
-        actors.terminate()
-        try:
-            _, err = actors.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            actors.kill()
-            err = ""
-        fake.close()
+        err = stop_actor(actors, fake)
     assert "Traceback" not in err, err[-3000:]
     assert "rejected message from learner" in err
 
@@ -180,8 +191,7 @@ def test_an_actor_redirected_where_it_cannot_connect_stays_and_plays():
     says so, keeps its link to this learner and plays with this welcome."""
     fake = HostileLearner()
     fake.redirect = "tcp://no such host:5555"  # tcp://HOST:PORT in form, refused by libzmq's connect
-    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{fake.port}",
-                               "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    actors = actor_of(fake)
     try:
         good = fake.weights(1)
         fake.latest = 1
@@ -191,12 +201,6 @@ def test_an_actor_redirected_where_it_cannot_connect_stays_and_plays():
             fake.pub.send_multipart(good)
         assert fake.chunks > 0 and actors.poll() is None, "the actor did not stay and play"
     finally:
-        actors.terminate()
-        try:
-            _, err = actors.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            actors.kill()
-            err = ""
-        fake.close()
+        err = stop_actor(actors, fake)
     assert "Traceback" not in err, err[-3000:]
     assert "cannot connect to" in err and "it stays" in err, err[-3000:]
