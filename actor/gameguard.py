@@ -17,9 +17,9 @@ import time
 
 import vizdoom as vzd
 
-log = logging.getLogger("actor")
+from actor.exits import WEDGED_EXIT
 
-WEDGED_EXIT = 4  # the game library stayed blocked after its engine was killed
+log = logging.getLogger("actor")
 
 GAME_ERRORS = (vzd.ViZDoomUnexpectedExitException, vzd.ViZDoomErrorException, vzd.ViZDoomIsNotRunningException,
                vzd.SharedMemoryException, vzd.MessageQueueException)

@@ -14,6 +14,7 @@ import time
 
 import zmq
 
+from actor.exits import NEW_RUN_EXIT
 from common.config import EnvConfig, from_known_fields
 from common.logs import Rejections
 from common.networks import check_description
@@ -27,7 +28,6 @@ HEARTBEAT_S = 1.0
 STALE_WEIGHTS_S = 1.0  # ask for a snapshot when a newer version was announced this long ago
 MOVE_BACK_S = 60.0  # a rank it was redirected to that has not welcomed it by then: back to the address it was given
 HELLO_BACKOFF_S = 2.0  # at most one hello this often: each welcome re-grants credit
-NEW_RUN_EXIT = 3  # the learner now runs another run: exit so the supervisor starts us afresh
 
 
 def read_welcome(welcome: dict) -> tuple[EnvConfig, ActorSettings, dict, dict]:

@@ -11,9 +11,8 @@ import os
 import signal
 import time
 
-from actor.gameguard import WEDGED_EXIT
+from actor.exits import CONFIG_EXIT, NEW_RUN_EXIT, WEDGED_EXIT
 from actor.health import SupervisorHealth
-from actor.worker import CONFIG_EXIT, NEW_RUN_EXIT, worker_main
 from common.cores import own_cores
 from common.stopping import stop_on_signals
 
@@ -33,7 +32,11 @@ def kill_group(pid: int) -> None:
 
 def worker_process(*args) -> None:
     """A worker process's target: worker_main's return code becomes the process's exit code (a
-    Process drops its target's return value, and every worker would exit 0: "the run is over")."""
+    Process drops its target's return value, and every worker would exit 0: "the run is over").
+    The worker (torch, ViZDoom) is imported here, in the worker's process: the supervisor only
+    starts and watches workers, and is spared the seconds of importing them."""
+    from actor.worker import worker_main
+
     raise SystemExit(worker_main(*args))
 
 

@@ -23,7 +23,8 @@ import zmq
 from actor.env import DoomEnv, EnvError
 from actor.game import Game, game_seed, one_step_priorities
 from actor.gameguard import GAME_ERRORS, Watchdog, engine_pids
-from actor.link import NEW_RUN_EXIT, Link, read_welcome
+from actor.exits import CONFIG_EXIT, NEW_RUN_EXIT
+from actor.link import Link, read_welcome
 from actor.policy import Policy
 from common.config import ConfigError
 from common.sockets import parse_address
@@ -31,8 +32,6 @@ from common.stopping import stop_on_signals
 from protos import ProtocolError
 
 log = logging.getLogger("actor")
-
-CONFIG_EXIT = 2  # the learner's settings do not fit this actor: restarting will not help
 
 __all__ = ["Actor", "NEW_RUN_EXIT", "CONFIG_EXIT", "worker_main"]
 

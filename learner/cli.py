@@ -11,8 +11,8 @@ import sys
 from common.checkpoint import CheckpointError
 from common import devices
 from common.config import Config, ConfigError, load_toml, merge
-from common.flags import add_flags, flags_to_dict
-from common.logs import add_log_level, setup_logging
+from common.flags import flags_to_dict
+from common.logs import setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
 from common.stopping import stop_on_signals
 from learner import lockstep
@@ -21,26 +21,9 @@ from learner.algos.group import Group
 from learner.run import rundir
 from learner.run.evaluations import random_baseline
 from learner.service import Learner
+from learner.usage import DESCRIPTION, EPILOG, add_args
 
 log = logging.getLogger("learner")
-
-DESCRIPTION = ("Run the learner service. Actors join with `doomfleet actor --learner tcp://THIS_HOST:PORT`. "
-               "Bind --service.host 0.0.0.0 to accept other machines.")
-EPILOG = """Config precedence: defaults (the thesis's values) < --config FILE.toml < flags.
-Units: an observation is one agent step (a stack of --env.history frames); a frame is one
-rendered screen (the thesis's "time step", --env.frame_skip game tics)."""
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [a3c], [run], [service], [policy] tables")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
-                       "(its saved config is used; flags given here override it)")
-    where.add_argument("--run-dir", metavar="RUN_DIR", help="the run in RUN_DIR: resumed from its last checkpoint if it "
-                       "holds one (as --resume), else started there; for a learner that may be rescheduled onto "
-                       "the same volume (a Kubernetes StatefulSet, a systemd unit)")
-    add_log_level(p)
-    add_flags(p)
 
 
 def resumed_run(args) -> str | None:

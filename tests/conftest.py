@@ -88,3 +88,21 @@ def wait_until(cond, timeout, what, every=0.3):
         if time.monotonic() >= end:
             pytest.fail(f"timed out after {timeout} s waiting for {what}")
         time.sleep(every)
+
+
+# The suite runs on 2 processes (pytest-xdist, `-n auto` in pyproject.toml). The longest tests go
+# first, so that the short ones fill the time beside them rather than leave one process alone at
+# the end: the learning tests, then the other end-to-end (slow) runs, then the rest, each in the
+# order it was collected. The order changes nothing a test checks.
+LONGEST_FIRST = ("tests/test_learns.py", "tests/test_learner_group.py", "tests/test_churn.py",
+                 "tests/deploy/test_image.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    def rank(item) -> int:
+        path = item.nodeid.split("::")[0]
+        if path in LONGEST_FIRST:
+            return LONGEST_FIRST.index(path)
+        return len(LONGEST_FIRST) + (0 if item.get_closest_marker("slow") else 1)
+
+    items.sort(key=rank)  # (stable: each rank keeps the collection's order)

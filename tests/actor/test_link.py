@@ -65,7 +65,7 @@ def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_
 def test_a_learner_resumed_with_other_actor_settings_restarts_the_actor(base_port):
     """A welcome after the first: the same run with the same settings carries on (a new episode);
     with other settings (here 4 games per actor instead of 1) the actor restarts to take them."""
-    from actor.link import NEW_RUN_EXIT
+    from actor.exits import NEW_RUN_EXIT
     from protos.settings import ActorSettings
 
     held = ActorSettings(env={"scenario": "basic"}, steps_per_message=8, send_window=2, seed=1, game_timeout_s=30.0)

@@ -20,7 +20,9 @@ import yaml
 from conftest import wait_until
 from procs import metrics_rows
 
-pytestmark = pytest.mark.slow
+# one process builds the image and runs its containers (names and a tag of their own): under
+# pytest-xdist the module's tests stay together
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("image")]
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 CACHE = os.environ.get("DOOMFLEET_PODMAN_CACHE", "/var/tmp/doomfleet-podman")
