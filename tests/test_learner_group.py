@@ -68,28 +68,6 @@ def ranks_agree(run: str) -> dict:
     return first
 
 
-def test_two_learners_train_as_one_each_with_its_own_actor_and_resume_as_one(tmp_path, base_port):
-    run = str(tmp_path / "run")
-    first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "1600"), actors(base_port))
-    last = ranks_agree(run)
-    assert last["charts/observations"] >= 1600 and last["charts/updates"] > 0
-    for rank_dir in (run, os.path.join(run, "rank1")):  # both ranks read their own actor's experience
-        assert any(r["charts/actors"] == 1 for r in metrics_rows(rank_dir)), rank_dir
-    assert "rank 1 of a group of 2 learners" in first_out
-
-    # --resume RUN: each rank from its own final checkpoint, the group's counters going on
-    n_before = len(metrics_rows(run))
-    out, _ = to_the_end(group(run, base_port, "--run.total_observations", "2400", resume=True), actors(base_port))
-    resumed = RESUMED.findall(out)
-    assert len(resumed) == 2 and resumed[0] == resumed[1], out[-3000:]  # both ranks, at the same turn
-    assert int(resumed[0][0]) == last["charts/observations"] and int(resumed[0][1]) == last["charts/updates"]
-    end = ranks_agree(run)
-    assert end["charts/observations"] >= 2400 and end["charts/updates"] > last["charts/updates"]
-    after = metrics_rows(run)[n_before:]
-    assert min(r["charts/observations"] for r in after) >= last["charts/observations"]  # nothing counted again
-    assert min(r["charts/weights_version"] for r in after) >= last["charts/weights_version"]
-
-
 def rank_process(agent: int, rank: int) -> int | None:
     """The pid of the given rank among torchrun's agent's children (their environment says)."""
     for pid in children(agent):
@@ -107,38 +85,58 @@ def updates_held(ckpt_dir: str) -> set:
     return {int(os.path.basename(f).split("_")[2]) for f in glob.glob(os.path.join(ckpt_dir, "ckpt_*.pt"))}
 
 
-def test_a_rank_killed_brings_the_group_back_from_the_last_turn_both_hold(tmp_path, base_port):
+def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_rank(tmp_path, base_port):
+    """One group's life in two runs (one test: the second run needs the first's checkpoints, and
+    a group's start costs its processes' imports): train, then --resume, during which rank 1 is
+    killed outright."""
     run = str(tmp_path / "run")
-    learner = group(run, base_port, "--run.total_observations", "2000", "--run.checkpoint_interval_s", "1")
+    first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "1600"), actors(base_port))
+    last = ranks_agree(run)
+    assert last["charts/observations"] >= 1600 and last["charts/updates"] > 0
+    for rank_dir in (run, os.path.join(run, "rank1")):  # both ranks read their own actor's experience
+        assert any(r["charts/actors"] == 1 for r in metrics_rows(rank_dir)), rank_dir
+    assert "rank 1 of a group of 2 learners" in first_out
+
+    # --resume RUN: each rank from its own final checkpoint, the group's counters going on; once
+    # both ranks have checkpointed a newer turn, rank 1 is SIGKILLed (no final checkpoint, no
+    # goodbye): torchrun's agent restarts the group, which comes back from the newest turn both
+    # ranks hold, and the same actor processes rejoin their ranks
+    n_before = len(metrics_rows(run))
+    learner = group(run, base_port, "--run.total_observations", "3000", "--run.checkpoint_interval_s", "1", resume=True)
     acts = actors(base_port)
     try:
         deadline = time.time() + 150
         while time.time() < deadline:
-            rows = metrics_rows(os.path.join(run, "rank1"))
-            if updates_held(os.path.join(run, "rank1", "checkpoints")) and any(r["charts/updates"] > 10 for r in rows):
+            newer = [u for u in updates_held(os.path.join(run, "rank1", "checkpoints")) if u > last["charts/updates"]]
+            if newer and any(r["charts/updates"] > last["charts/updates"] + 10
+                             for r in metrics_rows(os.path.join(run, "rank1"))):
                 break
             time.sleep(0.5)
         else:
-            pytest.fail("the group did not get going")
+            pytest.fail("the resumed group did not get going")
         victim = rank_process(learner.pid, 1)
         assert victim is not None, "torchrun's rank 1 not found"
-        os.kill(victim, signal.SIGKILL)  # no final checkpoint, no goodbye
+        os.kill(victim, signal.SIGKILL)
         time.sleep(0.2)
         # the turns both ranks hold: rank 1 writes no more, and rank 0 only newer ones
         held = updates_held(os.path.join(run, "rank1", "checkpoints")) & updates_held(os.path.join(run, "checkpoints"))
-        n_before = {d: len(metrics_rows(d)) for d in (run, os.path.join(run, "rank1"))}
-        most_before = max(r["charts/updates"] for d in n_before for r in metrics_rows(d))
+        n_killed = {d: len(metrics_rows(d)) for d in (run, os.path.join(run, "rank1"))}
+        most_before = max(r["charts/updates"] for d in n_killed for r in metrics_rows(d))
     except BaseException:
         stop(learner, *acts)
         raise
     out, acts_out = to_the_end(learner, acts)
     assert all("restarting" not in a for a in acts_out)  # the same actor processes and workers carried on
     resumed = RESUMED.findall(out)
-    assert len(resumed) == 2 and resumed[0] == resumed[1], out[-3000:]  # both ranks came back, at one turn
-    turn = int(resumed[0][1])
-    assert turn == max(held), (turn, held)
+    assert len(resumed) == 4, out[-3000:]  # both ranks resumed, then both came back after the kill
+    assert resumed[0] == resumed[1] and resumed[2] == resumed[3], resumed  # each time at one turn
+    assert int(resumed[0][0]) == last["charts/observations"] and int(resumed[0][1]) == last["charts/updates"]
+    assert int(resumed[2][1]) == max(held) > last["charts/updates"], (resumed, held)
     end = ranks_agree(run)
-    assert end["charts/observations"] >= 2000
-    for d, n in n_before.items():  # each rank's actor rejoined it once the group was back
+    assert end["charts/observations"] >= 3000 and end["charts/updates"] > most_before
+    after = metrics_rows(run)[n_before:]
+    assert min(r["charts/observations"] for r in after) >= last["charts/observations"]  # nothing counted again
+    assert min(r["charts/weights_version"] for r in after) >= last["charts/weights_version"]
+    for d, n in n_killed.items():  # each rank's actor rejoined it once the group was back
         again = [r for r in metrics_rows(d)[n:] if r["charts/updates"] > most_before]
         assert again and any(r["charts/actors"] == 1 for r in again), d
