@@ -17,8 +17,8 @@ pytestmark = pytest.mark.slow
 # Each run's bar: the mean raw reward of 50 evaluation episodes of its final weights. Random
 # play wanders until the 300-tic time-out or a lucky shot (raw about -280 here).
 BARS = {"dqn": 50, "a3c": 70}
-# The decisions each run trains on: DQN the preset's own 30,000; A3C 90,000 of its 4-game actors
-BUDGETS = {"dqn": 30000, "a3c": 90000}
+# The decisions each run trains on: DQN the preset's own 30,000; A3C 70,000 of its 4-game actors
+BUDGETS = {"dqn": 30000, "a3c": 70000}
 
 
 def flags_of(algo: str, root: str, port: int, observations: int = 0) -> list:
@@ -35,15 +35,18 @@ def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     # The race's runs of this preset evaluated at 77-79 (a kill in about 20 tics, few missed
     # shots), CI's at 66.7-79: actors and learner race each other, so no two runs make the same
     # updates. The bar is a policy that kills nearly every time, and soon (the steps, below).
+    # 20,000 decisions are too few for it: of two runs of ci_learning.py on 2026-12-18, one
+    # evaluated at 63.6 raw in 9.3 steps, the other at 55.8 in 11.2 (the bar: 9.9).
     assert r["learned_raw"] >= BARS["dqn"], r
     assert r["learned_steps"] < 0.2 * r["random_steps"], r
 
 
 def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
-    """configs/basic.toml's LSTM-A3C/V-trace with normalized inputs (2 actors of 4 games, 90,000
-    decisions, about 70 s here), then 50 evaluation episodes sampling the final policy."""
+    """configs/basic.toml's LSTM-A3C/V-trace with normalized inputs (2 actors of 4 games, 70,000
+    decisions: 2.4 min alone on a slow day), then 50 evaluation episodes sampling the final policy."""
     r = train_then_evaluate(flags_of("a3c", str(tmp_path), base_port), str(tmp_path), episodes=50)
     # Without --a3c.normalize_input this stayed at random's level (about -150 to -280). In the
-    # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s.
+    # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s. Three
+    # runs of 70,000 (ci_learning.py, 2026-12-18) evaluated at 76.8, 77.7 and 79.1 in 6.0-6.2 steps.
     assert r["learned_raw"] >= BARS["a3c"], r
     assert r["learned_steps"] < 0.2 * r["random_steps"], r
