@@ -32,6 +32,15 @@ def rows(run_dir):
     return metrics_rows(run_dir) or [{}]
 
 
+def actor_table(run_dir) -> list:
+    """The learner's actors.json (written atomically: it is whole, or absent at the start)."""
+    try:
+        with open(os.path.join(run_dir, "actors.json")) as fh:
+            return json.load(fh)["actors"]
+    except FileNotFoundError:
+        return []
+
+
 def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
     root, audit = str(tmp_path / "runs"), str(tmp_path / "audit")
     addr = ["--service.port", str(base_port)]
@@ -42,6 +51,8 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rng = random.Random(int(time.time()))
     kills, learner_kills = 0, 0
+    dead = set()  # actors the learner's table showed dead (it forgets one silent for 10 actor timeouts,
+    # 30 s here, so the table read at the end may no longer hold the last killed)
     try:
         wait_until(lambda: glob.glob(os.path.join(root, "*", "checkpoints", "latest.json")), 120, "a first checkpoint")
         (run_dir,) = glob.glob(os.path.join(root, "*"))
@@ -54,6 +65,7 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
             if workers:
                 os.kill(rng.choice(workers), signal.SIGKILL)
                 kills += 1
+            dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             if learner_kills == 0 and time.time() > learner_kill_at:
                 learner.kill()  # mid-training, no final checkpoint
                 learner.wait()
@@ -69,14 +81,14 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         killed_at = len(rows(run_dir))
 
         def caught_up():
+            dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             r = rows(run_dir)[killed_at:]
             return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
                 r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
 
         wait_until(caught_up, 30, "three actors on current weights after the last kill")
-        with open(os.path.join(run_dir, "actors.json")) as fh:
-            table = json.load(fh)["actors"]
-        assert sum(a["alive"] for a in table) == 3 and sum(not a["alive"] for a in table) >= 1, table
+        table = actor_table(run_dir)
+        assert sum(a["alive"] for a in table) == 3 and dead, (table, dead)
         learner.send_signal(signal.SIGTERM)  # a final checkpoint with the replay memory
         assert learner.wait(60) == 0
     finally:
