@@ -33,7 +33,7 @@ from protos import ProtocolError
 
 log = logging.getLogger("actor")
 
-__all__ = ["Actor", "NEW_RUN_EXIT", "CONFIG_EXIT", "worker_main"]
+__all__ = ["Actor", "worker_main"]
 
 
 class Actor:

@@ -88,8 +88,10 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_command_of(argv)).parse_args(argv)
     setup_logging(args.log_level)
-    if args.command in ("train", "keys"):
-        return _train(args) if args.command == "train" else _keys(args)
+    if args.command == "train":
+        return _train(args)
+    if args.command == "keys":
+        return _keys(args)
     return importlib.import_module(COMMANDS[args.command][1]).run(args)
 
 

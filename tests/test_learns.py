@@ -17,6 +17,7 @@ pytestmark = pytest.mark.slow
 # Each run's bar: the mean raw reward of 50 evaluation episodes of its final weights. Random
 # play wanders until the 300-tic time-out or a lucky shot (raw about -280 here).
 BARS = {"dqn": 50, "a3c": 70}
+STEPS = 0.2  # and its episodes under this share of random play's length (a kill, soon)
 # The decisions each run trains on: DQN the preset's own 30,000; A3C 70,000 of its 4-game actors
 BUDGETS = {"dqn": 30000, "a3c": 70000}
 
@@ -38,7 +39,7 @@ def test_dqn_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     # 20,000 decisions are too few for it: of two runs of ci_learning.py on 2026-12-18, one
     # evaluated at 63.6 raw in 9.3 steps, the other at 55.8 in 11.2 (the bar: 9.9).
     assert r["learned_raw"] >= BARS["dqn"], r
-    assert r["learned_steps"] < 0.2 * r["random_steps"], r
+    assert r["learned_steps"] < STEPS * r["random_steps"], r
 
 
 def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
@@ -49,4 +50,4 @@ def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s. Three
     # runs of 70,000 (ci_learning.py, 2026-12-18) evaluated at 76.8, 77.7 and 79.1 in 6.0-6.2 steps.
     assert r["learned_raw"] >= BARS["a3c"], r
-    assert r["learned_steps"] < 0.2 * r["random_steps"], r
+    assert r["learned_steps"] < STEPS * r["random_steps"], r
