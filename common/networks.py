@@ -61,12 +61,14 @@ class InputNorm(nn.Module):
         self.mean.add_((delta * (n / total)).float())
         self.count.copy_(total)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 stacks -> clip((frames / 255 - mean) / sqrt(var + 1e-5), -5, 5), as one scale
-        and shift of the raw values. A variance below 0 (only from a broken or hostile sender)
-        reads as 0, never as NaN."""
+    def forward(self, x: torch.Tensor, in_place: bool = False) -> torch.Tensor:
+        """Raw pixel values as floats (ConvTrunk.inputs) -> clip((x / 255 - mean) /
+        sqrt(var + 1e-5), -5, 5), as one scale and shift, in x itself if in_place (otherwise
+        x is left as it is: networks may share it). A variance below 0 (only from a broken or
+        hostile sender) reads as 0, never as NaN."""
         inv_std = torch.rsqrt(self.var.clamp(min=0.0) + 1e-5)
-        x = frames.float().mul_(inv_std / 255.0).add_(-self.mean * inv_std)  # in place: the frames' memory layout
+        scale = inv_std / 255.0
+        x = (x.mul_(scale) if in_place else x.mul(scale)).add_(-self.mean * inv_std)  # x's memory layout
         return x.clamp_(-self.CLIP, self.CLIP)
 
 
@@ -91,15 +93,24 @@ class ConvTrunk(nn.Module):
         if self.norm is not None:
             self.norm.observe(frames, reduce)
 
+    @staticmethod
+    def inputs(frames: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks (N, history, H, W) -> their raw values as floats, channels-last (each
+        pixel's history side by side): oneDNN's convolutions, above all their backward pass,
+        run 1.7-2.4x faster in that layout here, with the same numbers (BENCHMARKS.md). The
+        change of layout is most of this copy's cost, so two networks that read the same
+        stacks (DQN's online and target networks on the next states) share one."""
+        return frames.float().contiguous(memory_format=torch.channels_last)
+
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 stacks (N, history, H, W) -> features (N, out_dim). The stacks go channels-last
-        (each pixel's history side by side) before they become float: oneDNN's convolutions,
-        above all their backward pass, run 1.7-2.4x faster in that layout here, with the same
-        numbers (BENCHMARKS.md); the flattened features keep the usual order."""
-        frames = frames.contiguous(memory_format=torch.channels_last)
+        """uint8 stacks (N, history, H, W), or `inputs` of them, -> features (N, out_dim); the
+        flattened features keep the usual order. Shared inputs are not written to."""
+        own = frames.dtype == torch.uint8
+        x = self.inputs(frames) if own else frames
         if self.norm is not None:
-            return self.fc(self.conv(self.norm(frames)))
-        x = frames.float().div_(255.0)  # in place: one float copy of the batch, not two
+            x = self.norm(x, in_place=own)
+        else:
+            x = x.div_(255.0) if own else x.div(255.0)  # in place in its own copy: one float copy, not two
         return self.fc(self.conv(x))
 
 

@@ -1,5 +1,9 @@
-"""Optimizer pieces every algorithm shares: the thesis's element-wise gradient clipping (5.3)
-and one optimizer step at a scheduled learning rate."""
+"""Optimizer pieces every algorithm shares: the thesis's element-wise gradient clipping (5.3),
+one optimizer step at a scheduled learning rate, and loading an optimizer's checkpointed state.
+
+Each optimizer updates all its parameters in one pass over them (Adam fused, RMSprop foreach):
+with a few small tensors, one step per parameter costs more in dispatch than in arithmetic. On
+this project's networks that is 10-20% of a DQN update on a CPU (BENCHMARKS.md)."""
 from __future__ import annotations
 
 import torch
@@ -8,19 +12,30 @@ import torch
 def clip_gradients(params, c: float) -> None:
     """Set each gradient element x to max(-c, min(x, c)) (thesis 5.3); c = 0 leaves them."""
     if c > 0:
-        for p in params:
-            if p.grad is not None:
-                p.grad.clamp_(-c, c)
+        torch.nn.utils.clip_grad_value_(params, c, foreach=True)  # one pass over them all
 
 
 def rmsprop(params, lr: float, alpha: float, eps: float) -> torch.optim.Optimizer:
     """The thesis's optimizer (5.4). PyTorch adds eps outside the square root of a mean square
     that starts at 0 (TensorFlow: inside, starting at 1), so keep eps small."""
-    return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps)
+    return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps, foreach=True)
 
 
 def adam(params, lr: float, eps: float) -> torch.optim.Optimizer:
-    return torch.optim.Adam(params, lr=lr, eps=eps)
+    return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
+
+
+IMPLEMENTATION = ("fused", "foreach", "capturable")  # how a step runs, not what it computes
+
+
+def load(optimizer: torch.optim.Optimizer, state: dict) -> None:
+    """Load a checkpoint's optimizer state, keeping this optimizer's own implementation: a
+    checkpoint of a per-parameter step (an older one), or of another device's, resumes with
+    the step this build makes (torch places the state's tensors by these flags)."""
+    saved = state["param_groups"]
+    if len(saved) == len(optimizer.param_groups):  # (otherwise torch says what does not fit)
+        saved = [{**g, **{k: own[k] for k in IMPLEMENTATION if k in own}} for g, own in zip(saved, optimizer.param_groups)]
+    optimizer.load_state_dict({**state, "param_groups": saved})
 
 
 def make(params, cfg) -> torch.optim.Optimizer:

@@ -241,3 +241,21 @@ def test_a_description_with_a_bad_normalize_input_is_refused(bad):
     with pytest.raises(ValueError, match="normalize_input"):
         build_network({"arch": "mnih2013", "head": "q", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
                        "n_actions": N_ACTIONS, "normalize_input": bad})
+
+
+@pytest.mark.parametrize("normalize_input", [False, True])
+def test_networks_sharing_one_copy_of_the_inputs_compute_what_each_computes_alone(normalize_input):
+    """DQN's online and target networks read the next states from one float copy
+    (ConvTrunk.inputs): each gives its own answer on it, bit for bit, and neither writes to it."""
+    torch.manual_seed(0)
+    a, b = (QNetwork("mnih2013", 4, 60, 80, 3, normalize_input=normalize_input) for _ in range(2))
+    x = torch.randint(0, 256, (5, 4, 60, 80), dtype=torch.uint8)
+    if normalize_input:
+        a.trunk.observe(x)
+        b.trunk.observe(x[:2])  # statistics of their own
+    shared = a.trunk.inputs(x)
+    kept = shared.clone()
+    with torch.no_grad():
+        assert torch.equal(a(shared), a(x)) and torch.equal(b(shared), b(x))
+    assert torch.equal(shared, kept) and torch.equal(shared, x.float())
+    assert shared.is_contiguous(memory_format=torch.channels_last)

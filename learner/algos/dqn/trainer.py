@@ -82,9 +82,10 @@ class DQN:
         actions, rewards, terminals = batch["actions"], batch["rewards"], batch["terminals"]
         gamma = batch["discounts"] if "discounts" in batch else self.d.gamma  # n-step: gamma^k
         with torch.no_grad(), devices.autocast(self.resolved, self.amp):
-            next_target = self.target(next_states).float()
+            next_inputs = self.online.trunk.inputs(next_states)  # one copy for both networks
+            next_target = self.target(next_inputs).float()
             if self.d.double:
-                targets = double_td_targets(self.online(next_states).float(), next_target, rewards, terminals, gamma)
+                targets = double_td_targets(self.online(next_inputs).float(), next_target, rewards, terminals, gamma)
             else:
                 targets = td_targets(next_target, rewards, terminals, gamma)
         reduce = None if self.group is None else self.group.reduce
@@ -132,7 +133,7 @@ class DQN:
     def load_state_dict(self, state: dict) -> None:
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        optim.load(self.optimizer, state["optimizer"])
         self.updates = int(state["updates"])
 
 
