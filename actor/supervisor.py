@@ -32,12 +32,21 @@ def kill_group(pid: int) -> None:
 
 def worker_process(*args) -> None:
     """A worker process's target: worker_main's return code becomes the process's exit code (a
-    Process drops its target's return value, and every worker would exit 0: "the run is over").
-    The worker (torch, ViZDoom) is imported here, in the worker's process: the supervisor only
-    starts and watches workers, and is spared the seconds of importing them."""
-    from actor.worker import worker_main
+    Process drops its target's return value, and every worker would exit 0: "the run is over")."""
+    from actor.worker import worker_main  # already loaded in the fork server (workers_context)
 
     raise SystemExit(worker_main(*args))
+
+
+def workers_context():
+    """Workers are forked from a server process that has imported the worker (torch, ViZDoom)
+    once, before any socket, game or thread exists: a worker then starts in a fraction of a
+    second and shares those pages, instead of paying 3-4 s of CPU to import them itself, each
+    time it is started or restarted. The supervisor itself imports neither: it only starts and
+    watches workers. Each worker makes its sockets and games, and seeds itself, after the fork."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["actor.worker"])
+    return ctx
 
 
 def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup") -> list:
@@ -57,7 +66,7 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
               audit_dir: str | None = None, nice: int = 0, health: tuple | None = None,
               stale_s: float = 30.0) -> int:
     """health: (host, port) to serve /healthz and /readyz on (actor/health.py), or None."""
-    ctx = mp.get_context("spawn")  # sockets and the game are made inside each process
+    ctx = workers_context()
     cpus = cpu_plan(workers, pin)
     stopping = stop_on_signals()
     heard = ctx.Array("d", workers, lock=False)  # when each worker last heard from the learner

@@ -19,8 +19,19 @@ def children(pid: int) -> list:
 
 
 def actor_workers(supervisor_pid: int) -> list:
-    """The worker processes of a `python -m actor` supervisor (multiprocessing spawn children)."""
-    return [c for c in children(supervisor_pid) if "spawn_main" in cmdline(c)]
+    """The worker processes of a `python -m actor` supervisor: the children of its fork server
+    (actor/supervisor.py, workers_context)."""
+    return [w for c in children(supervisor_pid) if "forkserver" in cmdline(c) for w in children(c)]
+
+
+def descendants(pid: int) -> list:
+    """Every process below pid, now."""
+    out, todo = [], children(pid)
+    while todo:
+        c = todo.pop()
+        out.append(c)
+        todo += children(c)
+    return out
 
 
 def engines_of(pid: int) -> list:

@@ -10,7 +10,7 @@ import urllib.request
 
 import pytest
 from conftest import run_cmd
-from procs import learner_and_actors_to_the_end, metrics_rows, stop
+from procs import actor_workers, alive, descendants, engines_of, learner_and_actors_to_the_end, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -96,12 +96,16 @@ def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port
     else:
         p.kill()
         pytest.fail("training did not get going")
+    below = descendants(p.pid)  # the actor supervisor, its fork server, workers and their game engines
+    assert len(below) >= 1 + 1 + 2 + 2, below
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 0, err[-3000:]
     assert "final checkpoint" in err
-    leftover = subprocess.run(["pgrep", "-f", f"tcp://127.0.0.1:{base_port}"], capture_output=True, text=True)
-    assert leftover.stdout.strip() == "", "actor processes outlived doomfleet train"
+    deadline = time.time() + 10
+    while time.time() < deadline and any(alive(c) for c in below):
+        time.sleep(0.2)
+    assert not [c for c in below if alive(c)], "processes outlived doomfleet train"
 
 
 def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
@@ -186,18 +190,11 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
     actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
                                "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
-    def children(pid):
-        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
-        return [int(x) for x in out]
-
-    def engines_of(pid):
-        return [c for c in children(pid) if "vizdoom" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
-
     try:
         deadline = time.time() + 60
         worker = engine = None
         while time.time() < deadline and not engine:
-            workers = [c for c in children(actors.pid) if "spawn_main" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
+            workers = actor_workers(actors.pid)
             if workers:
                 worker = workers[0]
                 engine = engines_of(worker)
@@ -210,7 +207,7 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
         assert not os.path.exists(f"/proc/{engine[0]}"), "the dead worker's game engine is still running"
         deadline = time.time() + 30
         while time.time() < deadline:
-            fresh = [c for c in children(actors.pid) if c != worker and "spawn_main" in open(f"/proc/{c}/cmdline", "rb").read().decode(errors="replace")]
+            fresh = [c for c in actor_workers(actors.pid) if c != worker]
             if fresh:
                 break
             time.sleep(0.3)

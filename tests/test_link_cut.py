@@ -10,7 +10,7 @@ import uuid
 
 import pytest
 from conftest import wait_until
-from procs import children, memory_kb, metrics_rows, stop
+from procs import actor_workers, engines_of, memory_kb, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
@@ -56,10 +56,8 @@ def settled(after_cut, n=3):
 
 
 def worker_pids(pid):
-    """The actor's worker processes: the children that run a game engine."""
-    def runs_game(p):
-        return any(b"vizdoom" in open(f"/proc/{c}/cmdline", "rb").read() for c in children(p))
-    return [p for p in children(pid) if runs_game(p)]
+    """The actor's worker processes that run a game engine."""
+    return [p for p in actor_workers(pid) if engines_of(p)]
 
 
 def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, actor_host):
