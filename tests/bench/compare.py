@@ -4,7 +4,8 @@ figures of a change beside those of the code before it, under the same machine n
     python tests/bench/compare.py --base 4500727 --rounds 1 -- bench_pipeline.py --workers 1 2 --seconds 20
 
 The base is checked out into a temporary git worktree (removed at the end); each round runs the
-benchmark there and here, one after the other, with that tree first on the import path. The
+benchmark there and here, one after the other, with that tree first on the import path (the
+script itself from each tree, or from the working tree with --script-here). The
 benchmark's own output is shown as it runs, and its JSON lines are gathered in a summary.
 """
 from __future__ import annotations
@@ -21,9 +22,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 
 
-def run_in(tree: str, bench: list, timeout_s: float) -> list:
+def run_in(tree: str, bench: list, timeout_s: float, script_tree: str | None = None) -> list:
     env = dict(os.environ, PYTHONPATH=tree)
-    script = os.path.join(tree, "tests", "bench", bench[0])
+    script = os.path.join(script_tree or tree, "tests", "bench", bench[0])
     os.makedirs(os.path.join(tree, "_vizdoom"), exist_ok=True)  # games starting at once race to make it
     p = subprocess.Popen([sys.executable, script, *bench[1:]], cwd=tree, env=env, stdout=subprocess.PIPE, text=True,
                          start_new_session=True)
@@ -43,6 +44,9 @@ def main() -> int:
     ap.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
     ap.add_argument("--rounds", type=int, default=1, help="base/working-tree pairs to run")
     ap.add_argument("--timeout-s", type=float, default=3600, help="stop a benchmark run that takes longer")
+    ap.add_argument("--script-here", action="store_true",
+                    help="run the working tree's copy of the benchmark in both trees (one the base lacks); "
+                         "the code it measures still comes from each tree")
     ap.add_argument("bench", nargs=argparse.REMAINDER, help="-- SCRIPT ARGS...: a script in tests/bench and its flags")
     args = ap.parse_args()
     bench = args.bench[1:] if args.bench[:1] == ["--"] else args.bench
@@ -56,7 +60,7 @@ def main() -> int:
         for r in range(args.rounds):
             for label, tree in (("base", base), ("change", ROOT)):
                 print(f"### round {r + 1}: {label} ({args.base if label == 'base' else 'working tree'})", flush=True)
-                results[label] += run_in(tree, bench, args.timeout_s)
+                results[label] += run_in(tree, bench, args.timeout_s, ROOT if args.script_here else None)
     finally:
         subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", base], check=False)
     print("COMPARE " + json.dumps({"base": args.base, "bench": bench, **results}))
