@@ -4,7 +4,8 @@ the gate every chunk passes before the trainer sees it (learner/gate.py); the al
 and trainer (learner/algos/); the actor table (learner/actors.py: registration, liveness,
 credits); the run (learner/run/: counters, checkpoints, replay snapshots, versions, the running
 figures, epochs and their evaluations); hooks beside the loop that take each weights broadcast
-(the policy service; learner/hooks.py).
+(the policy service; learner/hooks.py); in a learner group, its part in the group
+(learner/rank.py).
 
 Each turn of the loop answers control messages, reads chunks through the gate, trains, and
 publishes weights when they changed (at most every `publish_interval_s`; docs/architecture.md).
@@ -23,19 +24,19 @@ import zmq
 
 from common import devices
 from common.checkpoint import CheckpointError
-from common.config import EVAL_SEED, Config, ConfigError
+from common.config import EVAL_SEED, Config
 from common.cores import available_cores
 from common.heap import keep_freed_memory
 from common.logs import Rejections
 from common.networks import to_arrays
 from learner.actors import ActorTable
 from learner.algos import registry
-from learner.algos.base import Explores, Grouped, Paced, Replays
+from learner.algos.base import Explores, Paced, Replays
 from learner.algos.group import Group
 from learner.desk import Desk, Facts
 from learner.gate import Chunk, Gate
 from learner.hooks import Hook
-from learner.lockstep import READ, Lockstep, Placer, agree, common_turn, learn_alike, rank_address
+from learner.rank import Rank
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Reporter, Stats
@@ -66,8 +67,7 @@ class Learner:
         self.explores = self.trainer if isinstance(self.trainer, Explores) else None
         self.paced = self.trainer if isinstance(self.trainer, Paced) else None
         self.replays = self.trainer if isinstance(self.trainer, Replays) and self.trainer.snapshots else None
-        self.lockstep = None if group is None else self._grouped(group)
-        self.drift = 0.0  # in a group: this rank's largest difference from rank 0's weights at the last alignment
+        self.rank = None if group is None else Rank(self, group)  # its part in a learner group
         self.run_state = RunState(run_dir, cfg.run.keep_checkpoints, run_id)
         self.tally = self.c if group is None else RunCounters()  # where ingest counts: the run's counters, or a rank's reads since its last turn
         self.actors = ActorTable(cfg.service.actor_timeout_s, bind_keys=bool(cfg.service.keys))
@@ -89,26 +89,20 @@ class Learner:
             "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
             "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
         self._published_updates = -1
-        self.placer = None
-        if group is not None and group.rank == 0:  # rank 0 sends each new actor to the rank with the fewest
-            g = cfg.group
-            self.placer = Placer(group.size, lambda r: rank_address(g.addresses, r, s.port + r * g.port_stride))
-            self.desk.place = lambda: self.placer(time.monotonic())
+        if self.rank is not None:
+            self.rank.serve(self.desk)
         self.telemetry = Telemetry(s.host, s.metrics_port) if s.metrics_port else None
         self.stopping, self.finished = False, False  # finished: the budget is spent, actors are told to leave
         self.epsilon = 0.0
         self.update_epsilon()
-        if group is not None:  # a group resumes from the newest turn every rank holds and loads
-            state = self._group_resume(group)
+        if self.rank is not None:  # a group resumes from the newest turn every rank holds and loads
+            state = self.rank.resume()
             resume = state is not None
         if resume:
             self._restore(self.run_state.load_latest() if group is None else state)
             self.evals.pending_from_disk(self.c.epoch)
-        if group is not None:  # the ranks start from one turn: the same counts everywhere
-            agree(group, {"updates": self.trainer.updates, "observations": self.c.observations})
-            # and above every version any rank published (a rank that outlived another by a turn may have published one more)
-            self.c.version = max(int(v) for v in group.gather(torch.tensor([float(self.c.version)], dtype=torch.float64)))
-            self.align()  # and from rank 0's weights, to the last bit
+        if self.rank is not None:  # and its ranks start from one turn
+            self.rank.start()
 
     c = property(lambda self: self.run_state.c)  # the run's counters (a group's: every rank's, as of the last turn)
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory
@@ -225,9 +219,8 @@ class Learner:
                **self.wire.figures()}
         for part in (*self.hooks, self.trainer):
             row.update(part.metrics())
-        if self.lockstep is not None:
-            row.update({"group/rank": self.lockstep.group.rank, "group/drift": self.drift,
-                        "group/wait_s": self.lockstep.group.wait_s})
+        if self.rank is not None:
+            row.update(self.rank.metrics())
         row.update({f"rejected/{k}": v for k, v in self.rejected.counts.items()})
         return row
 
@@ -264,22 +257,22 @@ class Learner:
         ended = stay = False  # ended: the loop ran out without an error; stay: --run.when_done serve, after it
         try:
             # a group's ranks stop at the turn they agree on (its stopping vote), never alone
-            while (self.lockstep is not None or not self.stopping) and self.c.observations < budget:
+            while (self.rank is not None or not self.stopping) and self.c.observations < budget:
                 now = time.monotonic()
                 if telemetry is not None:
                     telemetry.last_beat = now
-                if max_seconds is not None and now - started > max_seconds and self.lockstep is None:
+                if max_seconds is not None and now - started > max_seconds and self.rank is None:
                     break  # (a group's ranks stop at the turn they agree on)
                 desk.serve_control(self.facts())
                 ingested = desk.read_chunks(8, self.may_ingest, self.ingest, self.c.version)
                 self.tally.wire_bytes += wire.take_bytes_in()
                 publish, checkpoint = now - last_pub >= r.publish_interval_s, None
-                if self.lockstep is None:
+                if self.rank is None:
                     self.update_epsilon()
                     trained = self.trainer.train(self.run_state.progress())
                 else:  # the group's turn: rank 0's publish and checkpoint are everybody's
                     late = max_seconds is not None and now - started > max_seconds
-                    trained, publish, checkpoint, stop = self._turn(publish, self._checkpoint_due(now, last_ckpt), late)
+                    trained, publish, checkpoint, stop = self.rank.turn(publish, self._checkpoint_due(now, last_ckpt), late)
                     if stop:
                         break
                 if publish and self.weights_changed():
@@ -305,7 +298,7 @@ class Learner:
                 telemetry.ready = self.finished and r.when_done == "serve"
             self.run_state.bank_time()
             try:
-                if not over and (ended or self.lockstep is None):  # a group that broke resumes from a turn all ranks hold
+                if not over and (ended or self.rank is None):  # a group that broke resumes from a turn all ranks hold
                     self.align()
                     if self.finished and self.weights_changed():
                         self.publish()  # the final weights, to the actors and to the policy service
@@ -328,73 +321,13 @@ class Learner:
             self.evals.finish(self.finished, should_stop=lambda: self.stopping)
         return row
 
-    # -- in a learner group (learner/lockstep.py) ----------------------------------------------
-    def _grouped(self, group: Group) -> Lockstep:
-        if not isinstance(self.trainer, Grouped):
-            raise ConfigError(f"{self.algorithm.name} cannot learn in a group of learners: --group.learners 1")
-        every = self.cfg.to_dict()
-        learn_alike(group, {"algo": self.algorithm.name, "net": self.net, "section": every.get(self.cfg.run.algo),
-                            "env": every["env"], "budget": registry.run_budget(self.cfg), "seed": self.cfg.run.seed})
-        self.trainer.grouped(group)
-        self.paced = self.trainer if isinstance(self.trainer, Paced) else None  # (a grouped trainer may pace)
-        group.waiting = self._while_waiting
-        return Lockstep(group)
-
-    def _group_resume(self, group: Group) -> dict | None:
-        """The checkpoint of the newest turn every rank holds and can read; a turn some rank's
-        file of fails to load (damaged, its checksum wrong) is set aside and the one before
-        tried. None: no rank holds one (the group starts afresh)."""
-        turns, tried = self.run_state.checkpoints_by_turn(), set()
-        while True:
-            turn = common_turn(group, [t for t in turns if t not in tried])
-            if turn is None:
-                if tried:
-                    raise CheckpointError(f"no turn every rank holds a readable checkpoint of (tried {sorted(tried)})")
-                return None
-            try:
-                state, ok = self.run_state.load_at(turn), 1.0
-            except CheckpointError as e:
-                log.error("this rank's checkpoint of the turn at %d observations, %d updates does not load (%s); "
-                          "the group tries the turn before", turn[0], turn[1], e)
-                state, ok = None, 0.0
-            if all(t.item() for t in group.gather(torch.tensor([ok], dtype=torch.float64))):
-                return state
-            tried.add(turn)
-
     def _checkpoint_due(self, now: float, last: float) -> bool:
         return now - last >= self.cfg.run.checkpoint_interval_s and not self.run_state.writer.busy
 
     def align(self) -> None:
-        """In a group: every rank's weights and optimizer state made rank 0's (Group.align),
-        where the ranks must hold the same to the last bit (the start, each checkpoint); a
-        rank's drift from rank 0 before it is its metrics' group/drift."""
-        if self.lockstep is not None:
-            self.drift = self.trainer.align()
-
-    def _while_waiting(self) -> None:
-        """While a collective waits for slower ranks: this rank's actors are answered."""
-        wire = getattr(self, "wire", None)  # (collectives of the start come before the sockets)
-        if wire is not None and wire.control is not None:
-            self.desk.serve_control(self.facts())
-        time.sleep(0.0005)
-
-    def _turn(self, publish: bool, checkpoint: bool, late: bool) -> tuple:
-        """The group's turn: its counters, its update (a round every rank takes), rank 0's
-        decisions; returns (updated, publish, checkpoint, stop)."""
-        at = self.run_state.progress()
-        t = self.lockstep.turn(self.tally.as_dict(), {"wants_update": self.trainer.wants_update(at),
-                                                        "stopping": self.stopping or late},
-                               {"publish": publish, "checkpoint": checkpoint}, len(self.actors.staying()))
-        self.tally = RunCounters()
-        if self.placer is not None:
-            self.placer.counted(t["actors"])
-        for k in READ:
-            setattr(self.c, k, getattr(self.c, k) + t[k])
-        self.update_epsilon()
-        if t["observations"]:
-            self.epochs_due()
-        updated = t["wants_update"] > 0 and self.trainer.group_round(self.run_state.progress())
-        return updated, t["publish"], t["checkpoint"], t["stopping"] > 0
+        """In a group: every rank's weights and optimizer state made rank 0's (Rank.align)."""
+        if self.rank is not None:
+            self.rank.align()
 
     def _beat(self, telemetry: Telemetry | None) -> None:
         if telemetry is not None:
