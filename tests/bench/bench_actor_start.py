@@ -20,31 +20,11 @@ import threading
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from harness import report  # noqa: E402
+from procs import children, cmdline, descendants  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
-
-
-def children(pid: int) -> list:
-    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
-    return [int(x) for x in out]
-
-
-def descendants(pid: int) -> list:
-    out, todo = [], children(pid)
-    while todo:
-        c = todo.pop()
-        out.append(c)
-        todo += children(c)
-    return out
-
-
-def cmdline(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as fh:
-            return fh.read().decode(errors="replace")
-    except OSError:
-        return ""
 
 
 def workers_of(supervisor: int) -> list:
