@@ -7,6 +7,7 @@ network or holding NaN are rejected, counted (reported in heartbeats) and never 
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import socket
@@ -240,8 +241,9 @@ class Link:
             log.warning("the learner now serves run %s (was %s): restarting this actor", welcome["run_id"], self.run_id)
             self.exit_code, self.stopping = NEW_RUN_EXIT, True
             return
-        try:
-            same = read_settings(welcome["settings"])[0] == self.settings
+        try:  # (the seed it was given, by a learner started again, is not a setting to restart for: its games play on)
+            now = read_settings(welcome["settings"])[0]
+            same = dataclasses.replace(now, actor_seed=self.settings.actor_seed) == self.settings
         except (ProtocolError, KeyError, TypeError):
             same = False
         if not same:  # resumed with other settings (say, --run.games_per_actor): take them afresh

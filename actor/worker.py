@@ -170,7 +170,7 @@ class Actor:
         except (ConfigError, ProtocolError, KeyError, TypeError, ValueError) as e:
             log.error("learner sent a welcome this actor cannot use: %s", e)
             return CONFIG_EXIT
-        seed = self.seed_override if self.seed_override is not None else settings.seed + 1000 * (self.index + 1)
+        seed = self.seed_override if self.seed_override is not None else settings.seed_of(self.index)
         torch.manual_seed(seed)
         self.watchdog = Watchdog(settings.game_timeout_s)
         self.env_cfg, self.seed = env_cfg, seed
@@ -201,8 +201,8 @@ class Actor:
 
             for game in self.games:
                 game.audit = AuditLog(self.audit_dir, self.actor_id + (f"-g{game.index}" if settings.games > 1 else ""))
-        log.info("actor %s joined run %s (%s on %s, %d game%s)", self.actor_id, welcome["run_id"], welcome["algo"],
-                 env_cfg.scenario, settings.games, "s" * (settings.games > 1))
+        log.info("actor %s joined run %s (%s on %s, %d game%s, seed %d)", self.actor_id, welcome["run_id"],
+                 welcome["algo"], env_cfg.scenario, settings.games, "s" * (settings.games > 1), seed)
         try:
             if not self._play(settings.steps_per_message):
                 return 1  # the supervisor starts a fresh process

@@ -126,7 +126,7 @@ class RunConfig:
     """The run: budget, seeds, where things go."""
 
     algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), random (no training: the uniform random policy evaluated each epoch as a baseline), or one registered in learner/algos/registry.py")
-    seed: int = opt(1, "seed of the learner; actor i uses seed + 1000 * (i + 1)")
+    seed: int = opt(1, "the run's seed: the learner's, its evaluations', and the one each actor it welcomes is given (a seed of its own, drawn from this one)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
     epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the algorithm's (thesis 5.4: 5*10^4 for DQN, 8*10^5 for A3C)", min=0)
     total_observations: int = opt(0, "stop after this many observations; 0 = epochs * epoch_observations (only whole epochs are evaluated)", min=0)

@@ -18,7 +18,7 @@ class ActorOptions:
 
     learner: str = opt("", "the learner's control address, tcp://HOST:PORT", required=True)
     workers: int = opt(1, "actor processes to start", min=1, max=4096)
-    seed: int = opt(-1, "base seed; worker i uses seed + 1000*(i+1); -1 = the run's seed")
+    seed: int = opt(-1, "base seed; worker i uses seed + 1000*(i+1); -1 = the seed the learner gives each worker (one of its own)")
     pin_cpus: str = opt("auto", "auto: pin each worker and its game engine to one core, round-robin over the cores "
                         "this process may use, unless a CPU quota smaller than them says they are shared (a "
                         "container's --cpus, a Kubernetes CPU limit): then none; none: never pin", PIN)

@@ -3,6 +3,7 @@ experience), what each reported, the credits it was given, and `actors.json` for
 tools. With CURVE, an actor id belongs to the key that registered it."""
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 
@@ -12,8 +13,24 @@ log = logging.getLogger("learner")
 
 MAX_ACTORS = 4096  # table entries; the longest-silent one goes first
 FORGET_AFTER = 10  # actor timeouts of silence before an entry is dropped (restarted actors get new ids)
-SHOWN = ("host", "pid", "joined", "frames", "version", "restarts", "blocked_s", "dropped", "rejected", "credits",
-         "credit_upto", "over_window", "protocol")
+SHOWN = ("host", "pid", "joined", "seed", "frames", "version", "restarts", "blocked_s", "dropped", "rejected",
+         "credits", "credit_upto", "over_window", "protocol")
+
+
+class ActorSeeds:
+    """A seed of its own for each actor a learner welcomes, so that no two actors of a run play
+    the same games: not the first process of each of two hosts, nor a process its supervisor
+    started again, nor the actors of a learner started again. Each is drawn from the run's
+    seed, the learner's rank in its group, how many times this learner has started in its run
+    directory, and how many seeds it has given since; below 2**62."""
+
+    def __init__(self, run_seed: int, rank: int, start: int):
+        self.origin, self.given = f"{run_seed}/{rank}/{start}", 0
+
+    def __call__(self) -> int:
+        self.given += 1
+        digest = hashlib.blake2b(f"{self.origin}/{self.given}".encode(), digest_size=8).digest()
+        return int.from_bytes(digest, "big") >> 2
 
 
 class ActorTable:
@@ -53,7 +70,7 @@ class ActorTable:
         self.actors[actor_id] = {"seen": time.monotonic(), "host": host, "pid": pid, "frames": 0, "version": 0,
                                  "joined": (old or {}).get("joined", time.time()), "key": key, "credits": 0,
                                  "credit_upto": upto, "last_read": last, "window": window, "over_window": 0,
-                                 "protocol": protocol}
+                                 "protocol": protocol, "seed": (old or {}).get("seed")}
         if len(self.actors) > self.max_actors:
             del self.actors[min(self.actors, key=lambda k: self.actors[k]["seen"])]
         return None

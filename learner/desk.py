@@ -36,11 +36,12 @@ class Facts:
 
 class Desk:
     def __init__(self, wire: Wire, actors: ActorTable, gate: Gate, rejected: Rejections, welcome: dict,
-                 window: int):
+                 window: int, seeds: Callable[[], int] | None = None):
         """welcome: the welcome's fields that do not change over the process's life (run_id,
-        algo, settings, net, ports); window: settings.send_window."""
+        algo, settings, net, ports); window: settings.send_window; seeds: () -> a new actor's
+        own seed (learner/actors.py's ActorSeeds), which its welcomes carry in settings.actor_seed."""
         self.wire, self.actors, self.gate, self.rejected = wire, actors, gate, rejected
-        self.welcome, self.window = welcome, window
+        self.welcome, self.window, self.seeds = welcome, window, seeds
         self.place = None  # a learner group's rank 0: () -> the address of the rank a new actor should join, or None
 
     # -- control ------------------------------------------------------------------------------
@@ -80,6 +81,11 @@ class Desk:
                 raise ProtocolError("wrong_peer", "this actor id was registered by another key", kind=kind)
             welcome = {**self.welcome, "actor_id": m["actor_id"], "version": facts.version,
                        "credit_upto": self.actors.upto(m["actor_id"])}
+            if self.seeds is not None:  # one seed an actor id's life: a hello said again gets the same
+                entry = self.actors.get(m["actor_id"])
+                if entry["seed"] is None:
+                    entry["seed"] = self.seeds()
+                welcome["settings"] = {**welcome["settings"], "actor_seed": entry["seed"]}
             elsewhere = self.place() if new and self.place is not None else None
             if elsewhere:  # a learner group's rank 0 balances its ranks (an actor that stays is served here)
                 welcome["redirect"] = elsewhere

@@ -29,7 +29,7 @@ from common.cores import available_cores
 from common.heap import keep_freed_memory
 from common.logs import Rejections
 from common.networks import to_arrays
-from learner.actors import ActorTable
+from learner.actors import ActorSeeds, ActorTable
 from learner.algos import registry
 from learner.algos.base import Explores, Paced, Replays
 from learner.algos.group import Group
@@ -87,7 +87,8 @@ class Learner:
             settings = dataclasses.replace(settings, seed=settings.seed + 1_000_003 * group.rank)
         self.desk = Desk(self.wire, self.actors, self.gate, self.rejected, {
             "run_id": self.run_state.run_id, "algo": self.algorithm.name, "settings": settings.to_wire(),
-            "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window)
+            "net": self.net, "ports": {"experience": s.port + 1, "weights": s.port + 2}}, settings.send_window,
+            ActorSeeds(cfg.run.seed, 0 if group is None else group.rank, self.run_state.count_start()))
         self._published_updates = -1
         if self.rank is not None:
             self.rank.serve(self.desk)

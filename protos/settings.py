@@ -5,7 +5,8 @@ nothing of the learner's own configuration.
      "env": {...},                  # the game and its preprocessing (EnvConfig's fields)
      "steps_per_message": 8,        # agent steps per experience chunk (A3C: the rollout length)
      "send_window": 2,              # experience chunks in flight before a credit comes back
-     "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1)
+     "seed": 1,                     # the run's seed; actor i plays with seed + 1000 * (i + 1) ...
+     "actor_seed": 2718281828,      # ... unless the learner gave this actor a seed of its own (optional)
      "game_timeout_s": 30.0,        # a game step that takes this long is killed and restarted
      "games": 1,                    # games each actor process plays side by side (optional, default 1)
      "priority_gamma": 0.99,        # the discount of the priorities an actor computes (optional)
@@ -41,6 +42,9 @@ MAX_GAMES = 64
 OPTIONAL = {
     "games": (int, 1, MAX_GAMES, 1),
     "priority_gamma": (float, 0.0, 1.0, 0.99),  # used only when settings.arrays lists priorities
+    # this actor's own seed, one the learner gives no other actor of the run; absent (an older
+    # learner): seed + 1000 * (i + 1), which repeats across hosts and restarted processes
+    "actor_seed": (int, 0, 2**62, None),
 }
 
 
@@ -71,6 +75,7 @@ class ActorSettings:
     games: int = 1
     arrays: tuple | None = None  # None: as the network's head implies (protocol 3's first actors did so)
     priority_gamma: float = 0.99  # the discount of the priorities an actor computes (arrays lists "priorities")
+    actor_seed: int | None = None  # the seed the learner gave this actor (None: by the process's index)
     version: int = SETTINGS_VERSION
 
     def to_wire(self) -> dict:
@@ -79,7 +84,14 @@ class ActorSettings:
                "games": self.games, "priority_gamma": float(self.priority_gamma)}
         if self.arrays is not None:
             out["arrays"] = list(self.arrays)
+        if self.actor_seed is not None:
+            out["actor_seed"] = self.actor_seed
         return out
+
+    def seed_of(self, index: int) -> int:
+        """The seed actor process `index` of a supervisor plays with (its game j: that plus
+        1000003 * j): the one the learner gave it, or, from an older learner, one by its index."""
+        return self.seed + 1000 * (index + 1) if self.actor_seed is None else self.actor_seed
 
 
 def read_settings(data) -> tuple[ActorSettings, list]:
@@ -97,6 +109,9 @@ def read_settings(data) -> tuple[ActorSettings, list]:
     fields = {**{k: (*v, None) for k, v in FIELDS.items()}, **OPTIONAL}
     for name, (kind, lo, hi, default) in fields.items():
         v = data.get(name, default)
+        if v is None and name in OPTIONAL and default is None:  # absent, and no default stands in for it
+            values[name] = None
+            continue
         if kind is float and type(v) is int:
             v = float(v)
         if type(v) is not kind or not lo <= v <= hi:

@@ -25,8 +25,8 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 DOC = os.path.join(ROOT, "protos", "PROTOCOL.md")
 V = 3
 WELCOME = {"actor_id", "run_id", "algo", "settings", "net", "ports", "version", "credit_upto"}
-SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "game_timeout_s", "games", "priority_gamma",
-            "arrays"}
+SETTINGS = {"version", "env", "steps_per_message", "send_window", "seed", "actor_seed", "game_timeout_s", "games",
+            "priority_gamma", "arrays"}
 ENV = {"scenario", "screen", "downsample", "grayscale", "delta_frames", "history", "action_repeat", "frame_skip",
        "first_stack", "max_episode_frames", "reward_clip", "reward_scale", "ammo_cost", "buttons"}
 
@@ -245,6 +245,10 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         per_message = welcome["settings"]["steps_per_message"]
         assert welcome["settings"]["arrays"] == ["frames", "actions", "rewards", "raw_rewards"]  # a DQN learner's
         assert actor.upto == window  # next_chunk 0 + send_window
+        # each actor id a seed of its own (settings.actor_seed), the same for a hello said again
+        other = Stranger(ctx, base_port, "stranger-2")
+        seed = other.hello()["settings"]["actor_seed"]
+        assert seed != welcome["settings"]["actor_seed"] and other.hello()["settings"]["actor_seed"] == seed
 
         # an idle learner publishes nothing: a joiner asks for its first copy
         sub = ctx.socket(zmq.SUB)

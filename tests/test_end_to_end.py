@@ -212,6 +212,15 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
                 break
             time.sleep(0.3)
         assert fresh, "the supervisor did not restart the worker"
+        # the new process plays other games than the one killed: the learner gave it a seed of its own
+        table = os.path.join(only_run(str(tmp_path)), "actors.json")
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            seeds = [a["seed"] for a in json.load(open(table))["actors"]] if os.path.exists(table) else []
+            if len(seeds) == 2:
+                break
+            time.sleep(0.3)
+        assert len(seeds) == 2 and None not in seeds and seeds[0] != seeds[1], seeds
     finally:
         for p in (actors, learner):
             p.send_signal(signal.SIGTERM)

@@ -24,6 +24,7 @@ from learner.run.background import BackgroundWriter
 log = logging.getLogger("learner")
 
 PUBLISHED_VERSION = "weights_version"  # file in the run directory: the last version broadcast
+STARTS = "learner_starts"  # file in the run directory: how many times a learner started there
 
 
 @dataclass
@@ -101,6 +102,18 @@ class RunState:
             atomic_write(os.path.join(self.run_dir, PUBLISHED_VERSION), str(self.c.version))
         except OSError as e:
             log.debug("cannot note the published version: %s", e)
+
+    def count_start(self) -> int:
+        """This learner's start in its run directory: 1, 2, ... (written before any actor is
+        welcomed, so that a learner started again after a crash never counts the same start)."""
+        path = os.path.join(self.run_dir, STARTS)
+        try:
+            with open(path) as fh:
+                before = max(0, int(fh.read().strip() or 0))
+        except (OSError, ValueError):
+            before = 0
+        atomic_write(path, str(before + 1))
+        return before + 1
 
     # -- checkpoints ------------------------------------------------------------------------
     def periodic_name(self, updates: int) -> str:

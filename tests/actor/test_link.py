@@ -63,15 +63,18 @@ def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_
 
 
 def test_a_learner_resumed_with_other_actor_settings_restarts_the_actor(base_port):
-    """A welcome after the first: the same run with the same settings carries on (a new episode);
+    """A welcome after the first: the same run with the same settings carries on (a new episode),
+    also with another seed for it (a learner started again gives new ones: the games play on);
     with other settings (here 4 games per actor instead of 1) the actor restarts to take them."""
     from actor.exits import NEW_RUN_EXIT
     from protos.settings import ActorSettings
 
-    held = ActorSettings(env={"scenario": "basic"}, steps_per_message=8, send_window=2, seed=1, game_timeout_s=30.0)
+    held = ActorSettings(env={"scenario": "basic"}, steps_per_message=8, send_window=2, seed=1, game_timeout_s=30.0,
+                         actor_seed=5)
     ctx = zmq.Context()
     try:
-        for settings, restarts in ((held, False), (ActorSettings(**{**held.__dict__, "games": 4}), True)):
+        for settings, restarts in ((held, False), (ActorSettings(**{**held.__dict__, "actor_seed": 6}), False),
+                                   (ActorSettings(**{**held.__dict__, "games": 4}), True)):
             link = Link(ctx, f"tcp://127.0.0.1:{base_port}", "127.0.0.1", "actor-x")
             link.policy = types.SimpleNamespace(epsilon=1.0, version=3, net_desc={})
             link.run_id, link.settings = "run-1", held

@@ -5,7 +5,7 @@ import time
 
 from conftest import wait_until
 
-from learner.actors import ActorTable
+from learner.actors import ActorSeeds, ActorTable
 
 BEAT = {"frames": 120, "version": 3, "restarts": 1, "dropped": 2, "blocked_s": 0.5, "rejected": 4}
 
@@ -74,3 +74,18 @@ def test_actors_json_lists_every_known_actor(tmp_path):
     assert data["weights_version"] == 9
     (row,) = data["actors"]
     assert row["actor_id"] == "a" and row["alive"] and row["credits"] == 1 and "key" not in row
+
+
+def test_every_actor_a_learner_welcomes_gets_a_seed_of_its_own():
+    """Distinct across the actors of one start, across starts of one run directory, across the
+    ranks of a group and across runs; the same for the same run, rank and start."""
+    def given(run_seed, rank, start, n=200):
+        seeds = ActorSeeds(run_seed, rank, start)
+        return [seeds() for _ in range(n)]
+
+    every = [s for run in (1, 2) for rank in (0, 1) for start in (1, 2, 3) for s in given(run, rank, start)]
+    assert len(set(every)) == len(every) == 2 * 2 * 3 * 200
+    assert all(type(s) is int and 0 <= s < 2**62 for s in every)
+    assert given(1, 0, 1) == given(1, 0, 1)  # drawn, not random: a run's seed names its actors' seeds
+    # ViZDoom takes a seed modulo 2**31: the games still differ there
+    assert len({s % 2**31 for s in every}) == len(every)

@@ -17,6 +17,12 @@ def test_versions_go_up_and_survive_a_restart_even_past_the_last_checkpoint(tmp_
     assert again.progress() == (100, 0, 51)
 
 
+def test_each_learner_start_in_a_run_directory_is_counted_before_it_welcomes_anyone(tmp_path):
+    assert [RunState(str(tmp_path)).count_start() for _ in range(3)] == [1, 2, 3]
+    (tmp_path / "learner_starts").write_text("not a number")  # a damaged file starts the count again
+    assert RunState(str(tmp_path)).count_start() == 1
+
+
 def test_elapsed_time_is_banked_into_the_counters(tmp_path):
     rs = RunState(str(tmp_path))
     rs.c.elapsed_s = 10.0

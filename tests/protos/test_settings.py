@@ -46,7 +46,7 @@ def test_closed_kinds_keep_rejecting_unknown_fields():
 @pytest.mark.parametrize("change", [
     {"version": SETTINGS_VERSION + 1}, {"version": None}, {"env": "basic"}, {"send_window": 0},
     {"steps_per_message": 2.5}, {"seed": True}, {"game_timeout_s": "30"}, {"games": 0}, {"games": 65},
-    {"games": 2.0},
+    {"games": 2.0}, {"actor_seed": -1}, {"actor_seed": 2**62 + 1}, {"actor_seed": 3.0}, {"actor_seed": False},
 ])
 def test_settings_an_actor_cannot_act_on_are_refused_with_the_reason(change):
     wire = dict(GOOD.to_wire(), **change)
@@ -66,6 +66,17 @@ def test_games_is_optional_and_one_when_a_learner_does_not_send_it():
     assert got.games == 1 and ignored == []
     got, _ = read_settings(dict(GOOD.to_wire(), games=4))
     assert got.games == 4
+
+
+def test_an_actor_plays_with_the_seed_its_learner_gave_it_or_by_its_index_from_an_older_learner():
+    assert "actor_seed" not in GOOD.to_wire()  # an older learner's welcome
+    got, _ = read_settings(GOOD.to_wire())
+    assert got.actor_seed is None
+    assert [got.seed_of(i) for i in range(3)] == [1001, 2001, 3001]  # every host's process 0 plays 1001
+    given = dict(GOOD.to_wire(), actor_seed=2**62)
+    got, ignored = read_settings(given)
+    assert got.actor_seed == 2**62 and ignored == [] and got.to_wire() == given
+    assert {got.seed_of(i) for i in range(3)} == {2**62}
 
 
 def test_the_documents_env_table_lists_every_env_setting_with_its_default():
