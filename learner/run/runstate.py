@@ -105,13 +105,22 @@ class RunState:
 
     def count_start(self) -> int:
         """This learner's start in its run directory: 1, 2, ... (written before any actor is
-        welcomed, so that a learner started again after a crash never counts the same start)."""
+        welcomed, so that a learner started again after a crash never counts the same start).
+        A file that is there but unreadable counts on from the clock's milliseconds instead of
+        from 0, so that no start before it, and none of its actors' seeds, comes again."""
         path = os.path.join(self.run_dir, STARTS)
         try:
             with open(path) as fh:
-                before = max(0, int(fh.read().strip() or 0))
-        except (OSError, ValueError):
+                text = fh.read(64).strip()
+            before = int(text)
+            if not 0 <= before < 2**62:
+                raise ValueError(f"{before} is not a count")
+        except FileNotFoundError:
             before = 0
+        except (OSError, ValueError, UnicodeDecodeError) as e:
+            before = time.time_ns() // 10**6
+            log.warning("%s is unreadable (%s): counting this learner's start from %d instead, so that "
+                        "no earlier start's actor seeds repeat", path, e, before + 1)
         atomic_write(path, str(before + 1))
         return before + 1
 

@@ -1,5 +1,7 @@
 """The run state on its own: counters through a restart, weights versions that only go up,
 checkpoints with a replay snapshot beside them, and background writes of a copy."""
+import time
+
 import numpy as np
 import torch
 
@@ -19,8 +21,12 @@ def test_versions_go_up_and_survive_a_restart_even_past_the_last_checkpoint(tmp_
 
 def test_each_learner_start_in_a_run_directory_is_counted_before_it_welcomes_anyone(tmp_path):
     assert [RunState(str(tmp_path)).count_start() for _ in range(3)] == [1, 2, 3]
-    (tmp_path / "learner_starts").write_text("not a number")  # a damaged file starts the count again
-    assert RunState(str(tmp_path)).count_start() == 1
+    for damaged in ("not a number", "", "-3", str(2**70), "\xff\xfe"):  # counted on from the clock's ms
+        (tmp_path / "learner_starts").write_text(damaged, encoding="latin-1")
+        before_ms = time.time_ns() // 10**6
+        start = RunState(str(tmp_path)).count_start()
+        assert start > before_ms, (damaged, start)  # above every count a file could have held before
+        assert RunState(str(tmp_path)).count_start() == start + 1  # and on from there
 
 
 def test_elapsed_time_is_banked_into_the_counters(tmp_path):
