@@ -247,7 +247,7 @@ class Learner:
         if telemetry is not None:
             telemetry.start()
             telemetry.ready = True  # bound, and the first weights are out
-        reporter = Reporter(self.run_dir, self.epoch_log)
+        reporter = Reporter(self.run_dir, self.epoch_log, self.c.frames, self.trainer.updates)
         started = last_pub = last_progress = last_ckpt = time.monotonic()
         budget, r = registry.run_budget(self.cfg), self.cfg.run
         log.info("learner %s listening on %s:%d (experience %d, weights %d)", self.run_state.run_id,

@@ -49,10 +49,10 @@ class Reporter:
     """Where each metrics row goes: metrics.jsonl, TensorBoard (through the epoch log) and the
     progress line on stderr."""
 
-    def __init__(self, run_dir: str, epoch_log):
+    def __init__(self, run_dir: str, epoch_log, frames: int = 0, updates: int = 0):
         self.metrics = MetricsWriter(run_dir)
         self.epoch_log = epoch_log
-        self.rates = Rates()
+        self.rates = Rates(frames=frames, updates=updates)  # from where the run starts or resumes
 
     def rates_of(self, frames: int, updates: int) -> dict:
         r = self.rates(frames=frames, updates=updates)

@@ -8,10 +8,11 @@ import numpy as np
 
 
 class Rates:
-    """Per-second rates of growing counters between two calls."""
+    """Per-second rates of growing counters between two calls; the first call's since the
+    counters given here (those a run starts or resumes at; a counter not given: its first value)."""
 
-    def __init__(self):
-        self._last, self._t = {}, time.monotonic()
+    def __init__(self, **start):
+        self._last, self._t = dict(start), time.monotonic()
 
     def __call__(self, **counters) -> dict:
         now = time.monotonic()

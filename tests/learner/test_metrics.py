@@ -1,8 +1,11 @@
 """The learner's running figures on their own: scores of the last 100 episodes, policy lags,
 and the train half of an epoch's row."""
+import time
+
 import pytest
 
 from learner.run.metrics import Stats
+from learner.run.progress import Rates
 
 
 def test_figures_of_the_last_hundred_episodes_and_the_lags():
@@ -24,3 +27,15 @@ def test_an_epoch_takes_its_episodes_and_the_next_starts_empty():
                     "train/raw_score_mean": 20.0, "train/length_mean": 6.0}
     assert s.take_epoch()["train/episodes"] == 0 and s.take_epoch()["train/score_mean"] is None
     assert s.figures()["charts/score_mean"] == 2.0  # the running mean is not reset by epochs
+
+
+def test_the_first_rates_count_from_where_the_run_started_or_resumed():
+    t0 = time.monotonic()
+    rates = Rates(frames=1000)  # a run resumed at 1,000 frames
+    time.sleep(0.05)
+    r = rates(frames=1100, updates=7)
+    dt = time.monotonic() - t0
+    assert 100 / dt <= r["frames"] <= 100 / 0.05  # the 100 frames played since, not 0 nor 1,100
+    assert r["updates"] == 0  # a counter not given at the start: its first value is where it starts
+    time.sleep(0.05)
+    assert 0 < rates(frames=1150, updates=12)["updates"] <= 5 / 0.05
