@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 
 # Each run's bar: the mean raw reward of 50 evaluation episodes of its final weights. Random
 # play wanders until the 300-tic time-out or a lucky shot (raw about -280 here).
-BARS = {"dqn": 50, "a3c": 70}
+BARS = {"dqn": 50, "a3c": 60}
 STEPS = 0.2  # and its episodes under this share of random play's length (a kill, soon)
 # The decisions each run trains on: DQN the preset's own 30,000; A3C 70,000 of its 4-game actors
 BUDGETS = {"dqn": 30000, "a3c": 70000}
@@ -47,7 +47,9 @@ def test_a3c_with_the_basic_preset_plays_basic_well(tmp_path, base_port):
     decisions: 2.4 min alone on a slow day), then 50 evaluation episodes sampling the final policy."""
     r = train_then_evaluate(flags_of("a3c", str(tmp_path), base_port), str(tmp_path), episodes=50)
     # Without --a3c.normalize_input this stayed at random's level (about -150 to -280). In the
-    # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s. Three
-    # runs of 70,000 (ci_learning.py, 2026-12-18) evaluated at 76.8, 77.7 and 79.1 in 6.0-6.2 steps.
+    # races it scored 70 after 48,000-58,000 decisions and evaluated at 80-81 after 300 s. Twelve
+    # runs of 70,000 (ci_learning.py: 3 on 2026-12-18, 9 on 12-23) evaluated at 68.8-79.1 in
+    # 6.0-7.6 steps, one of them under the bar of 70 it had then; 60 is still a kill in nearly
+    # every episode, soon (a lost episode costs the mean of 50 about 7), and 240 above random.
     assert r["learned_raw"] >= BARS["a3c"], r
     assert r["learned_steps"] < STEPS * r["random_steps"], r
