@@ -2,7 +2,10 @@
 back-off that grows with its quick deaths and starts over once it has run a minute; one that
 exits cleanly (the run is over) is not, nor one that cannot run with the learner's settings (then
 the supervisor exits 1, once the others are done). SIGINT/SIGTERM stop them all, and the
-supervisor exits 128 + the signal's number: only "the run is over" is a success."""
+supervisor exits 128 + the signal's number: only "the run is over" is a success. A stop sent to
+every process at once (systemd's) restarts none; workers outlive the fork server that started
+them, if it is killed; and a supervisor killed outright leaves no worker behind: each stops
+when it sees its supervisor gone (actor/worker.py, stop_when_orphaned)."""
 from __future__ import annotations
 
 import logging
@@ -28,6 +31,63 @@ def kill_group(pid: int) -> None:
         os.killpg(pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def pid_runs(pid: int) -> bool:
+    """Whether a process with this pid runs (and is not a zombie waiting to be reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+
+
+def running(p) -> bool:
+    """Whether worker p runs. Its exit code reaches the supervisor through the fork server that
+    forked it; with that server gone (a SIGTERM to the whole service, as systemd's stop sends,
+    or the OOM killer), every worker reads as exited with 255, though it may still run: then
+    its pid tells."""
+    if p.is_alive():
+        return True
+    if p.exitcode != 255:
+        return False
+    if pid_runs(p.pid):
+        return True
+    try:  # an orphan that became ours (the supervisor as a container's pid 1): reap it
+        os.waitpid(p.pid, os.WNOHANG)
+    except ChildProcessError:
+        pass
+    return False
+
+
+def signal_pid(pid: int, signum: int) -> None:
+    try:
+        os.kill(pid, signum)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def stop_workers(procs: list, grace_s: float = 10.0) -> None:
+    """SIGTERM to each worker still running, SIGKILL to its group after grace_s. By pid, not by
+    the Process: one whose fork server is gone has an exit code already (255), and a Process
+    signals or waits for no process it thinks has ended."""
+    live = [p for p in procs if running(p)]
+    for p in live:
+        signal_pid(p.pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    while any(running(p) for p in live) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    for p in live:
+        if running(p):
+            signal_pid(p.pid, signal.SIGKILL)
+        p.join(1.0)
+        kill_group(p.pid)  # the game engines of a worker that did not close them
 
 
 def worker_process(*args) -> None:
@@ -93,10 +153,12 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
     log.info("started %d actor processes for %s (cores %s)", workers, address, cpus)
     while not stopping and len(done) < workers:
         time.sleep(0.2)
+        if stopping:  # a signal during the sleep: the workers are stopping too, not dying
+            break
         if probes is not None:
             probes.turned, probes.running = time.monotonic(), [i for i in procs if i not in done]
         for i, p in list(procs.items()):
-            if i in done or p.is_alive():
+            if i in done or running(p):
                 continue
             kill_group(p.pid)
             if p.exitcode == 0:
@@ -119,22 +181,15 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
                 done.add(i)
                 gave_up.add(i)
                 continue
-            why = "its game library stayed blocked" if p.exitcode == WEDGED_EXIT else f"exited with {p.exitcode}"
+            why = ("its game library stayed blocked" if p.exitcode == WEDGED_EXIT
+                   else "ended (its exit code was lost with the fork server)" if p.exitcode == 255
+                   else f"exited with {p.exitcode}")
             log.warning("actor %d %s; restarting (%d)", i, why, restarts[i])
             time.sleep(min(5.0, 0.2 * (restarts[i] - 1)))
             procs[i] = start(i)
     if probes is not None:
         probes.stop()
-    for p in procs.values():
-        if p.is_alive():
-            p.terminate()
-    deadline = time.monotonic() + 10
-    for p in procs.values():
-        p.join(max(0.1, deadline - time.monotonic()))
-        if p.is_alive():
-            p.kill()
-            p.join()
-        kill_group(p.pid)
+    stop_workers([p for i, p in procs.items() if i not in done])  # the done ones' groups were killed when seen
     if stopping:  # stopped, not done: an orchestrator must not count this as the run's end (a Job would
         return 128 + (stopping.signum or signal.SIGTERM)  # start no pod more once one succeeded)
     return 1 if gave_up else 0

@@ -11,8 +11,12 @@ told. The link to the learner is actor/link.py; a game and its running episode, 
 from __future__ import annotations
 
 import logging
+import multiprocessing as mp
+import multiprocessing.connection
 import os
+import signal
 import socket
+import threading
 import time
 import uuid
 
@@ -268,6 +272,23 @@ def lower_priority(nice: int) -> None:
     log.warning("could not lower this session's priority (/proc/self/autogroup); the niceness alone applies")
 
 
+def stop_when_orphaned() -> None:
+    """Stop this worker as SIGTERM would once its supervisor is gone: one killed outright sends
+    no signal, and a worker left playing beside a supervisor started again would double the
+    host's actors. The supervisor holds the far end of a pipe whose end is this process's
+    parent sentinel (through the fork server too): it reads as closed when the supervisor exits."""
+    parent = mp.parent_process()
+    if parent is None:  # not started by a supervisor
+        return
+
+    def watch():
+        multiprocessing.connection.wait([parent.sentinel])
+        log.warning("the actor supervisor is gone: stopping")
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
+
+
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
                 keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0, heard=None) -> int:
     """Entry point of one actor process. heard: the supervisor's shared array, where slot `index`
@@ -302,4 +323,5 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
     if heard is not None:
         actor.on_word = lambda: heard.__setitem__(index, time.monotonic())
     stop_on_signals(lambda: setattr(actor, "stopping", True))
+    stop_when_orphaned()
     return actor.run()

@@ -121,7 +121,7 @@ class RunState:
             before = time.time_ns() // 10**6
             log.warning("%s is unreadable (%s): counting this learner's start from %d instead, so that "
                         "no earlier start's actor seeds repeat", path, e, before + 1)
-        atomic_write(path, str(before + 1))
+        atomic_write(path, str(before + 1), durable=True)  # a power cut must not bring a start back
         return before + 1
 
     # -- checkpoints ------------------------------------------------------------------------
