@@ -83,9 +83,12 @@ class Desk:
                        "credit_upto": self.actors.upto(m["actor_id"])}
             if self.seeds is not None:  # one seed an actor id's life: a hello said again gets the same
                 entry = self.actors.get(m["actor_id"])
-                if entry["seed"] is None:
+                if entry["seed"] is None and new and not m.get("next_chunk"):
                     entry["seed"] = self.seeds()
-                welcome["settings"] = {**welcome["settings"], "actor_seed": entry["seed"]}
+                # None: a process that streamed before this learner knew it (an earlier start of it)
+                # plays the seed it was given then; it is not told another, and actors.json shows null
+                if entry["seed"] is not None:
+                    welcome["settings"] = {**welcome["settings"], "actor_seed": entry["seed"]}
             elsewhere = self.place() if new and self.place is not None else None
             if elsewhere:  # a learner group's rank 0 balances its ranks (an actor that stays is served here)
                 welcome["redirect"] = elsewhere

@@ -249,6 +249,9 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         other = Stranger(ctx, base_port, "stranger-2")
         seed = other.hello()["settings"]["actor_seed"]
         assert seed != welcome["settings"]["actor_seed"] and other.hello()["settings"]["actor_seed"] == seed
+        late = Stranger(ctx, base_port, "stranger-3")
+        late.next_chunk = 5  # it streamed to an earlier start of this learner: it keeps the seed it had then
+        assert "actor_seed" not in late.hello()["settings"]
 
         # an idle learner publishes nothing: a joiner asks for its first copy
         sub = ctx.socket(zmq.SUB)

@@ -154,6 +154,10 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     assert after[-1]["charts/updates"] > after[0]["charts/updates"]  # and training went on
     # weight versions only grow across the restart, though the checkpoint was older
     assert min(r["charts/weights_version"] for r in after) > max(r["charts/weights_version"] for r in before)
+    # they played on with the seeds the first learner gave them: the second shows none it did not give
+    with open(os.path.join(run_dir, "actors.json")) as fh:
+        table = json.load(fh)["actors"]
+    assert table and all(a["seed"] is None for a in table), table
     # at most the chunks that were in flight when the learner died (send window and queues)
     assert after[-1]["charts/rejected"] <= 2 * 8
 
