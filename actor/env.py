@@ -58,7 +58,7 @@ class DoomEnv:
         self.frames_per_step = min(cfg.action_repeat, cfg.history)
         self._pre = FramePreprocessor(cfg.downsample, cfg.delta_frames, planar=True, gray=engine_gray)
         self._stack: collections.deque = collections.deque(maxlen=cfg.history)
-        self._rng = np.random.default_rng(seed)
+        self._rng = np.random.default_rng([seed, 1])  # a stream apart from the policy's (seeded with seed alone)
         self._tics = 0
         self.height, self.width = self._pre(self._screen()).shape
         self._pre.reset()
