@@ -302,3 +302,5 @@ def test_the_systemd_units_commands_parse_and_a_finished_run_stays_stopped(unit)
     env = {"${LEARNER}": "tcp://learner:5555", "${WORKERS}": "4", "${KEYS}": "/srv/doomfleet/keys/actor1"}
     parses([env.get(a, a) for a in argv[1:]])
     assert lines["Restart"] == "on-failure"  # exit 0 (the run is over) is not restarted
+    if unit == "doomfleet-actor.service":  # the stop reaches the supervisor, which stops its workers
+        assert lines["KillMode"] == "mixed"
