@@ -11,14 +11,13 @@ told. The link to the learner is actor/link.py; a game and its running episode, 
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
-import multiprocessing.connection
 import os
 import signal
 import socket
 import threading
 import time
 import uuid
+from multiprocessing import connection, parent_process
 
 import numpy as np
 import torch
@@ -277,12 +276,12 @@ def stop_when_orphaned() -> None:
     no signal, and a worker left playing beside a supervisor started again would double the
     host's actors. The supervisor holds the far end of a pipe whose end is this process's
     parent sentinel (through the fork server too): it reads as closed when the supervisor exits."""
-    parent = mp.parent_process()
+    parent = parent_process()
     if parent is None:  # not started by a supervisor
         return
 
     def watch():
-        multiprocessing.connection.wait([parent.sentinel])
+        connection.wait([parent.sentinel])
         log.warning("the actor supervisor is gone: stopping")
         os.kill(os.getpid(), signal.SIGTERM)
 

@@ -83,7 +83,7 @@ class Desk:
                        "credit_upto": self.actors.upto(m["actor_id"])}
             if self.seeds is not None:  # one seed an actor id's life: a hello said again gets the same
                 entry = self.actors.get(m["actor_id"])
-                if entry["seed"] is None and new and not m.get("next_chunk"):
+                if new and not m.get("next_chunk"):
                     entry["seed"] = self.seeds()
                 # None: a process that streamed before this learner knew it (an earlier start of it)
                 # plays the seed it was given then; it is not told another, and actors.json shows null
