@@ -50,7 +50,7 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                                "--workers", "3", "--audit-dir", audit],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rng = random.Random(int(time.time()))
-    kills, learner_kills = 0, 0
+    kills, learner_kills, last_kill = 0, 0, time.monotonic()
     dead = set()  # actors the learner's table showed dead (it forgets one silent for 10 actor timeouts,
     # 30 s here, so the table read at the end may no longer hold the last killed)
     try:
@@ -65,6 +65,7 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
             if workers:
                 os.kill(rng.choice(workers), signal.SIGKILL)
                 kills += 1
+                last_kill = time.monotonic()
             dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             if learner_kills == 0 and time.time() > learner_kill_at:
                 learner.kill()  # mid-training, no final checkpoint
@@ -83,7 +84,9 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         def caught_up():
             dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             r = rows(run_dir)[killed_at:]
-            return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
+            # well past the actor timeout (3 s; a row every 0.5 s) since the last kill: until then the learner may count
+            # the killed actor live, beside the two others, before its replacement joins as a fourth
+            return time.monotonic() - last_kill > 4.5 and r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
                 r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
 
         wait_until(caught_up, 30, "three actors on current weights after the last kill")
