@@ -84,9 +84,12 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         def caught_up():
             dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             r = rows(run_dir)[killed_at:]
-            # well past the actor timeout (3 s; a row every 0.5 s) since the last kill: until then the learner may count
-            # the killed actor live, beside the two others, before its replacement joins as a fourth
-            return time.monotonic() - last_kill > 4.5 and r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
+            # well past the actor timeout (3 s; a row every 0.5 s) since the last kill: until then the
+            # learner may count the killed actor live, beside the two others, before its replacement
+            # joins as a fourth
+            if time.monotonic() - last_kill < 4.5:
+                return False
+            return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
                 r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
 
         wait_until(caught_up, 30, "three actors on current weights after the last kill")
