@@ -92,10 +92,16 @@ def check_replay(snapshot: dict, audits: dict) -> dict:
     - unheld_tail: recorded steps after the last held step of a held episode, and
       unheld_episodes: recorded episodes of which nothing is held. Both are what was in flight
       (or not yet acknowledged) when an actor or the learner died: a stream loses its end only.
+
+    A snapshot whose layout does not fit its counters raises ValueError.
     """
     c = ReplayCounters.of(snapshot)
     next_frame_id, size, frame_capacity = c.next_frame_id, c.size, c.frame_capacity
-    frames = snapshot_frames(snapshot)  # unpacked, if the memory was compressed
+    try:
+        frames = snapshot_frames(snapshot)  # unpacked, if the memory was compressed
+    except KeyError as e:
+        raise ValueError(f"the snapshot lacks {e} (neither raw nor packed frames)") from None
+    _check_layout(snapshot, c, frames)
     oldest = next_frame_id - frame_capacity
     out = dict(transitions=size, checked=0, expired=0, matched=0, corrupted=0, foreign=0, duplicated=0,
                holes=0, episodes=0, unheld_tail=0, unheld_episodes=0)
@@ -136,3 +142,19 @@ def check_replay(snapshot: dict, audits: dict) -> dict:
             out["unheld_tail"] += 1
     out["unheld_episodes"] = len(recorded - set(last_held))
     return out
+
+
+def _check_layout(snapshot: dict, c: ReplayCounters, frames: np.ndarray) -> None:
+    """ValueError unless the arrays check_replay reads are there, one row per transition, and
+    every frame id is one the ring was written with."""
+    if frames.ndim != 3 or frames.shape[0] != min(c.next_frame_id, c.frame_capacity):
+        raise ValueError(f"frames of shape {frames.shape} for counters {c}")
+    for k in ("state_ids", "next_ids", "origins", "actions", "rewards", "terminals", "truncations"):
+        if k not in snapshot:
+            raise ValueError(f"the snapshot lacks {k}")
+        a = np.asarray(snapshot[k])
+        want = (c.size, c.history) if k.endswith("_ids") else (c.size, 2) if k == "origins" else (c.size,)
+        if a.shape != want:
+            raise ValueError(f"{k} of shape {a.shape}, not {want}")
+        if k.endswith("_ids") and c.size and (a.min() < 0 or a.max() >= c.next_frame_id):
+            raise ValueError(f"{k} outside the frames written")

@@ -2,7 +2,9 @@
 (`--dqn.replay_snapshot`), read back by the memory itself (learner/algos/dqn/replay.py), the
 run state, and the audit (common/audit.py), each by name.
 
-    counters      int64 (7,)     ReplayCounters, in COUNTERS' order
+    counters/NAME int64 ()       each of ReplayCounters' counters by name (counters/next_frame_id,
+                                 counters/size, ...), every one present, none other, none < 0
+                                 (capacity, frame_capacity and history: none < 1)
     frames        uint8 (F, h, w) the frames still in the ring, F = min(next_frame_id, frame_capacity)
     state_ids, next_ids   int64 (size, history)  frame ids of each transition's stacks
     actions int64, rewards float32, terminals bool, truncations bool   (size,)
@@ -19,10 +21,14 @@ A compressed memory (--dqn.replay_compress) keeps its frames packed instead of "
     frame_blocks       uint8 (sum,)    the packed blocks, one after another
     frame_staging      uint8 (k, h, w) the block being filled, raw: its first next_frame_id % k
                                        frames are newer than the packed block in its slot
+
+Snapshots written before the counters were named hold them as one positional int64 array
+"counters" (7,), in POSITIONAL's order; ReplayCounters.of reads that layout too (and only that
+one conversion: the array is split into the named counters, then checked as they are).
 """
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -31,6 +37,11 @@ from common.frame_codec import BLOCK_FRAMES, unpack
 ARRAYS = {"state_ids": np.int64, "next_ids": np.int64, "actions": np.int64, "rewards": np.float32,
           "terminals": np.bool_, "truncations": np.bool_, "origins": np.uint64}
 LINKS = {"serials": np.int64, "next_slots": np.int64, "next_serials": np.int64}  # absent before n-step
+
+
+COUNTER = "counters/"  # each counter's array is COUNTER + its name
+POSITIONAL = ("next_frame_id", "size", "cursor", "added", "capacity", "frame_capacity", "history")
+# ^ the order of the positional "counters" array of older snapshots: fixed, whatever the fields become
 
 
 @dataclass(frozen=True)
@@ -43,16 +54,45 @@ class ReplayCounters:
     frame_capacity: int  # frames the ring holds
     history: int  # frames per stack
 
+    def arrays(self) -> dict:
+        """The snapshot's arrays of the counters: one int64 scalar each, by name."""
+        return {COUNTER + k: np.array(getattr(self, k), np.int64) for k in COUNTERS}
+
     def to_array(self) -> np.ndarray:
-        return np.array(astuple(self), np.int64)
+        """The positional array older snapshots hold instead (what `of` still reads)."""
+        return np.array([getattr(self, k) for k in POSITIONAL], np.int64)
 
     @classmethod
     def of(cls, snapshot: dict) -> "ReplayCounters":
-        """The counters of a snapshot's arrays (ValueError if they are not a counters array)."""
-        c = np.asarray(snapshot["counters"])
-        if c.dtype != np.int64 or c.shape != (len(COUNTERS),):
-            raise ValueError(f"counters of shape {c.shape} {c.dtype}, not ({len(COUNTERS)},) int64")
-        return cls(*(int(x) for x in c))
+        """The counters of a snapshot's arrays, named or (an older snapshot) positional;
+        ValueError if one is missing, unknown, not one int64, or negative (capacity,
+        frame_capacity or history: below 1)."""
+        named = {k[len(COUNTER):]: v for k, v in snapshot.items() if isinstance(k, str) and k.startswith(COUNTER)}
+        if "counters" in snapshot:
+            if named:
+                raise ValueError("both a positional counters array and named counters")
+            named = _positional(snapshot["counters"])
+        missing, unknown = sorted(set(COUNTERS) - set(named)), sorted(set(named) - set(COUNTERS))
+        if missing or unknown:
+            raise ValueError("; ".join(([f"counters missing: {', '.join(missing)}"] if missing else []) +
+                                       ([f"unknown counters: {', '.join(unknown)}"] if unknown else [])))
+        values = {}
+        for k in COUNTERS:
+            a = np.asarray(named[k])
+            if a.dtype != np.int64 or a.shape != ():
+                raise ValueError(f"counter {k} of shape {a.shape} {a.dtype}, not one int64")
+            values[k] = int(a)
+            if values[k] < (1 if k in ("capacity", "frame_capacity", "history") else 0):
+                raise ValueError(f"counter {k} is {values[k]}")
+        return cls(**values)
+
+
+def _positional(counters) -> dict:
+    """The one conversion of the older layout: its positional array, split into named counters."""
+    c = np.asarray(counters)
+    if c.dtype != np.int64 or c.shape != (len(POSITIONAL),):
+        raise ValueError(f"counters of shape {c.shape} {c.dtype}, not ({len(POSITIONAL)},) int64")
+    return dict(zip(POSITIONAL, c))
 
 
 COUNTERS = tuple(f.name for f in fields(ReplayCounters))

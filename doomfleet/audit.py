@@ -7,7 +7,9 @@ Train with `--dqn.replay_snapshot true` and start the actors with `--audit-dir D
 rebuilds every transition of the latest checkpoint's replay snapshot from its frames and
 compares it with the record its actor wrote before sending it. Exit status 1 if any is
 corrupted (mixed up, stitched, damaged), foreign (no actor recorded it), duplicated, or lost
-from the middle of an episode.
+from the middle of an episode; 2 if the snapshot cannot be read or is malformed (its counters
+missing, unknown, mistyped or negative, its arrays not fitting them). A snapshot of the older
+layout (positional counters) is read as well (common/replay_format.py).
 """
 from __future__ import annotations
 
@@ -38,7 +40,11 @@ def run(args) -> int:
     if not os.path.isdir(args.audit_dir):
         print(f"error: no audit folder at {args.audit_dir}", file=sys.stderr)
         return 2
-    report = check_replay(snap, read_audits(args.audit_dir))
+    try:
+        report = check_replay(snap, read_audits(args.audit_dir))
+    except ValueError as e:
+        print(f"error: the replay snapshot of {args.run_dir} is malformed: {e}", file=sys.stderr)
+        return 2
     if read_options(args, AuditOptions).json:
         print(json.dumps(report))
     else:

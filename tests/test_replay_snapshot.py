@@ -4,6 +4,7 @@ import glob
 import os
 import sys
 
+import numpy as np
 import pytest
 from conftest import run_cmd
 from procs import metrics_rows
@@ -29,6 +30,8 @@ def test_a_resumed_learner_keeps_its_replay_memory(tmp_path, base_port):
     assert kept >= 200
     snaps = glob.glob(os.path.join(run_dir, "checkpoints", "replay_*.npz"))
     assert len(snaps) == 1  # only the latest checkpoint's
+    with np.load(snaps[0]) as z:  # its counters by name, one int64 each (common/replay_format.py)
+        assert "counters" not in z.files and int(z["counters/size"]) == kept and z["counters/size"].shape == ()
     n = len(rows(run_dir))
     r = run_cmd([*train, "--resume", run_dir, "--run.total_observations", "260", "--service.port", str(base_port)],
                 timeout=240)
@@ -54,7 +57,7 @@ def test_a_damaged_snapshot_is_reported_and_ignored(tmp_path, caplog):
     (run_dir / "checkpoints").mkdir(parents=True)
     first = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
     replay = first.trainer.replay
-    ids = replay.add_frames(__import__("numpy").zeros((12, 60, 80), "uint8"))
+    ids = replay.add_frames(np.zeros((12, 60, 80), "uint8"))
     replay.add(ids[:6], 1, -1.0, False, False, ids[6:])
     first.save_checkpoint()
     again = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"], resume=True)

@@ -1,10 +1,14 @@
 """The transition audit: what an actor records matches what the learner's Assembler stores, and
 the checker notices a damaged, stitched, foreign, duplicated or missing transition."""
 import collections
+import json
+import sys
 
 import numpy as np
 import pytest
+from conftest import run_cmd
 
+from common import checkpoint
 from common.audit import RECORD, AuditLog, check_replay, digest, read_audits
 from feeding import Fed
 from learner.algos.dqn.assembler import Assembler
@@ -84,6 +88,13 @@ def test_a_changed_pixel_reward_or_flag_is_corrupted(filled):
         assert check_replay(s, audits)["corrupted"] >= 1, change
 
 
+def held_only(snap, keep):
+    """The snapshot holding only the transitions in `keep`: its frames, and its counters but `size`, unchanged."""
+    s = {k: (v[keep] if np.ndim(v) and k != "frames" else v) for k, v in snap.items()}
+    s["counters/size"] = np.array(len(keep), np.int64)
+    return s
+
+
 def test_foreign_duplicated_and_missing_transitions_are_counted(filled):
     snap, audits, _ = filled
     s = {k: v.copy() for k, v in snap.items()}
@@ -94,17 +105,50 @@ def test_foreign_duplicated_and_missing_transitions_are_counted(filled):
     r = check_replay(s, audits)
     assert r["duplicated"] == 1 and r["corrupted"] == 1
     keep = np.flatnonzero(~((snap["origins"][:, 0] == 11) & (snap["origins"][:, 1] == 4)))  # step 4 of 0..9
-    s = {k: (v[keep] if k not in ("frames", "counters") else v) for k, v in snap.items()}
-    s["counters"] = snap["counters"].copy()
-    s["counters"][1] = len(keep)
+    s = held_only(snap, keep)
     r = check_replay(s, audits)
     assert r["holes"] == 1 and r["matched"] == 21
     keep = np.flatnonzero(~((snap["origins"][:, 0] == 11) & (snap["origins"][:, 1] >= 8)))  # its end lost
-    s = {k: (v[keep] if k not in ("frames", "counters") else v) for k, v in snap.items()}
-    s["counters"] = snap["counters"].copy()
-    s["counters"][1] = len(keep)
+    s = held_only(snap, keep)
     r = check_replay(s, audits)
     assert r["holes"] == 0 and r["unheld_tail"] == 2
+
+
+def old_layout(snap):
+    """The snapshot as the code before named counters wrote it: one positional int64 "counters"."""
+    order = ("next_frame_id", "size", "cursor", "added", "capacity", "frame_capacity", "history")
+    old = {k: v for k, v in snap.items() if not k.startswith("counters/")}
+    return dict(old, counters=np.array([snap["counters/" + k] for k in order], np.int64))
+
+
+@pytest.mark.parametrize("layout", ["named", "positional", "negative", "unknown"])
+def test_the_audit_command_reads_either_counters_layout_and_refuses_malformed_ones(filled, layout):
+    snap, audits, folder = filled
+    arrays = {"named": snap, "positional": old_layout(snap),
+              "negative": dict(snap, **{"counters/size": np.array(-3, np.int64)}),
+              "unknown": dict(snap, **{"counters/epoch": np.array(1, np.int64)})}[layout]
+    ckpt = folder / "run" / "checkpoints"
+    ckpt.mkdir(parents=True)
+    sha = checkpoint.save_arrays(str(ckpt), "replay_ckpt_final.npz", arrays)
+    checkpoint.save(str(ckpt), "ckpt_final.pt", {"replay_snapshot": {"file": "replay_ckpt_final.npz", "sha256": sha}})
+    r = run_cmd([sys.executable, "-m", "doomfleet.cli", "audit", str(folder / "run"), str(folder), "--json"],
+                timeout=120)
+    if layout in ("named", "positional"):
+        assert r.returncode == 0 and json.loads(r.stdout) == check_replay(snap, audits), r.stderr
+        assert json.loads(r.stdout)["matched"] == 22
+    else:
+        assert r.returncode == 2 and "malformed" in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert ("counter size is -3" if layout == "negative" else "unknown counters: epoch") in r.stderr, r.stderr
+
+
+def test_a_malformed_snapshot_is_a_value_error(filled):
+    snap, audits, _ = filled
+    for damage in ({"origins": snap["origins"][:-1]}, {"state_ids": snap["state_ids"] + 10_000},
+                   {"counters/history": np.array(2, np.int64)}):
+        with pytest.raises(ValueError):
+            check_replay(dict(snap, **damage), audits)
+    with pytest.raises(ValueError, match="lacks"):
+        check_replay({k: v for k, v in snap.items() if k != "frames"}, audits)
 
 
 def test_a_torn_last_record_is_dropped(filled):

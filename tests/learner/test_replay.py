@@ -6,6 +6,7 @@ import functools
 import numpy as np
 import pytest
 
+from common.checkpoint import load_arrays, save_arrays
 from feeding import Fed
 from learner.algos.dqn.assembler import Assembler
 from learner.algos.dqn.compressed_replay import CompressedReplayMemory
@@ -190,7 +191,43 @@ def test_a_snapshot_restores_the_same_memory_and_samples_alike():
         np.testing.assert_array_equal(x[k], y[k])
 
 
-@pytest.mark.parametrize("damage", ["other_capacity", "ids_beyond_frames", "wrong_dtype", "missing", "bad_counters"])
+OLD_ORDER = ("next_frame_id", "size", "cursor", "added", "capacity", "frame_capacity", "history")
+
+
+def old_layout(snap):
+    """The snapshot as the code before named counters wrote it: one int64 array "counters" in
+    OLD_ORDER (that code's ReplayCounters' field order) instead of one array per counter."""
+    old = {k: v for k, v in snap.items() if not k.startswith("counters/")}
+    old["counters"] = np.array([snap["counters/" + k] for k in OLD_ORDER], np.int64)
+    return old
+
+
+@pytest.mark.parametrize("layout", ["named", "positional"])
+def test_a_snapshot_on_disk_restores_in_either_counters_layout(tmp_path, layout):
+    _, replay = filled()  # wrapped: size 50, cursor 4, 54 added, all different
+    snap = replay.snapshot()
+    assert "counters" not in snap and {k: int(snap["counters/" + k]) for k in ("size", "cursor", "added")} == \
+           {"size": 50, "cursor": 4, "added": 54}
+    digest = save_arrays(str(tmp_path), "replay.npz", old_layout(snap) if layout == "positional" else snap)
+    back = load_arrays(str(tmp_path / "replay.npz"), digest, mapped=("frames", "frame_blocks"))
+    assert ("counters" in back) == (layout == "positional") and \
+           sum(k.startswith("counters/") for k in back) == (0 if layout == "positional" else len(OLD_ORDER))
+    _, fresh = make(capacity=50)
+    fresh.restore(back)
+    assert (len(fresh), fresh.cursor, fresh.added, fresh.next_frame_id) == \
+           (len(replay), replay.cursor, replay.added, replay.next_frame_id)
+    a, b = all_transitions(replay), all_transitions(fresh)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert fresh.snapshot().keys() == snap.keys()  # written back by name
+
+
+COUNTER_DAMAGE = ["counter_missing", "counter_unknown", "counter_float", "counter_not_scalar", "counter_negative",
+                  "history_zero", "both_layouts", "old_counters_short", "old_counters_float"]
+
+
+@pytest.mark.parametrize("damage", ["other_capacity", "ids_beyond_frames", "wrong_dtype", "missing", "bad_counters",
+                                    *COUNTER_DAMAGE])
 def test_a_snapshot_that_does_not_fit_is_refused_and_leaves_the_memory_untouched(damage):
     _, replay = filled()
     snap = {k: v.copy() for k, v in replay.snapshot().items()}
@@ -203,10 +240,30 @@ def test_a_snapshot_that_does_not_fit_is_refused_and_leaves_the_memory_untouched
         snap["actions"] = snap["actions"].astype(np.float64)
     elif damage == "missing":
         del snap["rewards"]
+    elif damage == "bad_counters":
+        snap["counters/cursor"] = np.array(999, np.int64)  # outside the memory
+    elif damage == "counter_missing":
+        del snap["counters/added"]
+    elif damage == "counter_unknown":
+        snap["counters/extra"] = np.array(1, np.int64)
+    elif damage == "counter_float":
+        snap["counters/size"] = snap["counters/size"].astype(np.float64)
+    elif damage == "counter_not_scalar":
+        snap["counters/size"] = snap["counters/size"].reshape(1)
+    elif damage == "counter_negative":
+        snap["counters/next_frame_id"] = np.array(-1, np.int64)
+    elif damage == "history_zero":
+        snap["counters/history"] = np.array(0, np.int64)
+    elif damage == "both_layouts":
+        snap["counters"] = old_layout(snap)["counters"]
+    elif damage == "old_counters_short":
+        snap = old_layout(snap)
+        snap["counters"] = snap["counters"][:-1]
     else:
-        snap["counters"][2] = 999  # cursor outside the memory
+        snap = old_layout(snap)
+        snap["counters"] = snap["counters"].astype(np.float64)
     _, fresh = make(capacity=capacity)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="counter" if damage in COUNTER_DAMAGE or damage == "bad_counters" else None):
         fresh.restore(snap)
     assert len(fresh) == 0 and fresh.next_frame_id == 0
 

@@ -237,8 +237,8 @@ class ReplayMemory:
             out.update(self._frame_arrays(used))
         if self.priorities is not None:
             out.update(self.priorities.arrays(self.size))
-        out["counters"] = ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
-                                         self.frame_capacity, self.history).to_array()
+        out.update(ReplayCounters(self.next_frame_id, self.size, self.cursor, self.added, self.capacity,
+                                  self.frame_capacity, self.history).arrays())
         return out
 
     def restore(self, snap: dict) -> None:
