@@ -74,9 +74,9 @@ def to_host(obj):
     return obj
 
 
-def prepare(spec: str, amp: bool) -> Resolved:
-    """The learner's device, resolved, with --run.amp's kernels enabled; the log line says which."""
-    resolved = resolve(spec)
+def prepare(resolved: Resolved, amp: bool) -> Resolved:
+    """The learner's device (resolved once, learner/placement.py) with --run.amp's kernels
+    enabled; the log line says which."""
     enable_fast_math(resolved, amp)
     note = (", --run.amp: bfloat16 autocast and TF32" if resolved.cuda else
             " (--run.amp applies on CUDA only: exact float32 here)") if amp else ""

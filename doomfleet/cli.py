@@ -118,12 +118,12 @@ def _keys(args) -> int:
     return 0
 
 
-def actor_processes(cfg, workers: int = 0) -> int:
+def actor_processes(cfg, workers: int = 0, cuda: bool = False) -> int:
     """The actor processes `doomfleet train` starts beside its learner: `workers` if given; for a
     learner on a GPU, one per core but one (the core that feeds the GPU); else enough for the
     algorithm's games at --run.games_per_actor each, else one per core. A baseline trains
-    nothing and plays only in its evaluations: none."""
-    from common.devices import resolve
+    nothing and plays only in its evaluations: none. cuda: the learner computes on a GPU (its
+    placement says)."""
     from learner.algos import registry
 
     algorithm = registry.of(cfg)
@@ -131,7 +131,7 @@ def actor_processes(cfg, workers: int = 0) -> int:
         return 0
     if workers:
         return workers
-    if resolve(cfg.run.device).cuda:
+    if cuda:
         return max(1, available_cores() - 1)
     if algorithm.games:
         return -(-algorithm.games // cfg.run.games_per_actor)
@@ -148,12 +148,12 @@ def _train(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    def workers(cfg) -> int:
-        return actor_processes(cfg, o.workers)
+    def workers(cfg, placement) -> int:
+        return actor_processes(cfg, o.workers, cuda=placement.device.cuda)
 
-    def actors(cfg):
-        n = workers(cfg)
-        return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{cfg.service.port}", "--workers",
+    def actors(cfg, placement):
+        n = workers(cfg, placement)
+        return [[sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{placement.ports.control}", "--workers",
                  str(n), "--pin-cpus", o.pin_cpus, "--nice", str(o.actor_nice), "--log-level", args.log_level]] if n else []
 
     from learner import cli as learner_cli

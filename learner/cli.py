@@ -9,7 +9,6 @@ import subprocess
 import sys
 
 from common.checkpoint import CheckpointError
-from common import devices
 from common.config import Config, ConfigError, load_toml, merge
 from common.flags import flags_to_dict
 from common.logs import setup_logging
@@ -18,6 +17,7 @@ from common.stopping import stop_on_signals
 from learner import lockstep
 from learner.algos import registry
 from learner.algos.group import Group
+from learner.placement import Placement, place
 from learner.run import rundir
 from learner.run.evaluations import random_baseline
 from learner.service import Learner
@@ -45,10 +45,12 @@ def resolve_config(args) -> Config:
 
 
 def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False, beside: int = 0,
-            group: Group | None = None, run_id: str | None = None) -> Learner:
+            group: Group | None = None, run_id: str | None = None, placement: Placement | None = None) -> Learner:
     """The learner service with its hooks: the policy service beside it on port+3 (serving/),
     unless --service.policy_service false. beside: actor processes on this host (Learner);
-    group, run_id: a rank of a learner group (learner/lockstep.py)."""
+    group, run_id: a rank of a learner group (learner/lockstep.py); placement: its ports and
+    device, resolved once (learner/placement.py; by default from the settings)."""
+    placement = placement or place(cfg)
     hooks = ()
     if cfg.service.policy_service:
         from serving.hook import PolicyHook
@@ -56,10 +58,10 @@ def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = 
 
         net, _ = registry.of(cfg).network(cfg, spec)
         server = PolicyServer(cfg.env, cfg.run.algo, net, action_names, cfg.policy, seed=cfg.run.seed,
-                              device=devices.resolve(cfg.run.device).device)
-        hooks = (PolicyHook(server, cfg.service.port + 3),)
+                              device=placement.device.device)
+        hooks = (PolicyHook(server, placement.ports.policy),)
     return Learner(cfg, run_dir, spec, action_names, resume=resume, hooks=hooks, beside=beside, group=group,
-                   run_id=run_id)
+                   run_id=run_id, placement=placement)
 
 
 def _as_torchrun(cfg: Config, where: lockstep.Place, argv: list):
@@ -106,31 +108,25 @@ def _group_run_dir(args, cfg: Config, where: lockstep.Place) -> tuple:
 
 
 def run(args, children=None, beside=None) -> int:
-    """Run the learner. `children(cfg)` may give commands to start beside it (the actors of
-    `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is done.
-    `beside(cfg)`: how many actor processes they start on this host (their cores are theirs)."""
+    """Run the learner. `children(cfg, placement)` may give commands to start beside it (the
+    actors of `doomfleet train`); they are stopped (SIGTERM, then SIGKILL) when the learner is
+    done. `beside(cfg, placement)`: how many actor processes they start on this host (their
+    cores are theirs)."""
     try:
         cfg = resolve_config(args)
         algorithm = registry.of(cfg)
-        device = devices.resolve(cfg.run.device)  # a device this host lacks: said now, before a run directory is made
-        spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         where, group, run_id = lockstep.place(cfg), None, None
+        placement = place(cfg, where)  # a device this host lacks: said now, before a run directory is made
+        spec, actions = obs_spec(cfg.env), button_names(cfg.env)
         if where is not None:
             if children is not None:
                 raise ConfigError("doomfleet train runs one learner: start a group with `doomfleet learner "
                                   "--group.learners K --run-dir RUN` and its actors with `doomfleet actor`")
             if cfg.group.rank < 0 and "RANK" not in os.environ:
                 _as_torchrun(cfg, where, getattr(args, "argv", None) or sys.argv[1:])  # does not return
-            lockstep.own_ports(cfg, where)
-            if device.device.type == "cuda" and device.device.index is None:  # ranks on one host: a GPU each, as many as it has
-                import torch
-
-                local = int(os.environ.get("LOCAL_RANK", where.rank)) % max(1, torch.cuda.device_count())
-                cfg.run.device = f"cuda:{local}"
-                device = devices.resolve(cfg.run.device)
             run_dir, run_id, resume = _group_run_dir(args, cfg, where)
             log.info("rank %d of a group of %d learners, meeting at %s", where.rank, where.size, where.rendezvous)
-            group = Group.join(where.rendezvous, where.rank, where.size, device=device.device,
+            group = Group.join(where.rendezvous, where.rank, where.size, device=placement.device.device,
                                timeout_s=cfg.group.timeout_s)
         else:
             resume = resumed_run(args)
@@ -142,8 +138,9 @@ def run(args, children=None, beside=None) -> int:
                 run_dir = rundir.create(cfg)
         if not algorithm.trains:
             return _baseline(cfg, run_dir)
-        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume), beside=beside(cfg) if beside else 0,
-                          group=group, run_id=run_id)
+        learner = compose(cfg, run_dir, spec, actions, resume=bool(resume),
+                          beside=beside(cfg, placement) if beside else 0, group=group, run_id=run_id,
+                          placement=placement)
     except (ConfigError, ScenarioError) as e:
         log.error("%s", e)
         return 2
@@ -154,7 +151,7 @@ def run(args, children=None, beside=None) -> int:
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
     stop_on_signals(lambda: setattr(learner, "stopping", True))
-    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg) if children else [])]
+    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg, placement) if children else [])]
     try:
         learner.run()
     finally:

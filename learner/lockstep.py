@@ -100,14 +100,6 @@ def _int(value, name: str, default: int) -> int:
         raise ConfigError(f"the environment's {name}={value!r} is not a number") from None
 
 
-def own_ports(cfg: Config, where: Place) -> None:
-    """Rank r binds --service.port + r * --group.port_stride (and its metrics port likewise)."""
-    step = where.rank * cfg.group.port_stride
-    cfg.service.port += step
-    if cfg.service.metrics_port:
-        cfg.service.metrics_port += step
-
-
 class Lockstep:
     def __init__(self, group: Group):
         self.group = group

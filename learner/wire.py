@@ -51,8 +51,9 @@ def _decoded(frames: list, limits: Limits, expect) -> tuple:
 
 
 class Wire:
-    def __init__(self, service: ServiceConfig):
-        self.service = service
+    def __init__(self, service: ServiceConfig, ports):
+        """ports: what this learner binds (learner/placement.py's Ports: a group's rank has its own)."""
+        self.service, self.ports = service, ports
         mb = service.max_message_mb << 20
         self.limits = Limits(max_message_bytes=mb, max_array_bytes=mb)
         self.control = self.pull = self.pub = None
@@ -66,7 +67,7 @@ class Wire:
     # -- binding ------------------------------------------------------------------------------
     def bind(self, ctx: zmq.Context, hooks=()) -> None:
         """Bind the three sockets, and each hook's (the policy service's port+3)."""
-        s = self.service
+        s, p = self.service, self.ports
         keys = None
         if s.keys:
             try:
@@ -80,16 +81,16 @@ class Wire:
                              f"or pass --service.insecure true on a trusted network")
         maxb = self.limits.max_message_bytes + (1 << 20)
         try:
-            self.control = bound(ctx, zmq.ROUTER, s.host, s.port, max_bytes=CONTROL_MAX_BYTES, curve=keys,
+            self.control = bound(ctx, zmq.ROUTER, s.host, p.control, max_bytes=CONTROL_MAX_BYTES, curve=keys,
                                  domain=security.ACTORS)
-            self.pull = bound(ctx, zmq.PULL, s.host, s.port + 1, max_bytes=maxb, rcvhwm=s.rcvhwm, curve=keys,
+            self.pull = bound(ctx, zmq.PULL, s.host, p.experience, max_bytes=maxb, rcvhwm=s.rcvhwm, curve=keys,
                               domain=security.ACTORS)
-            self.pub = bound(ctx, zmq.PUB, s.host, s.port + 2, max_bytes=PUB_MAX_BYTES, sndhwm=4, curve=keys,
+            self.pub = bound(ctx, zmq.PUB, s.host, p.weights, max_bytes=PUB_MAX_BYTES, sndhwm=4, curve=keys,
                              domain=security.ACTORS)
             for hook in hooks:
                 hook.bind(ctx, s.host, keys)
         except zmq.ZMQError as e:
-            raise SystemExit(f"cannot listen on {s.host}:{s.port}..{s.port + 3} ({e}); is another learner "
+            raise SystemExit(f"cannot listen on {s.host}:{p.control}..{p.policy} ({e}); is another learner "
                              f"running? pick another --service.port") from None
         self.poller.register(self.control, zmq.POLLIN)
         if s.decode_threads:

@@ -59,7 +59,7 @@ def test_a_damaged_snapshot_is_reported_and_ignored(tmp_path, caplog):
     replay = first.trainer.replay
     ids = replay.add_frames(np.zeros((12, 60, 80), "uint8"))
     replay.add(ids[:6], 1, -1.0, False, False, ids[6:])
-    first.save_checkpoint()
+    first.checkpoints.save()
     again = Learner(cfg, str(run_dir), spec, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"], resume=True)
     assert len(again.trainer.replay) == 1  # restored
     (snap,) = glob.glob(str(run_dir / "checkpoints" / "replay_*.npz"))

@@ -65,3 +65,36 @@ class Reporter:
 
     def close(self) -> None:
         self.metrics.close()
+
+
+class MetricRow:
+    """The learner's metrics row: each part of the learner names its own figures (a function
+    that returns them), and the row is their union, with the rates of frames and updates since
+    the run started or resumed. Every progress interval it goes to metrics.jsonl, TensorBoard,
+    the progress line and the Prometheus endpoint (learner/telemetry.py)."""
+
+    def __init__(self, run_dir: str, epoch_log, parts: list, telemetry=None):
+        self.run_dir, self.epoch_log, self.parts, self.telemetry = run_dir, epoch_log, list(parts), telemetry
+        self.reporter: Reporter | None = None
+
+    def start(self, frames: int, updates: int) -> None:
+        self.reporter = Reporter(self.run_dir, self.epoch_log, frames, updates)
+
+    def build(self) -> dict:
+        row = {}
+        for part in self.parts:
+            row.update(part())
+        if self.reporter is not None:
+            row.update(self.reporter.rates_of(row["charts/frames"], row["charts/updates"]))
+        return row
+
+    def report(self, observations: int) -> dict:
+        row = self.build()
+        if self.telemetry is not None:
+            self.telemetry.publish(row)
+        self.reporter.report(row, observations)
+        return row
+
+    def close(self) -> None:
+        if self.reporter is not None:
+            self.reporter.close()

@@ -42,6 +42,11 @@ class RunCounters:
     def as_dict(self) -> dict:
         return asdict(self)
 
+    def add(self, counts: dict) -> None:
+        """Add counts by name (a learner group's sums of what its ranks read in a turn)."""
+        for k, v in counts.items():
+            setattr(self, k, getattr(self, k) + v)
+
     def restore(self, saved: dict) -> None:
         """The counters a checkpoint saved; one added since it was written keeps its default."""
         for f in fields(self):

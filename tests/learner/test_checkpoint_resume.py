@@ -50,8 +50,8 @@ def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path, norma
         first.trainer.algo.update(batch(i), observations=12_000 + i)
     first.c.restore(dict(frames=80_000, observations=13_000, episodes=42, version=5))
     first.trainer.anneal_start_frames = 60_000
-    first.update_epsilon()
-    first.save_checkpoint()
+    first.explore.update()
+    first.checkpoints.save()
 
     second = Learner(make_cfg(tmp_path, normalize_input), run_dir, SPEC, ["a", "b", "c"], resume=True)
     assert second.c == first.c
@@ -60,8 +60,8 @@ def test_resume_restores_weights_optimizer_counters_and_schedule(tmp_path, norma
     assert tensors_equal(second.trainer.algo.online.state_dict(), first.trainer.algo.online.state_dict())
     assert tensors_equal(second.trainer.algo.target.state_dict(), first.trainer.algo.target.state_dict())
     assert tensors_equal(second.trainer.algo.optimizer.state_dict(), first.trainer.algo.optimizer.state_dict())
-    second.update_epsilon()
-    assert second.epsilon == first.epsilon == pytest.approx(1.0 - 0.9 * 20_000 / 2_000_000)
+    second.explore.update()
+    assert second.explore.epsilon == first.explore.epsilon == pytest.approx(1.0 - 0.9 * 20_000 / 2_000_000)
     # The next update is the same update in both: same weights, same RMSProp statistics.
     b = batch(99)
     out1, out2 = first.trainer.algo.update(b, 13_000), second.trainer.algo.update(b, 13_000)
@@ -79,7 +79,7 @@ def test_resume_without_checkpoint_says_so(tmp_path):
 def test_resume_with_a_network_that_does_not_fit_is_refused_clearly(tmp_path):
     run_dir = str(tmp_path / "run")
     os.makedirs(run_dir)
-    Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"]).save_checkpoint()
+    Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"]).checkpoints.save()
     other = ObsSpec(60, 80, 6, 6, 4)  # a scenario with four actions
     with pytest.raises(CheckpointError, match="resume without changing"):
         Learner(make_cfg(tmp_path), run_dir, other, ["a", "b", "c", "d"], resume=True)
@@ -94,7 +94,7 @@ def test_a_background_checkpoint_holds_the_state_of_the_moment_it_was_taken(tmp_
         first.trainer.algo.update(batch(i), observations=12_000 + i)
     first.c.restore(dict(observations=13_000, version=3))
     taken = {k: v.clone() for k, v in first.trainer.algo.online.state_dict().items()}
-    first.save_checkpoint(background=True)
+    first.checkpoints.save(background=True)
     for i in range(3, 6):  # meanwhile, on the loop
         first.trainer.algo.update(batch(i), observations=13_000 + i)
     first.c.restore(dict(observations=14_000))
@@ -111,10 +111,10 @@ def test_a_failed_background_checkpoint_is_counted_and_training_goes_on(tmp_path
     learner = Learner(make_cfg(tmp_path), run_dir, SPEC, ["a", "b", "c"])
     with open(learner.run_state.ckpt_dir, "w"):  # a file where the folder should be: every write fails
         pass
-    learner.save_checkpoint(background=True)
+    learner.checkpoints.save(background=True)
     learner.run_state.writer.wait()
     os.unlink(learner.run_state.ckpt_dir)
     assert learner.run_state.writer.failures == 1
-    learner.save_checkpoint(background=True)  # the next one works
+    learner.checkpoints.save(background=True)  # the next one works
     learner.run_state.writer.wait()
     assert learner.run_state.writer.failures == 1 and os.path.exists(os.path.join(learner.run_state.ckpt_dir, "latest.json"))

@@ -152,7 +152,7 @@ def test_a_checkpoint_written_on_one_device_resumes_and_serves_on_another(tmp_pa
     for _ in range(3):
         first.trainer.train(Progress(96, 96, 0))
     first.c.observations = 96
-    path = first.save_checkpoint()
+    path = first.checkpoints.save()
     saved = torch.load(path, weights_only=True)  # as the file holds them: no map_location
     devices = {t.device.type for t in torch.utils._pytree.tree_leaves(saved) if isinstance(t, torch.Tensor)}
     assert devices == {"cpu"}  # a GPU run's file loads where there is no GPU
