@@ -1,7 +1,5 @@
 """The learner's running figures on their own: scores of the last 100 episodes, policy lags,
 and the train half of an epoch's row."""
-import time
-
 import pytest
 
 from learner.run.metrics import Stats
@@ -30,12 +28,11 @@ def test_an_epoch_takes_its_episodes_and_the_next_starts_empty():
 
 
 def test_the_first_rates_count_from_where_the_run_started_or_resumed():
-    t0 = time.monotonic()
-    rates = Rates(frames=1000)  # a run resumed at 1,000 frames
-    time.sleep(0.05)
-    r = rates(frames=1100, updates=7)
-    dt = time.monotonic() - t0
-    assert 100 / dt <= r["frames"] <= 100 / 0.05  # the 100 frames played since, not 0 nor 1,100
+    # `ref` grows by as much as the counter beside it, over the same interval: their rates are
+    # compared, not a rate and the clock
+    rates = Rates(frames=1000, ref=0)  # a run resumed at 1,000 frames
+    r = rates(frames=1100, updates=7, ref=100)
+    assert r["frames"] == r["ref"] > 0  # the 100 frames played since, not 0 nor 1,100
     assert r["updates"] == 0  # a counter not given at the start: its first value is where it starts
-    time.sleep(0.05)
-    assert 0 < rates(frames=1150, updates=12)["updates"] <= 5 / 0.05
+    r = rates(frames=1150, updates=12, ref=105)
+    assert r["updates"] == r["ref"] > 0  # the 5 updates since the last call
