@@ -25,7 +25,8 @@ def sh(*cmd):
 def actor_host():
     """A network namespace joined to this host by a veth pair: (namespace, host-side link)."""
     if os.geteuid() != 0:
-        pytest.skip("network namespaces need root")
+        pytest.skip("not root: the test makes a network namespace and a veth pair (`ip`, iproute2), which "
+                    "needs root; run it as root")
     tag = uuid.uuid4().hex[:6]
     ns, host_if, ns_if = f"dfl{tag}", f"dfh{tag}", f"dfn{tag}"
     sh("ip", "netns", "add", ns)

@@ -46,7 +46,8 @@ def readme_lines() -> dict:
 def hosts():
     """One namespace per host, each with a veth into one bridge: {name: namespace}."""
     if os.geteuid() != 0:
-        pytest.skip("network namespaces need root")
+        pytest.skip("not root: the test makes network namespaces, veth pairs and a bridge (`ip`, iproute2), "
+                    "which needs root; run it as root")
     tag = uuid.uuid4().hex[:5]
     bridge, made = f"dfb{tag}", {}
     sh("ip", "link", "add", bridge, "type", "bridge")

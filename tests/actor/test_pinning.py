@@ -26,7 +26,8 @@ def test_without_a_quota_workers_go_round_robin_over_the_mask(tmp_path):
     assert cpu_plan(3, "auto", cgroup(tmp_path, "max", "max 100000")) == [MINE[i % len(MINE)] for i in range(3)]
 
 
-@pytest.mark.skipif(len(MINE) < 2, reason="a quota below the mask needs a mask of 2 cores or more")
+@pytest.mark.skipif(len(MINE) < 2, reason="this process may use 1 core: a quota below the mask needs a mask of 2 "
+                                           "cores or more; run on a machine (or under an affinity mask) of 2 or more")
 def test_containers_with_a_quota_over_the_whole_mask_do_not_all_pin_to_its_first_core(tmp_path):
     """Two containers, each `--cpus 1` over the same mask: each would have pinned its one worker
     to MINE[0], both sharing one core while the others idled."""

@@ -35,7 +35,8 @@ def test_a_child_pinned_to_fewer_cores_gets_that_many(tmp_path, pinned):
 
     mine = sorted(os.sched_getaffinity(0))
     if len(mine) <= pinned:
-        pytest.skip(f"pinning to {pinned} core(s) shows nothing on a process that may use {len(mine)}")
+        pytest.skip(f"this process may use {len(mine)} core(s): pinning to {pinned} would bound nothing; run on a "
+                    f"machine (or under an affinity mask) of more than {pinned} cores")
     cores = set(mine[:pinned])
     code = (f"import os; os.sched_setaffinity(0, {cores!r}); from common.cores import available_cores; "
             f"print(len(os.sched_getaffinity(0)), available_cores({str(tmp_path)!r}))")

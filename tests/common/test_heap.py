@@ -32,7 +32,9 @@ def faults_per_round(mode: str) -> tuple:
     return applied, float(faults)
 
 
-@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="not glibc: the C library's allocator stays")
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc",
+                    reason="not glibc: the thresholds under test are glibc malloc's (mallopt), and this C library's "
+                           "allocator stays as it is; run on a glibc system (Debian, Ubuntu, Fedora)")
 def test_kept_heap_reuses_an_updates_freed_batches_without_page_faults():
     runs = [faults_per_round("kept") for _ in range(2)]
     assert all(applied == "True" for applied, _ in runs), "mallopt refused the thresholds"

@@ -36,7 +36,8 @@ def podman():
     if missing:
         if os.environ.get("CI"):
             pytest.fail(f"not installed: {', '.join(missing)} (.ci/run installs them from Debian's packages)")
-        pytest.skip(f"not installed: {', '.join(missing)}")
+        pytest.skip(f"not installed: {', '.join(missing)} (Debian's packages of those names; .ci/run installs "
+                    "them when run as root)")
     os.makedirs(CACHE, exist_ok=True)
     storage, conf = os.path.join(CACHE, "storage.conf"), os.path.join(CACHE, "containers.conf")
     with open(storage, "w") as fh:

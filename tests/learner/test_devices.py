@@ -28,7 +28,8 @@ from protos import decode, encode
 from protos.experience import ObsSpec
 
 CUDA = torch.cuda.is_available()
-needs_cuda = pytest.mark.skipif(not CUDA, reason="this host has no CUDA device: the GPU side is not exercised here")
+needs_cuda = pytest.mark.skipif(not CUDA, reason="torch sees no CUDA device here: the GPU side is not exercised; run on "
+                                                  "a host with an NVIDIA GPU and a CUDA build of torch")
 DEVICES = ["cpu", pytest.param("cuda", marks=needs_cuda)]
 SPEC = ObsSpec(60, 80, 2, 1, 3)  # history 2, one frame a step: small stacks
 NET = {"arch": "mnih2013", "history": 2, "height": 60, "width": 80, "n_actions": 3}
@@ -274,7 +275,8 @@ def test_a_device_spec_that_names_no_device_is_refused():
             resolve(bad)
 
 
-@pytest.mark.skipif(CUDA, reason="this host has CUDA: the refusal is for hosts without it")
+@pytest.mark.skipif(CUDA, reason="torch sees a CUDA device here: the refusal is for hosts without one; run with "
+                                 "CUDA_VISIBLE_DEVICES= (empty) to hide it")
 def test_cuda_on_a_host_without_it_is_refused_at_once_and_auto_falls_back_to_the_cpu(tmp_path, caplog):
     with pytest.raises(ConfigError, match="sees no CUDA device; use --run.device cpu"):
         resolve("cuda")

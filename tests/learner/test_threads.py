@@ -25,10 +25,12 @@ def pin():
 
     def to(n: int) -> None:
         if len(before) < n:
-            pytest.skip(f"this process may use {len(before)} cores, fewer than the {n} this case needs")
+            pytest.skip(f"this process may use {len(before)} cores, fewer than the {n} this case needs: run on a "
+                        f"machine (or under an affinity mask) of {n} cores or more")
         os.sched_setaffinity(0, sorted(before)[:n])
         if available_cores() < n:  # the premise, not the expectation: a CPU quota below n cores
-            pytest.skip(f"a CPU quota leaves this process {available_cores()} cores, fewer than {n}")
+            pytest.skip(f"a CPU quota leaves this process {available_cores()} cores, fewer than the {n} this case "
+                        f"needs: run outside that cgroup's quota (or with one of {n} CPUs or more)")
 
     yield to
     os.sched_setaffinity(0, before)
