@@ -164,7 +164,7 @@ def test_a_checkpoint_written_on_one_device_resumes_and_serves_on_another(tmp_pa
         assert b.device.type == read
         torch.testing.assert_close(a.cpu(), b.cpu(), rtol=0, atol=0, msg=k)
     server = from_checkpoint(path, os.path.join(run_dir, "config.json"), device=resolve(read).device)
-    model, version = server._current()
+    model, version = server.weights.current()
     assert next(model.parameters()).device.type == read
     step = server.acting.step(np.zeros((2, 2, 60, 80), np.uint8), epsilon=0.0)
     with torch.no_grad():
