@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from conftest import wait_until
@@ -89,13 +88,16 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         assert hung != engine
         os.kill(hung, signal.SIGSTOP)  # the game hangs: the actor's watchdog (2 s) kills it
         wait_until(lambda: recoveries() >= 2, 30, "the hung game replaced")
-        if "restarting this actor process" not in log_path.read_text():  # (not when ViZDoom wedged)
+        wedged = "restarting this actor process" in log_path.read_text()  # ViZDoom stayed blocked: a new process
+        if not wedged:
             assert all(running(e) for e in others)  # the watchdog killed the hung game's engine only
-            time.sleep(1.0)
-            assert recoveries() == 2  # and only that game was replaced: the others played on
         hung_at = last_row(root)["charts/observations"]
+        # every game steps in each turn of the actor's loop: with 50 observations more, each of the
+        # others has stepped since the replacement, and one that failed too would have been replaced
         wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
-        if "restarting this actor process" not in log_path.read_text():
+        wedged = wedged or "restarting this actor process" in log_path.read_text()
+        if not wedged:
+            assert recoveries() == 2  # and only that game was replaced: the others played on
             assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
             assert last_row(root)["charts/game_restarts"] >= 2  # and the learner shows its game restarts
         assert last_row(root)["charts/rejected"] == 0
@@ -105,6 +107,10 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         print(err[-6000:])  # shown when the test fails
     assert err.count("starting a new one") + err.count("restarting this actor process") >= 2, err[-3000:]
     assert "has not returned from a step" in err
+    if wedged:
+        pytest.skip("ViZDoom stayed blocked after a killed engine, so the watchdog restarted the whole actor "
+                    "process: the checks that only the failed game was replaced, in the same process, did not "
+                    "run (the rest did); it happens now and then, a rerun usually exercises them")
 
 
 def test_a_call_still_blocked_after_the_kill_ends_the_actor_process():
@@ -121,8 +127,11 @@ def test_a_call_still_blocked_after_the_kill_ends_the_actor_process():
             assert wedged.wait(10), "a call blocked after the kill must end the process"
         assert wd.killed == 1
         wedged.clear()
-        with wd:  # a call that returns in time: nothing happens
+        with wd:  # a call that returns in time (the sleep is the call): nothing happens
             time.sleep(0.1)
+        # The watchdog does nothing visible on a turn where nothing is due, so this lets the timeout
+        # under test elapse: past the call's timeout (0.3 s) and the grace after a kill (1 s), the
+        # times by which a kill, and then the end of the process, would have come.
         time.sleep(2)
         assert not wedged.is_set() and wd.killed == 1
     finally:

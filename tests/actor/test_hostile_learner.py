@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 import zmq
+from conftest import wait_until
 from hostile import junk, variants
 from procs import actor_workers, memory_kb
 
@@ -44,6 +45,7 @@ class HostileLearner:
             s.bind_to_random_port("tcp://127.0.0.1") for s in (self.router, self.pull, self.pub))
         self.ident = None
         self.beat: dict = {}
+        self.beats = 0  # heartbeats read
         self.chunks = 0
         self.latest = 0  # the version the status replies announce
         self.redirect = None  # a welcome's redirect (a learner group's rank 0 sends one)
@@ -57,6 +59,7 @@ class HostileLearner:
                                   "net": net or self.net}, arrays)
 
     def pump(self, seconds: float, on_request=None) -> None:
+        """Serve the actor for `seconds` (the fake learner's loop, not a wait for anything)."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             if self.router.poll(20):
@@ -72,7 +75,7 @@ class HostileLearner:
                         "ports": {"experience": self.experience_port, "weights": self.weights_port},
                         **({"redirect": self.redirect} if self.redirect else {})}))
                 elif msg.kind == "heartbeat":
-                    self.beat = msg.meta
+                    self.beat, self.beats = msg.meta, self.beats + 1
                     self.router.send_multipart([ident] + encode("status", {
                         "registered": True, "version": self.latest, "epsilon": 0.0, "global_frames": 0, "stop": False,
                         "credit_upto": self.chunks + 2}))
@@ -85,6 +88,19 @@ class HostileLearner:
                     self.router.send_multipart([m.meta["actor_id"].encode()] + encode("credit", {"upto": self.chunks + 2}))
                 except ProtocolError:
                     pass
+
+    def serve_until(self, cond, timeout: float, what: str, on_request=None, broadcast=None) -> None:
+        """Serve the actor, half a second at a time, until cond() holds (failing the test, naming
+        what never happened, after timeout); broadcast: frames published before each half second."""
+        def turn() -> bool:
+            if cond():
+                return True
+            if broadcast is not None:
+                self.pub.send_multipart(broadcast)
+            self.pump(0.5, on_request)
+            return cond()
+
+        wait_until(turn, timeout, what, every=0)
 
     def close(self):
         self.ctx.destroy(linger=0)
@@ -114,13 +130,10 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
     try:
         good = fake.weights(1)
         fake.latest = 1
-        end = time.monotonic() + 90
         # (a heartbeat can report the weights before the first chunk arrives: a game that starts
         # slowly, as the first one in a fresh checkout does, plays after the weights came)
-        while (fake.beat.get("version") != 1 or fake.chunks == 0) and time.monotonic() < end:
-            fake.pump(0.5, on_request=lambda: good)
-            fake.pub.send_multipart(good)
-        assert fake.beat.get("version") == 1 and fake.chunks > 0, "the actor never joined and took valid weights"
+        fake.serve_until(lambda: fake.beat.get("version") == 1 and fake.chunks > 0, 90,
+                         "the actor to join and take valid weights", on_request=lambda: good, broadcast=good)
         (worker,) = actor_workers(actors.pid)
         rss0 = memory_kb(worker)["rss"]
         rng = np.random.default_rng(0)
@@ -143,7 +156,12 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
             if fake.ident is not None:
                 fake.router.send_multipart([fake.ident] + frames)  # the same garbage as control replies
             fake.pump(0.1, on_request=hostile_reply)
-        fake.pump(3, on_request=hostile_reply)
+        # Two heartbeats after the last of them: the actor sends one a second, each after reading
+        # every message waiting for it, so the second comes from an actor that has read them all and
+        # had every chance to take those weights or to die of them (a worker gone ends the wait).
+        beats = fake.beats
+        fake.serve_until(lambda: actor_workers(actors.pid) != [worker] or fake.beats >= beats + 2, 30,
+                         "two heartbeats after the hostile messages", on_request=hostile_reply)
         assert actors.poll() is None and actor_workers(actors.pid) == [worker], "the actor process died"
         assert fake.beat["version"] == 1, "the actor took hostile weights"
         assert memory_kb(worker)["rss"] - rss0 < 50_000
@@ -152,11 +170,9 @@ def test_an_actor_survives_a_hostile_learner_and_takes_only_valid_weights():
         chunks = fake.chunks
         fake.latest = 7
         good7 = fake.weights(7)
-        end = time.monotonic() + 30
-        while fake.beat.get("version") != 7 and time.monotonic() < end:
-            fake.pub.send_multipart(good7)
-            fake.pump(0.5, on_request=lambda: good7)
-        assert fake.beat["version"] == 7 and fake.chunks > chunks, "the actor no longer works"
+        fake.serve_until(lambda: fake.beat.get("version") == 7, 30, "the actor to take the next valid weights (v7)",
+                         on_request=lambda: good7, broadcast=good7)
+        assert fake.chunks > chunks, "the actor no longer works"
     finally:
         err = stop_actor(actors, fake)
     assert "Traceback" not in err, err[-3000:]
@@ -172,10 +188,8 @@ def test_an_actor_that_cannot_use_the_learners_network_says_so_and_is_not_restar
     actor = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{learner.port}",
                               "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 90
-        while actor.poll() is None and time.monotonic() < deadline:
-            learner.pump(0.5)
-        assert actor.poll() is not None, "the supervisor kept restarting a worker that cannot run"
+        learner.serve_until(lambda: actor.poll() is not None, 90,
+                            "the supervisor to exit (did it keep restarting a worker that cannot run?)")
         out = actor.stdout.read()
     finally:
         if actor.poll() is None:
@@ -195,10 +209,8 @@ def test_an_actor_redirected_where_it_cannot_connect_stays_and_plays():
     try:
         good = fake.weights(1)
         fake.latest = 1
-        end = time.monotonic() + 90
-        while fake.chunks == 0 and time.monotonic() < end:
-            fake.pump(0.5, on_request=lambda: good)
-            fake.pub.send_multipart(good)
+        fake.serve_until(lambda: fake.chunks > 0 or actors.poll() is not None, 90, "the actor to stay and play",
+                         on_request=lambda: good, broadcast=good)
         assert fake.chunks > 0 and actors.poll() is None, "the actor did not stay and play"
     finally:
         err = stop_actor(actors, fake)

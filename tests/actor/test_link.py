@@ -1,7 +1,6 @@
 """The actor's link while its learner is away and when it comes back: nothing queues for an
 absent learner (ZMQ_IMMEDIATE), a burst of `registered: false` replies brings one hello per
 back-off, and credits are absolute grants that a repeated or stale message cannot inflate."""
-import time
 import types
 
 import zmq
@@ -42,20 +41,21 @@ def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_
         wait_until(lambda: link.control.poll(0, zmq.POLLOUT), 10, "the link to connect", every=0.02)
         assert drain(router) == [], "heartbeats of the learner's absence arrived on reconnect"
         link._last_hello = 0.0
+        words = []
+        link.on_word = lambda: words.append(1)  # called on each message from the learner it reads
         for _ in range(11):  # a burst of `registered: false`
             router.send_multipart([b"actor-x"] + status(False))
-        end = time.time() + 1.0
-        while time.time() < end:
-            link.service(timeout_ms=20)
+        # every reply read: any hello they bring has been sent
+        wait_until(lambda: link.service(timeout_ms=20) or len(words) == 11, 10, "the link to read the 11 replies",
+                   every=0)
         hellos = [m for m in drain(router) if m.kind == "hello"]
         assert len(hellos) == 1 and hellos[0].meta["next_chunk"] == 0
         # grants are absolute: the newest stands, repeated or not
         router.send_multipart([b"actor-x"] + encode("credit", {"upto": 4}))
         router.send_multipart([b"actor-x"] + encode("credit", {"upto": 4}))
         router.send_multipart([b"actor-x"] + status(True, 5))
-        end = time.time() + 1.0
-        while link.credit_upto != 5 and time.time() < end:
-            link.service(timeout_ms=20)
+        wait_until(lambda: link.service(timeout_ms=20) or len(words) == 14, 10, "the link to read the grants",
+                   every=0)
         assert link.credit_upto == 5
     finally:
         ctx.destroy(linger=0)

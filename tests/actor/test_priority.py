@@ -4,8 +4,8 @@ worker has its own: the session of the shell that started them keeps its priorit
 import os
 import subprocess
 import sys
-import time
 
+from conftest import wait_until
 from procs import actor_workers, engines_of, stop
 
 
@@ -29,13 +29,12 @@ def test_workers_and_their_engines_run_at_the_niceness_asked(tmp_path, base_port
     actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers",
                                "1", "--nice", "7"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline, worker, engines = time.time() + 60, None, []
-        while time.time() < deadline and not engines:
+        def worker_and_engines():
             workers = actor_workers(actors.pid)
-            if workers:
-                worker, engines = workers[0], engines_of(workers[0])
-            time.sleep(0.3)
-        assert engines, "the worker's game engine did not start"
+            engines = workers and engines_of(workers[0])
+            return (workers[0], engines) if engines else None
+
+        worker, engines = wait_until(worker_and_engines, 60, "the worker's game engine to start")
         assert os.getpriority(os.PRIO_PROCESS, worker) == 7
         assert [os.getpriority(os.PRIO_PROCESS, e) for e in engines] == [7] * len(engines)
         assert os.getpriority(os.PRIO_PROCESS, learner.pid) == os.getpriority(os.PRIO_PROCESS, 0)  # left as it was

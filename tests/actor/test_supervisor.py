@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 from conftest import wait_until
 from procs import actor_workers, children, cmdline
@@ -27,6 +26,12 @@ def start_supervisor(port: int, workers: int = 2):
 def fork_server(pid: int) -> int:
     (server,) = [c for c in children(pid) if "forkserver" in cmdline(c) and pid_runs(c)]
     return server
+
+
+def reads(pid: int) -> int:
+    """How many read calls process pid has made so far (/proc/<pid>/io, syscr)."""
+    with open(f"/proc/{pid}/io") as fh:
+        return int(next(line for line in fh if line.startswith("syscr:")).split()[1])
 
 
 def kill_all(pids) -> None:
@@ -61,8 +66,14 @@ def test_workers_outlive_their_fork_server_and_one_that_dies_later_is_started_ag
     sup, workers, server = start_supervisor(base_port)
     new = []
     try:
+        before = reads(sup.pid)
         os.kill(server, signal.SIGKILL)
-        time.sleep(2.0)  # ten turns of the supervisor's loop
+        # While the fork server lives, a turn of the supervisor's loop reads nothing (each worker's
+        # state comes from a poll of its sentinel); once it is gone, each worker reads as exited
+        # with 255 and every turn looks its pid up (pid_runs: two reads of /proc/<pid>/stat). Ten
+        # turns' worth of those reads: the supervisor has seen every worker orphaned ten times over.
+        wait_until(lambda: reads(sup.pid) - before >= 10 * 2 * len(workers), 30,
+                   "ten turns of the supervisor looking its orphaned workers up by pid")
         assert all(pid_runs(p) for p in workers) and actor_workers(sup.pid) == []  # no one restarted
         os.kill(workers[0], signal.SIGKILL)
         wait_until(lambda: len(actor_workers(sup.pid)) == 1, 60, "the killed worker started again")
