@@ -11,13 +11,13 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import lz4.block
 import msgpack
 import numpy as np
 import pytest
 import zmq
+from conftest import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -81,24 +81,22 @@ def dealer(ctx, port, identity=None):
 
 def receive(sock, kinds, timeout_s=10.0, seen=None):
     """The next message of one of `kinds`; others go to `seen`."""
-    end = time.time() + timeout_s
-    while time.time() < end:
-        if sock.poll(100):
-            kind, meta, arrays, v = unpack(sock.recv_multipart())
-            if kind in kinds:
-                return kind, meta, arrays, v
-            if seen is not None:
-                seen.append((kind, meta))
-    pytest.fail(f"no {kinds} within {timeout_s} s")
+    def one_of_kinds():
+        if not sock.poll(100):
+            return None
+        kind, meta, arrays, v = unpack(sock.recv_multipart())
+        if kind in kinds:
+            return kind, meta, arrays, v
+        if seen is not None:
+            seen.append((kind, meta))
+        return None
+
+    return wait_until(one_of_kinds, timeout_s, f"a message of {kinds}", every=0)
 
 
 def send_when_connected(sock, frames, timeout_s=20.0):
-    end = time.time() + timeout_s
-    while time.time() < end:
-        if sock.poll(100, zmq.POLLOUT):
-            sock.send_multipart(frames)
-            return
-    pytest.fail("never connected")
+    wait_until(lambda: sock.poll(100, zmq.POLLOUT), timeout_s, "a connection to send on", every=0)
+    sock.send_multipart(frames)
 
 
 # -- what an actor computes ("What an actor computes") -------------------------------------
@@ -291,15 +289,14 @@ def test_a_strangers_actor_and_client_work_from_the_document(tmp_path, base_port
         while actor.pending:
             assert actor.answer()[1] is None
         beat = {"actor_id": actor.id, "frames": 1000, "episodes": 8, "version": 1, "dropped": 0}
-        deadline = time.time() + 30
-        while True:  # trained on the stranger's chunks: a newer version is announced
+
+        def newer_announced() -> bool:  # trained on the stranger's chunks: a newer version is announced
             actor.control.send_multipart(pack("heartbeat", beat))
             _, status, _, _ = receive(actor.control, ("status",))
             assert status["registered"] and status["credit_upto"] == actor.upto
-            if status["version"] > wmeta["version"] or time.time() > deadline:
-                break
-            time.sleep(0.3)
-        assert status["version"] > wmeta["version"], "no update from the stranger's experience"
+            return status["version"] > wmeta["version"]
+
+        wait_until(newer_announced, 30, "an update from the stranger's experience (a newer version announced)")
 
         # every invalid chunk is answered: a credit, and an error naming the chunk
         base = episode(spec, rng, 2, terminal=False)
@@ -495,17 +492,17 @@ def test_input_statistics_as_the_document_describes_them_are_the_ones_served(tmp
             actor.chunk(*episode(spec, rng, 8, episode_id=e))
         while actor.pending:
             assert actor.answer()[1] is None
-        deadline = time.time() + 30
-        while True:  # the same weights in the weights message and behind the service's answer
+
+        def same_trained_weights():  # the same weights in the weights message and behind the service's answer
             actor.control.send_multipart(pack("weights_request", {"actor_id": actor.id, "have_version": 0}))
             _, wmeta, weights, _ = receive(actor.control, ("weights",))
             obs = rng.integers(0, 256, (2, spec["history"], spec["height"], spec["width"]), dtype=np.uint8)
             client.send_multipart(pack("act", {"request_id": 2}, {"obs": obs}))
             _, res, arrays, _ = receive(client, ("act_result",))
-            if (wmeta["version"] > 0 and res["version"] == wmeta["version"]) or time.time() > deadline:
-                break
-            time.sleep(0.3)
-        assert wmeta["version"] > 0 and res["version"] == wmeta["version"], "no update from the stranger's chunks"
+            return (weights, obs, arrays) if wmeta["version"] > 0 and res["version"] == wmeta["version"] else None
+
+        weights, obs, arrays = wait_until(same_trained_weights, 30, "an update from the stranger's chunks, the "
+                                          "same weights sent and served")
         assert weights["trunk.norm.count"] > 0 and not np.allclose(weights["trunk.norm.var"], 1.0)
         for i in range(2):
             np.testing.assert_allclose(arrays["q"][i], q_values(weights, net, obs[i]), rtol=1e-4, atol=1e-4)

@@ -4,10 +4,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from conftest import wait_until
+from procs import metrics_rows
 
 pytestmark = pytest.mark.slow
 
@@ -18,7 +18,8 @@ def start_and_stop(run_dir: str, port: int, log: str) -> str:
                               "--service.port", str(port), "--run.progress_interval_s", "0.5"],
                              stdout=fh, stderr=subprocess.STDOUT)
     wait_until(lambda: "listening on" in open(log).read(), 60, "the learner to listen")
-    time.sleep(0.5)
+    n = len(metrics_rows(run_dir))
+    wait_until(lambda: len(metrics_rows(run_dir)) > n, 30, "a metrics row: the learner's loop running")
     p.send_signal(signal.SIGTERM)  # what Kubernetes sends a pod it reschedules
     p.wait(60)
     out = open(log).read()

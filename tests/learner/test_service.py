@@ -1,11 +1,11 @@
 """The learner service over real loopback sockets, driven by a protocol peer written from
 protos/ (as a third-party actor would be)."""
 import threading
-import time
 
 import numpy as np
 import pytest
 import zmq
+from conftest import wait_until
 
 from common.config import Config
 from common.networks import QNetwork, load_arrays
@@ -86,15 +86,6 @@ def chunk(episode, seq, first, n, rng, actor_id="peer-1", truncated=False, numbe
                                         "rewards": -np.ones(n, np.float32), "raw_rewards": -np.ones(n, np.float32)})
 
 
-def wait_for(pred, timeout=10.0):
-    end = time.time() + timeout
-    while time.time() < end:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def test_hello_gets_the_run_config_and_a_weights_snapshot_that_fits(learner, ctx, base_port):
     s = dealer(ctx, base_port)
     w = hello(s)
@@ -134,7 +125,7 @@ def test_experience_trains_and_new_weights_reach_a_late_subscriber(learner, ctx,
     push.send_multipart(chunk(1, 0, True, 40, rng))
     push.send_multipart(chunk(1, 1, False, 40, rng, truncated=True))
     push.send_multipart([b"not a message"])  # rejected, counted, harmless
-    assert wait_for(lambda: learner.trainer.updates > 5)
+    wait_until(lambda: learner.trainer.updates > 5, 10, "more than 5 updates", every=0.05)
     assert len(learner.replay) == 80 and learner.c.episodes == 1
     assert learner.rejected.total == 1
     grants = []
@@ -184,7 +175,7 @@ def test_credits_are_grants_a_repeated_hello_cannot_inflate_and_unregistered_ids
     # the same step, inside the grant, is taken: the open episode was left as it was
     push.send_multipart(chunk(1, 1, False, 4, rng, number=1))
     assert decode(s.recv_multipart(), expect="credit").meta["upto"] == 4
-    assert wait_for(lambda: len(learner.replay) == 8)
+    wait_until(lambda: len(learner.replay) == 8, 10, "the 8 steps in the replay memory", every=0.05)
     # an actor id that never said hello: refused, told so, not trained on
     ghost = dealer(ctx, base_port, b"ghost")
     ghost.send_multipart(encode("heartbeat", {"actor_id": "ghost", "frames": 0, "episodes": 0, "version": 0,
