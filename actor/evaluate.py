@@ -24,6 +24,7 @@ import vizdoom as vzd
 
 from actor.env import DoomEnv
 from actor.policy import Policy
+from common.acting import rule_of
 from common.config import EVAL_SEED, Config, ConfigError, EnvConfig, load_json
 from common.flags import add_options, read_options
 from common.files import write_json
@@ -134,10 +135,10 @@ def summarize(episodes: list, action_names: list, observations: int) -> dict:
 
 
 def make_eval_policy(net: dict, weights: dict | None, epsilon: float, seed: int) -> Policy:
-    """The network's own acting rule (epsilon-greedy for Q-values, sampling for a policy head)
-    with frozen weights; no weights: a Q-network's rule plays uniformly at random."""
+    """The network's own acting rule (its head's: common/acting.py) with frozen weights; no
+    weights: the `uniform` rule, every action equally likely."""
     if weights is None:
-        return Policy({**net, "head": "q"}, seed)  # version -1: uniform
+        return Policy({**net, "head": "uniform"}, seed)
     policy = Policy(net, seed)
     model = build_network(net)
     model.load_state_dict(weights)
@@ -192,9 +193,9 @@ def run(args) -> int:
             algo, net, weights = network_weights(load_file(o.checkpoint))
         if net is None:
             spec = obs_spec(cfg.env)
-            net = {"arch": cfg.net.arch, "head": "q", "history": spec.history, "height": spec.height,
+            net = {"arch": cfg.net.arch, "head": "uniform", "history": spec.history, "height": spec.height,
                    "width": spec.width, "n_actions": spec.n_actions}
-        eps = cfg.dqn.eval_epsilon if o.epsilon < 0 else o.epsilon
+        eps = rule_of(net).eval_epsilon(cfg) if o.epsilon < 0 else o.epsilon  # the run's, as its head reads it
         r = evaluate(cfg.env, net, weights, o.episodes or None, eps, o.seed, o.observations or None)
     except (ConfigError, CheckpointError, OSError, ValueError) as e:
         print(f"evaluation failed: {e}", file=sys.stderr)

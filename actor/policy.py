@@ -23,26 +23,27 @@ class Policy:
         self.version = -1
         self.epsilon = 1.0  # the learner's schedule (status and weights messages); a sampling rule ignores it
         self.state = self.acting.initial_state(games)
-        self.wants_logp = self.recurrent  # the behaviour log-probabilities, for a learner that asks for them
-        self.wants_q = False  # the Q-values of every step, for a learner that asks for priorities
-        self.last_q = None  # (games, actions) Q-values of the last step, when wanted
+        self.wants_logp = False  # each step's log-probabilities, for chunks that carry them
+        self.wants_q = False  # each step's network outputs, for chunks whose arrays are made from them
+        self.last_q = None  # the outputs' Q-values (games, actions) of the last step, when wanted
+        self.chunk_arrays(None)
 
     def chunk_arrays(self, asked: tuple | None) -> tuple:
         """The arrays each chunk carries: what the learner's settings list (settings.arrays),
-        or, from a learner that lists none, the base four and a recurrent policy's three more.
-        ValueError if this policy cannot give one of them. Listing behaviour_logp makes an
-        epsilon-greedy policy compute it (wants_logp)."""
-        if asked is None:
-            return REQUIRED_ARRAYS + (("behaviour_logp", "lstm_h", "lstm_c") if self.recurrent else ())
-        if not self.recurrent and {"lstm_h", "lstm_c"} & set(asked):
-            raise ValueError(f"the learner asks for {', '.join(asked)}, but its network ({self.net_desc['head']}) "
-                             "has no recurrent state to send")
-        if self.recurrent and "priorities" in asked:
-            raise ValueError("the learner asks for priorities, which need Q-values, but its network "
-                             f"({self.net_desc['head']}) has none")
-        self.wants_logp = self.recurrent or "behaviour_logp" in asked
-        self.wants_q = "priorities" in asked
-        return tuple(asked)
+        or, from a learner that lists none, the base four and what the acting rule sends such
+        a learner (`sends`). ValueError if the acting rule cannot fill one of them (its
+        `gives`: common/acting.py); what it needs to fill them (log-probabilities, outputs) is
+        then computed at every step."""
+        gives = dict(getattr(self.acting, "gives", {}))
+        arrays = REQUIRED_ARRAYS + tuple(getattr(self.acting, "sends", ())) if asked is None else tuple(asked)
+        extra = [name for name in arrays if name not in REQUIRED_ARRAYS]
+        lacking = [name for name in extra if name not in gives]
+        if lacking:
+            raise ValueError(f"the learner asks for {', '.join(lacking)}, which the acting rule of its network "
+                             f"({self.net_desc['head']}) cannot give (it gives {', '.join(gives) or 'none beyond the base'})")
+        needs = {gives[name] for name in extra}
+        self.wants_logp, self.wants_q = "logp" in needs, "outputs" in needs
+        return arrays
 
     def load(self, version: int, arrays: dict) -> None:
         """Wire arrays that must fit the network exactly (ValueError otherwise)."""

@@ -2,13 +2,27 @@
 
 Actors (one stack at a time), evaluation, `watch` and the policy service (a batch of clients'
 stacks) all call the same `step`, so a served action is the action an actor would take.
-Which rule acts follows from the network's head, never from an algorithm's name:
+Which rule acts follows from the network's head (common/networks.py's registry), never from an
+algorithm's name; each algorithm's folder registers its heads with their rule (DQN's
+epsilon-greedy, learner/algos/dqn/acting.py; A3C's sampling, learner/algos/a3c/acting.py).
 
-- `q` and `dueling` (DQN): epsilon-greedy over the Q-values (thesis 4.1, 5.4); when every stack of a batch
-  explores and no outputs are wanted, no forward pass is made (random play is nearly free).
-- `lstm_actor_critic` (A3C): sample the softmax policy (or take its most probable action), and
-  carry the LSTM state from step to step (thesis 4.2); the behaviour log-probability of each
-  chosen action is returned for the learner's off-policy checks.
+An acting rule is built as rule(model, seed) and has:
+
+- `recurrent`: whether it carries a state from step to step (then `initial_state(n)` makes
+  one for n stacks, a tuple of tensors whose first dimension is the stack);
+- `step(stacks, state=None, epsilon=0.0, greedy=None, outputs=True, logp=False) -> Step`:
+  epsilon a float or (n,) rates for a rule that explores so, greedy (n,) bool for a rule that
+  samples; outputs: the network's outputs wanted too; logp: the chosen actions'
+  log-probabilities wanted (a rule that gets them anyway returns them always);
+- `gives`: the arrays beyond the base four (protos/settings.py) it can fill for a chunk, each
+  with the step option it takes: "logp" (Step.logp), "outputs" (Step.outputs) or "state" (the
+  state before a chunk's first step);
+- `sends`: what it sends a learner whose welcome lists no arrays (protocol 3's first actors);
+- `eval_epsilon(cfg)`: its exploration while evaluated when none is given (`doomfleet
+  evaluate` and `watch` without --epsilon), read from the run's config.
+
+`uniform`, every action equally likely and no network to compute, is the one rule here: what
+an evaluator plays without weights, and the random baseline's (learner/algos/baseline.py).
 """
 from __future__ import annotations
 
@@ -17,103 +31,77 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from common.networks import build_network
+from common.networks import build_network, head, register_head
 
 
 @dataclass
 class Step:
     actions: np.ndarray  # (n,) int64
     logp: np.ndarray | None = None  # (n,) float32 log-probability of each chosen action (sampling rules; q on request)
-    outputs: dict = field(default_factory=dict)  # q (n, A), or probs (n, A) and value (n,), float32
-    state: tuple | None = None  # recurrent state after the step: (h, c), each (n, size)
+    outputs: dict = field(default_factory=dict)  # the network's, by name: q (n, A), or probs (n, A) and value (n,), float32
+    state: tuple | None = None  # recurrent state after the step: a tuple of tensors, each (n, ...)
 
 
-class QActing:
-    """Epsilon-greedy over a Q-network."""
+class Acting:
+    """Defaults of an acting rule's declarations (a rule need not derive from it)."""
 
     recurrent = False
+    gives: dict = {}
+    sends: tuple = ()
+
+    @staticmethod
+    def eval_epsilon(cfg) -> float:
+        return 0.0
+
+    def initial_state(self, n: int = 1):
+        return None
+
+
+class UniformActing(Acting):
+    """Every action equally likely, drawn from the seed's stream: one integer per stack and
+    step, no forward pass (the stream an epsilon-greedy rule at epsilon 1 draws)."""
+
+    gives = {"behaviour_logp": "logp"}
 
     def __init__(self, model: torch.nn.Module, seed: int):
         self.model = model
         self.n_actions = model.n_actions
         self._rng = np.random.default_rng(seed)
 
-    def initial_state(self, n: int = 1):
-        return None
-
     def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True,
              logp: bool = False) -> Step:
-        """stacks (n, history, h, w) uint8; epsilon a float or (n,) exploration rates; greedy is
-        ignored (epsilon 0 is greedy); logp: also the probability of each chosen action under
-        the epsilon-greedy rule, eps / A + (1 - eps) for the greedy action (a learner that asks
-        for behaviour_logp)."""
         n = len(stacks)
-        eps = np.broadcast_to(np.asarray(epsilon, np.float64), (n,))
-        uniform = bool((eps >= 1.0).all())
-        # epsilon 1 explores without a draw to decide it (the random stream of a uniform policy
-        # is then one integer per step, as it always was)
-        explore = np.ones(n, bool) if uniform else self._rng.random(n) < eps
-        if explore.all() and not outputs and (uniform or not logp):
-            actions = self._rng.integers(self.n_actions, size=n)
-            return Step(actions, np.full(n, -np.log(self.n_actions), np.float32) if logp else None)
-        with torch.inference_mode():
-            q = self.model(_on(self.model, stacks)).float().cpu()
-        best = q.argmax(1).numpy().astype(np.int64)
-        actions = best.copy()
-        if explore.any():
-            actions[explore] = self._rng.integers(self.n_actions, size=int(explore.sum()))
-        chosen = None
-        if logp:
-            e = np.minimum(eps, 1.0)
-            chosen = np.log(e / self.n_actions + (1.0 - e) * (actions == best)).astype(np.float32)
-        return Step(actions, chosen, outputs={"q": q.numpy().astype(np.float32)} if outputs else {})
+        actions = self._rng.integers(self.n_actions, size=n)
+        return Step(actions, np.full(n, -np.log(self.n_actions), np.float32) if logp else None)
 
 
-class LSTMActing:
-    """Sampling an LSTM actor-critic's softmax policy, one time step for the batch."""
+class NoNetwork(torch.nn.Module):
+    """The `uniform` head's network: nothing to compute, nothing to load."""
 
-    recurrent = True
+    recurrent = False
 
-    def __init__(self, model: torch.nn.Module, seed: int):
-        self.model = model
-        self._gen = torch.Generator().manual_seed(seed)
-
-    def initial_state(self, n: int = 1) -> tuple:
-        return self.model.initial_state(n)
-
-    def step(self, stacks: np.ndarray, state=None, epsilon=0.0, greedy=None, outputs: bool = True,
-             logp: bool = True) -> Step:
-        """state (h, c) before the step, each (n, size), or None for fresh episodes; greedy
-        (n,) bool takes the most probable action instead of a sample; epsilon is ignored (the
-        policy explores by sampling; the log-probabilities always come). The trunk and the LSTM see the batch as one time step,
-        exactly as the learner recomputes a rollout of one actor (bit for bit at n = 1)."""
-        n = len(stacks)
-        state = self.model.initial_state(n) if state is None else state
-        with torch.inference_mode():
-            logits, values, new_state = self.model(_on(self.model, stacks)[None], state)
-            # sampled on the CPU, whatever the model's device: one random stream for every device
-            log_probs = torch.log_softmax(logits[0].float(), -1).cpu()
-            probs = log_probs.exp()
-            actions = torch.multinomial(probs, 1, generator=self._gen)[:, 0]
-            if greedy is not None and np.any(greedy):
-                actions = torch.where(torch.from_numpy(np.asarray(greedy, bool)), probs.argmax(-1), actions)
-            logp = log_probs.gather(1, actions[:, None])[:, 0]
-        out = {"probs": probs.numpy().astype(np.float32), "value": values[0].float().cpu().numpy()} if outputs else {}
-        return Step(actions.numpy().astype(np.int64), logp.numpy().astype(np.float32), out, new_state)
+    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, normalize_input: bool = False):
+        super().__init__()
+        self.n_actions = n_actions
 
 
-def _on(model: torch.nn.Module, stacks: np.ndarray) -> torch.Tensor:
+register_head("uniform", NoNetwork, UniformActing)
+
+
+def as_input(model: torch.nn.Module, stacks: np.ndarray) -> torch.Tensor:
     """Observation stacks as a tensor on the model's device (no copy on the CPU)."""
     x = torch.from_numpy(np.ascontiguousarray(stacks))
     device = next(model.parameters()).device
     return x if device.type == "cpu" else x.to(device, non_blocking=False)
 
 
-ACTING = {"q": QActing, "dueling": QActing, "lstm_actor_critic": LSTMActing}  # by the network description's head
+def rule_of(net: dict) -> type:
+    """The acting rule's class of a network description's head (ValueError for an unknown one)."""
+    return head(net.get("head") if isinstance(net, dict) else None).acting
 
 
 def acting_for(net: dict, seed: int, model: torch.nn.Module | None = None):
     """The acting rule of a network description, over `model` (default: a new network built
     from the description, in eval mode)."""
     model = build_network(net).eval() if model is None else model
-    return ACTING[net["head"]](model, seed)
+    return rule_of(net)(model, seed)

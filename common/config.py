@@ -5,12 +5,19 @@ Precedence: defaults < TOML file (`--config FILE`, sections named like the datac
 command-line flags. The resolved config is written to the run directory and reused on resume.
 Units: an *observation* is one agent step (one stack of `history` frames); a *frame* (the
 thesis's "time step") is one rendered screen, `frame_skip` game tics.
+
+The sections here are the ones every run has. An algorithm's own hyperparameters are a section
+its folder registers (register_section: learner/algos/dqn/config.py's [dqn], ...), so a process
+knows the sections of the algorithms its plugins register (common/plugins.py) and only those.
+A Config holds the sections known when it is made.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 from dataclasses import dataclass, field
+
+from common import plugins
 
 try:
     import tomllib
@@ -19,7 +26,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 
 EVAL_SEED = 12345  # evaluation games are seeded with run.seed + this, every epoch alike
-EVAL_EPSILON = 0.05  # thesis 5.4: DQN's exploration while it is evaluated
+EVAL_EPSILON = 0.05  # thesis 5.4: the exploration of an evaluated epsilon-greedy policy (a policy client's default)
 
 
 class ConfigError(ValueError):
@@ -31,8 +38,12 @@ def opt(default, help: str, choices=None, min=None, max=None, required: bool = F
     return field(metadata={"help": help, "choices": choices, "min": min, "max": max, "required": required}, **kw)
 
 
+class Section:
+    """What every config section derives from: a dataclass of opt(...) fields."""
+
+
 @dataclass
-class EnvConfig:
+class EnvConfig(Section):
     """The game and the thesis's preprocessing (section 5.2, "Applied Preprocessing")."""
 
     scenario: str = opt("deathmatch", "bundled ViZDoom scenario name (deathmatch, basic, defend_the_center, ...) or a path to a .cfg")
@@ -52,80 +63,17 @@ class EnvConfig:
 
 
 @dataclass
-class NetConfig:
+class NetConfig(Section):
     """The convolutional Q-network (thesis 4.1 and its source, Mnih et al. 2013)."""
 
     arch: str = opt("mnih2013", "mnih2013: conv16 8x8/4, conv32 4x4/2, fc256 (the thesis's two-layer CNN); nature: conv32/64/64, fc512", ["mnih2013", "nature"])
 
 
 @dataclass
-class DQNConfig:
-    """DQN learning (thesis 4.1, 5.3, 5.4)."""
-
-    replay_capacity: int = opt(10_000, "replay memory size in transitions (observations) (5.4)", min=1)
-    batch_size: int = opt(64, "transitions sampled per update (5.4)", min=1, max=100000)
-    gamma: float = opt(0.99, "discount factor", min=0.0, max=1.0)
-    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)", min=0.0)
-    lr_final: float = opt(0.0, "learning rate at the end of training", min=0.0)
-    rmsprop_alpha: float = opt(0.99, "RMSProp decay (5.4)", min=0.0, max=1.0)
-    rmsprop_eps: float = opt(1e-6, "RMSProp epsilon", min=0.0)
-    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
-    learning_starts: int = opt(10_000, "observations collected before training and epsilon annealing start (5.4)", min=0)
-    epsilon_start: float = opt(1.0, "exploration epsilon before and at the start of annealing (5.4)", min=0.0, max=1.0)
-    epsilon_final: float = opt(0.1, "epsilon after annealing (5.4)", min=0.0, max=1.0)
-    epsilon_anneal_frames: int = opt(2_000_000, "frames (time steps) over which epsilon anneals (5.4: 2*10^6)", min=0)
-    eval_epsilon: float = opt(EVAL_EPSILON, "epsilon during evaluation (5.4)", min=0.0, max=1.0)
-    target_update_period: int = opt(1, "updates between target-network syncs; 1 = every step as in the thesis (4.1)", min=1)
-    replay_ratio: float = opt(1.0, "updates per observation received (4.1: one batch after each step); 0 = train as fast as possible, never throttle actors", min=0.0)
-    n_step: int = opt(1, "n-step returns: rewards of up to n steps of an episode summed before the bootstrap (1: the thesis's one-step Q-learning; Rainbow uses 3); built when sampled, the replay keeps one-step transitions", min=1, max=100)
-    loss: str = opt("mse", "TD loss: mse (Q-learning rule) or huber", ["mse", "huber"])
-    double: bool = opt(False, "double DQN targets: the online network picks the next action, the target network values it (van Hasselt et al. 2016; not in the thesis)")
-    dueling: bool = opt(False, "dueling head: Q = V + A - mean(A) over the same trunk (Wang et al. 2016; not in the thesis)")
-    normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (as --a3c.normalize_input; not in the thesis); the target network gets them with its weights")
-    optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --dqn.rmsprop_*) or adam (Kingma & Ba 2015, --dqn.adam_eps; not in the thesis)", ["rmsprop", "adam"])
-    adam_eps: float = opt(1.5e-4, "Adam's epsilon (Rainbow's 1.5e-4)", min=0.0)
-    replay_device: str = opt("host", "where the replay's uint8 frame ring lives: host (numpy, in the learner's memory) or learner (a tensor on --run.device: sampling a batch is one gather there and only indices cross to the GPU; it needs replay_capacity * frames per step * 1.25 * 4.8 KB of GPU memory)", ["host", "learner"])
-    replay_compress: str = opt("none", "pack the replay's frames (lossless; on the host only): zlib keeps 0.69-0.74 of their bytes on DeathMatch and basic frames, and unpacking costs about 50 us a frame when a batch is built; lz4 keeps 0.93-0.95, at a fifth of the cost; none stores them raw (BENCHMARKS.md, Replay at scale)", ["none", "lz4", "zlib"])
-    prioritized: bool = opt(False, "prioritized replay (Schaul et al. 2016, proportional; not in the thesis): transitions drawn in proportion to (|TD error| + priority_eps)^priority_alpha, new ones at the largest priority seen, the loss weighted by importance weights")
-    actor_priorities: bool = opt(False, "Ape-X (Horgan et al. 2018): each new transition's first priority is the actor's own one-step TD error |r + gamma max Q(s') - Q(s, a)| under the weights it acts with (a chunk's `priorities` array), not the largest priority seen; with --dqn.prioritized. Every actor then makes a forward pass on every step")
-    priority_alpha: float = opt(0.6, "prioritized replay: how much priorities count (0 = uniform)", min=0.0, max=1.0)
-    priority_beta: float = opt(0.4, "prioritized replay: the importance weights' exponent at the start, annealed to 1 over the run", min=0.0, max=1.0)
-    priority_eps: float = opt(1e-6, "prioritized replay: added to |TD error|, so no transition is never drawn again", min=1e-12)
-    replay_snapshot: bool = opt(False, "save the replay memory beside each checkpoint (uint8 frames, about 0.4 GB at the thesis's sizes) and restore it on --resume, so training goes on at once")
-
-
-@dataclass
-class A3CConfig:
-    """LSTM-A3C learning (thesis 4.2, 5.4; Mnih et al. 2016), with --run.algo a3c."""
-
-    rollout_steps: int = opt(5, "agent steps per rollout: gradients are applied every 5 observations (5.4)", min=1, max=1024)
-    gamma: float = opt(0.99, "discount factor", min=0.0, max=1.0)
-    lr: float = opt(2e-5, "RMSProp learning rate at the start, decayed linearly over training (5.4)", min=0.0)
-    lr_final: float = opt(0.0, "learning rate at the end of training", min=0.0)
-    rmsprop_alpha: float = opt(0.99, "RMSProp decay of the one optimizer all actors' updates share (5.4)", min=0.0, max=1.0)
-    rmsprop_eps: float = opt(1e-6, "RMSProp epsilon, added to the root of the running mean square; keep it small: a large one (0.1 is Mnih et al. 2016's value, inside the root in TensorFlow) turns small gradients into plain SGD steps", min=0.0)
-    entropy_beta: float = opt(0.01, "entropy regularization factor beta (5.4)", min=0.0)
-    value_coef: float = opt(0.5, "scale of the critic's loss (5.4)", min=0.0)
-    grad_clip: float = opt(10.0, "clip every gradient element to [-c, c] (5.3); 0 disables", min=0.0)
-    optimizer: str = opt("rmsprop", "rmsprop (thesis 5.4, --a3c.rmsprop_*) or adam (--a3c.adam_eps; not in the thesis)", ["rmsprop", "adam"])
-    adam_eps: float = opt(1e-6, "Adam's epsilon", min=0.0)
-    lstm_size: int = opt(256, "LSTM units after the convolutional trunk (4.2)", min=1, max=8192)
-    batch_rollouts: int = opt(1, "rollouts applied as one update; 1 = the thesis's A3C, an update per rollout as it arrives; more is faster per rollout", min=1, max=1024)
-    learning_starts: int = opt(0, "observations before the first update; rollouts before it are counted and dropped (0 = the thesis: learn from the first rollout; a number beyond the budget measures collection alone, tests/bench/race.py's collect-a3c)", min=0)
-    exact_recompute: bool = opt(False, "recompute rollouts one time step at a time, bit for bit what actors of one game (--run.games_per_actor 1) computed (slower); false: the trunk over all of a batch's frames in one pass (the last bits differ)")
-    normalize_input: bool = opt(False, "each input pixel at its running mean and standard deviation, kept by the learner's updates and sent with the weights (Sample Factory's normalize_input; not in the thesis): a static background goes to 0 and what moves stands out")
-    normalize_advantages: bool = opt(False, "scale each update's policy-gradient advantages to mean 0 and standard deviation 1 (PPO and Sample Factory do; not in the thesis): rewards scaled small (basic's 0.01) no longer leave the entropy bonus in charge")
-    max_policy_lag: int = opt(0, "drop rollouts whose weights are more than this many versions old; 0 keeps all", min=0)
-    correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])
-    vtrace_rho_bar: float = opt(1.0, "V-trace truncation of the importance weights rho", min=0.0)
-    vtrace_c_bar: float = opt(1.0, "V-trace truncation of the trace coefficients c", min=0.0)
-
-
-@dataclass
-class RunConfig:
+class RunConfig(Section):
     """The run: budget, seeds, where things go."""
 
-    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), random (no training: the uniform random policy evaluated each epoch as a baseline), or one registered in learner/algos/registry.py")
+    algo: str = opt("dqn", "learning algorithm: dqn (thesis 4.1), a3c (LSTM-A3C, thesis 4.2), random (no training: the uniform random policy evaluated each epoch as a baseline), or one a plugin registers (common/plugins.py)")
     seed: int = opt(1, "the run's seed: the learner's, its evaluations', and the one each actor it welcomes is given (a seed of its own, drawn from this one)")
     epochs: int = opt(20, "training epochs (5.4)", min=1)
     epoch_observations: int = opt(0, "observations (agent steps) per epoch; 0 = the algorithm's (thesis 5.4: 5*10^4 for DQN, 8*10^5 for A3C)", min=0)
@@ -154,7 +102,7 @@ class RunConfig:
 
 
 @dataclass
-class ServiceConfig:
+class ServiceConfig(Section):
     """Where the learner listens. Actors need only the control address."""
 
     host: str = opt("127.0.0.1", "interface the learner binds; 0.0.0.0 for actors on other machines")
@@ -166,12 +114,12 @@ class ServiceConfig:
     keys: str = opt("", "folder of the learner's CURVE keys (OUT/learner from `doomfleet keys OUT`): every socket authenticated and encrypted; only listed actors and clients get in")
     authorized: str = opt("", "folder of the public keys admitted (actorN.key, clientN.key); empty = the keys folder's authorized/. For a Secret of them mounted whole (Kubernetes): a key added to it is mounted at the next start")
     insecure: bool = opt(False, "allow binding beyond loopback without --service.keys (a trusted network only)")
-    decode_threads: int = opt(0, "threads that read and decode experience off the learner's loop: 0 = the loop does it (the default: on 2 cores a thread only takes turns with it); 1 = one thread reads and decodes; N > 1 = one reads, N decode, each actor's chunks on one of them, in order", min=0, max=64)
+    decode_threads: int = opt(0, "threads that read and decode experience off the learner's loop: 0 = the loop does it (the default); 1 = one thread reads and decodes; N > 1 = one reads, N decode, each actor's chunks on one of them, in order (what each gains: BENCHMARKS.md, The learner on a device)", min=0, max=64)
     metrics_port: int = opt(0, "HTTP port for Prometheus metrics (/metrics) and health (/healthz: the loop turns; /readyz: actors can join), on --service.host; 0 = none", min=0, max=65535)
 
 
 @dataclass
-class GroupConfig:
+class GroupConfig(Section):
     """Several learners that take every update together (learner/algos/group.py,
     learner/lockstep.py). One learner (learners 1) is a single learner as it always was."""
 
@@ -185,7 +133,7 @@ class GroupConfig:
 
 
 @dataclass
-class PolicyConfig:
+class PolicyConfig(Section):
     """The policy service (beside the learner on port+3, or `doomfleet serve`): dynamic batching
     and sessions."""
 
@@ -197,57 +145,96 @@ class PolicyConfig:
     max_message_mb: int = opt(64, "largest request accepted, MiB", min=1, max=1024)
 
 
-@dataclass
-class Config:
-    env: EnvConfig = field(default_factory=EnvConfig)
-    net: NetConfig = field(default_factory=NetConfig)
-    dqn: DQNConfig = field(default_factory=DQNConfig)
-    a3c: A3CConfig = field(default_factory=A3CConfig)
-    run: RunConfig = field(default_factory=RunConfig)
-    service: ServiceConfig = field(default_factory=ServiceConfig)
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    group: GroupConfig = field(default_factory=GroupConfig)
+BUILT_IN = {"env": EnvConfig, "net": NetConfig, "run": RunConfig, "service": ServiceConfig, "policy": PolicyConfig,
+            "group": GroupConfig}
+_BEFORE_ALGORITHMS = ("env", "net")  # the algorithms' sections come after these (in --help and config.json)
+_registered: dict = {}  # name -> section class, registered by the algorithms' folders and plugins
 
-    def __getattr__(self, name: str):
-        """A section added with add_section (an algorithm's own), made at its first use."""
-        cls = SECTIONS.get(name) if not name.startswith("_") else None
-        if cls is None:
-            raise AttributeError(name)
-        self.__dict__[name] = section = cls()
-        return section
+
+def register_section(name: str, cls) -> None:
+    """Add a config section, an algorithm's own hyperparameters (its folder, or a plugin, does):
+    `[name]` in a TOML file, `--name.field` flags, `cfg.name` of every Config made after. The
+    class is a dataclass deriving from Section. Registering the same class again is a no-op."""
+    if not name.isidentifier() or name.startswith("_") or hasattr(Config, name):
+        raise ValueError(f"{name!r} cannot name a config section")
+    if not (isinstance(cls, type) and issubclass(cls, Section) and dataclasses.is_dataclass(cls)):
+        raise TypeError(f"section [{name}]: {cls!r} is not a dataclass deriving from common.config.Section")
+    known = BUILT_IN.get(name) or _registered.get(name)
+    if known is not None and known is not cls:
+        raise ValueError(f"a config section [{name}] exists already")
+    _registered[name] = cls
+
+
+def unregister_section(name: str) -> None:
+    """Undo register_section (a test's or a plugin's); the built-in sections stay."""
+    if name in BUILT_IN:
+        raise ValueError(f"[{name}] is a built-in section")
+    _registered.pop(name, None)
+
+
+def known_sections() -> dict:
+    """Every section this process knows, name -> class, in their order: [env], [net], the
+    algorithms' (their plugins loaded first), [run], [service], [policy], [group]."""
+    plugins.load()
+    first = {k: BUILT_IN[k] for k in _BEFORE_ALGORITHMS}
+    return {**first, **_registered, **{k: v for k, v in BUILT_IN.items() if k not in first}}
+
+
+class Config:
+    """A run's settings: one section object per concern, each an attribute (cfg.env, cfg.dqn,
+    ...). Its sections are those known when it is made (known_sections); a section object may
+    be replaced by another of its class."""
+
+    def __init__(self, **given):
+        known = known_sections()
+        unknown = sorted(set(given) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown section [{unknown[0]}]; known: {', '.join(known)}")
+        object.__setattr__(self, "_sections", tuple(known))
+        for name, cls in known.items():
+            object.__setattr__(self, name, cls())
+        for name, section in given.items():
+            setattr(self, name, section)
+
+    @property
+    def sections(self) -> tuple:
+        """The names of its sections, in order."""
+        return self._sections
+
+    def __setattr__(self, name: str, value) -> None:
+        if name not in self._sections:
+            raise AttributeError(f"a Config has no section {name!r}; it has {', '.join(self._sections)}")
+        want = type(getattr(self, name))
+        if type(value) is not want:
+            raise TypeError(f"[{name}] must be a {want.__name__}, got {type(value).__name__}")
+        object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict:
-        out = dataclasses.asdict(self)
-        out.update({name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS if name not in out})
-        return out
+        return {name: values_of(getattr(self, name)) for name in self._sections}
 
     @classmethod
     def from_dict(cls, data: dict, only_known: bool = False) -> "Config":
         """only_known: sections this process does not know are left out (an evaluator of a run
-        whose algorithm registered a section of its own needs the game's sections only)."""
+        whose algorithm's plugin it lacks needs the game's sections only)."""
         cfg = cls()
         if only_known and isinstance(data, dict):
-            data = {k: v for k, v in data.items() if k in SECTIONS}
+            data = {k: v for k, v in data.items() if k in cfg.sections}
         merge(cfg, data, "")
         return cfg
 
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Config) and self.to_dict() == other.to_dict()
 
-SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)}
+    __hash__ = None
 
-
-def add_section(name: str, cls) -> None:
-    """A config section beyond the ones above (an algorithm's own hyperparameters,
-    learner/algos/registry.py): `[name]` in a TOML file, `--name.field` flags, `cfg.name`."""
-    if name in SECTIONS and SECTIONS[name] is not cls:
-        raise ValueError(f"a config section [{name}] exists already")
-    SECTIONS[name] = cls
+    def __repr__(self) -> str:
+        return f"Config({', '.join(f'{name}={getattr(self, name)!r}' for name in self._sections)})"
 
 
-def remove_section(name: str) -> None:
-    """Undo add_section (the built-in sections stay)."""
-    if name in (f.name for f in dataclasses.fields(Config)):
-        raise ValueError(f"[{name}] is a built-in section")
-    SECTIONS.pop(name, None)
+def values_of(section) -> dict:
+    """A section's values as a plain dict (lists as new lists)."""
+    return {f.name: list(v) if isinstance(v := getattr(section, f.name), list) else v
+            for f in dataclasses.fields(section)}
 
 
 def coerce(name: str, f: dataclasses.Field, value):
@@ -273,8 +260,8 @@ def merge(cfg: Config, data: dict, origin: str) -> None:
     if not isinstance(data, dict):
         raise ConfigError(f"{origin or 'config'}: expected a table of sections")
     for section, values in data.items():
-        if section not in SECTIONS:
-            raise ConfigError(f"{origin}unknown section [{section}]; known: {', '.join(SECTIONS)}")
+        if section not in cfg.sections:
+            raise ConfigError(f"{origin}unknown section [{section}]; known: {', '.join(cfg.sections)}")
         obj = getattr(cfg, section)
         if not isinstance(values, dict):
             raise ConfigError(f"{origin}[{section}] must be a table")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from common.config import SECTIONS, ConfigError, coerce
+from common.config import ConfigError, coerce, known_sections
 
 
 def _add_field(group, flag: str, dest: str, f: dataclasses.Field) -> None:
@@ -24,10 +24,11 @@ def _add_field(group, flag: str, dest: str, f: dataclasses.Field) -> None:
 
 
 def add_flags(parser, sections=None) -> None:
-    """One `--section.field` flag per config field (of every section, unless named); help from
-    the field's metadata."""
-    for section in sections or tuple(SECTIONS):
-        cls = SECTIONS[section]
+    """One `--section.field` flag per config field (of every section this process knows,
+    common.config.known_sections, unless named); help from the field's metadata."""
+    known = known_sections()
+    for section in sections or tuple(known):
+        cls = known[section]
         group = parser.add_argument_group(f"[{section}]", (cls.__doc__ or "").strip())
         for f in dataclasses.fields(cls):
             _add_field(group, f"--{section}.{f.name}", f"{section}.{f.name}", f)

@@ -1,15 +1,21 @@
-"""The thesis's networks (section 4.1): a convolutional trunk over stacked frames, and heads.
+"""The thesis's convolutional trunk over stacked frames (section 4.1), and the registry of the
+heads built on it: a network description names its head, which an algorithm's folder (or a
+plugin, common/plugins.py) registers with the rule that acts with it. The heads themselves live
+with their algorithms (learner/algos/dqn/networks.py, learner/algos/a3c/networks.py).
 
-Inputs are uint8 frame stacks (B, history, H, W); they are scaled to [0, 1] here, on the way
-into the network, and nowhere else.
+Inputs are uint8 frame stacks (B, history, H, W); they are scaled to [0, 1] in the trunk, on
+the way into the network, and nowhere else.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import torch
 from torch import nn
+
+from common import plugins
 
 # (out_channels, kernel, stride) per conv layer, then the fully connected width.
 ARCHS = {
@@ -114,112 +120,69 @@ class ConvTrunk(nn.Module):
         return self.fc(self.conv(x))
 
 
-class QNetwork(nn.Module):
-    """Q-values for all actions at once, from a state alone (DQN, thesis 4.1)."""
-
-    recurrent = False
-
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int,
-                 normalize_input: bool = False):
-        super().__init__()
-        self.n_actions = n_actions
-        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
-        self.head = nn.Linear(self.trunk.out_dim, n_actions)
-
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(frames))
-
-
-class DuelingQNetwork(nn.Module):
-    """Q-values as a state value plus each action's advantage over the mean advantage
-    (Wang et al. 2016), over the same trunk: Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a').
-    Not in the thesis: `--dqn.dueling true`."""
-
-    recurrent = False
-
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int,
-                 normalize_input: bool = False):
-        super().__init__()
-        self.n_actions = n_actions
-        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
-        self.value = nn.Linear(self.trunk.out_dim, 1)
-        self.advantage = nn.Linear(self.trunk.out_dim, n_actions)
-
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        x = self.trunk(frames)
-        a = self.advantage(x)
-        return self.value(x) + a - a.mean(dim=1, keepdim=True)
-
-
-class RecurrentActorCritic(nn.Module):
-    """LSTM-A3C (thesis 4.2): the DQN's convolutional trunk, one LSTM layer, then a softmax
-    policy head and a value head of size one that share everything below them."""
-
-    recurrent = True
-
-    def __init__(self, arch: str, history: int, height: int, width: int, n_actions: int, lstm_size: int = 256,
-                 normalize_input: bool = False):
-        super().__init__()
-        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
-        self.lstm = nn.LSTMCell(self.trunk.out_dim, lstm_size)
-        self.policy = nn.Linear(lstm_size, n_actions)
-        self.value = nn.Linear(lstm_size, 1)
-        self.lstm_size = lstm_size
-
-    def initial_state(self, batch: int = 1) -> tuple:
-        z = torch.zeros(batch, self.lstm_size, device=self.policy.weight.device)
-        return z, z.clone()
-
-    def forward(self, frames: torch.Tensor, state: tuple, starts: torch.Tensor | None = None):
-        """frames (T, B, history, H, W) uint8; state (h, c) each (B, lstm_size) before the first
-        step; starts (T, B) bool: an episode begins at that step, so the state is zeroed first.
-        Returns logits (T, B, A), values (T, B) and the state after the last step.
-
-        Trunk and heads run one time step at a time, as on the actor, so a rollout recomputed
-        here (B = 1) gives bit for bit the numbers the actor computed (the learner's
-        --a3c.exact_recompute; its updates otherwise use `sequences`)."""
-        h, c = state
-        logits, values = [], []
-        for t in range(frames.shape[0]):
-            if starts is not None:
-                keep = (~starts[t]).float().unsqueeze(1)
-                h, c = h * keep, c * keep
-            h, c = self.lstm(self.trunk(frames[t]), (h, c))
-            logits.append(self.policy(h))
-            values.append(self.value(h).squeeze(-1))
-        return torch.stack(logits), torch.stack(values), (h, c)
-
-    def sequences(self, frames: torch.Tensor, lengths: list, state: tuple):
-        """B sequences of different lengths, one after the other in frames (sum(lengths),
-        history, H, W) uint8, each from its own state (h, c) (B, lstm_size). The trunk sees only
-        the real frames, in one call; the LSTM then runs over them padded to the longest, in one
-        call (padding comes after a sequence's end, so no real step reads it). Returns logits
-        (longest, B, A) and values (longest, B); past a sequence's end they are padding. The
-        numbers are `forward`'s but for the last bits (a convolution over a larger batch)."""
-        feats = self.trunk(frames).split(list(lengths))
-        padded = nn.utils.rnn.pad_sequence(feats)  # (longest, B, features)
-        cell, (h, c) = self.lstm, state
-        # in float32 whatever autocast says: its rule for cuDNN's LSTM is float16 (not the
-        # bfloat16 asked for), whose backward pass underflows without a loss scaler
-        with torch.autocast(padded.device.type, enabled=False):
-            hs = torch.lstm(padded.float(), (h.unsqueeze(0).float(), c.unsqueeze(0).float()),
-                            [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
-                            True, 1, 0.0, self.training, False, False)[0]
-        return self.policy(hs), self.value(hs).squeeze(-1)
-
-
-HEADS = {"q": QNetwork, "dueling": DuelingQNetwork, "lstm_actor_critic": RecurrentActorCritic}  # a network description's "head"
 SIZES = ("history", "height", "width", "n_actions")
+
+
+@dataclass(frozen=True)
+class Head:
+    """A network description's `head`: the network it names and the rule that acts with it.
+    The network is built as network(arch, history, height, width, n_actions, **sizes) (and
+    normalize_input=True where the description asks for it); `sizes` are the integer fields a
+    description of this head carries beyond SIZES (A3C's lstm_size); the acting rule is built
+    as acting(model, seed) (common/acting.py)."""
+
+    name: str
+    network: type
+    acting: type
+    sizes: tuple = ()
+
+
+_HEADS: dict = {}  # name -> Head, registered by the algorithms' folders and plugins
+
+
+def register_head(name: str, network: type, acting: type, sizes: tuple = ()) -> None:
+    """Add a head (an algorithm's folder or a plugin does, in every process that builds it).
+    Registering the same one again is a no-op; another under a name taken is a ValueError."""
+    head = Head(name, network, acting, tuple(sizes))
+    if _HEADS.get(name, head) != head:
+        raise ValueError(f"a head named {name!r} is registered already")
+    _HEADS[name] = head
+
+
+def unregister_head(name: str) -> None:
+    """Undo register_head (a test's or a plugin's)."""
+    _HEADS.pop(name, None)
+
+
+def head(name) -> Head:
+    """The registered head of that name (the process's plugins are loaded first if it is not
+    known yet); ValueError for a name no plugin registers."""
+    if name not in _HEADS:
+        plugins.load()
+    try:
+        return _HEADS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown head {name!r:.80}; known: {', '.join(_HEADS) or 'none'} (heads are registered by "
+                         "plugins, common/plugins.py: an installed doomfleet older than its entry points needs "
+                         "`pip install -e .` again)") from None
+
+
+def known_heads() -> tuple:
+    plugins.load()
+    return tuple(_HEADS)
 
 
 def check_description(net) -> dict:
     """A network description from the wire or a checkpoint, checked before anything is built
-    from it: {"arch", "head", "history", "height", "width", "n_actions"} and, for a recurrent
-    head, "lstm_size"; optionally "normalize_input" (a bool). Raises ValueError."""
-    if not isinstance(net, dict) or net.get("arch") not in ARCHS or net.get("head") not in HEADS:
+    from it: {"arch", "head", "history", "height", "width", "n_actions"} and the sizes its head
+    declares (A3C's "lstm_size"); optionally "normalize_input" (a bool). Raises ValueError."""
+    if not isinstance(net, dict) or net.get("arch") not in ARCHS or type(net.get("head")) is not str:
         raise ValueError(f"bad network description {net!r:.300}: arch must be one of {', '.join(ARCHS)}, "
-                         f"head one of {', '.join(HEADS)}")
-    sizes = SIZES + (("lstm_size",) if HEADS[net["head"]].recurrent else ())
+                         "head the name of one")
+    try:
+        sizes = SIZES + head(net["head"]).sizes
+    except ValueError as e:
+        raise ValueError(f"bad network description {net!r:.300}: {e}") from None
     if not all(type(net.get(k)) is int and 0 < net[k] < 8192 for k in sizes):
         raise ValueError(f"bad network description {net!r:.300}: {', '.join(sizes)} must be integers in 1..8191")
     if type(net.get("normalize_input", False)) is not bool:
@@ -231,10 +194,11 @@ def build_network(net: dict) -> nn.Module:
     """The network a description (sent in welcome, weights and policy_info messages, and kept
     in checkpoints) names; raises ValueError for one that names none."""
     check_description(net)
-    extra = {"lstm_size": net["lstm_size"]} if HEADS[net["head"]].recurrent else {}
+    h = head(net["head"])
+    extra = {k: net[k] for k in h.sizes}
     if net.get("normalize_input", False):
         extra["normalize_input"] = True
-    return HEADS[net["head"]](net["arch"], net["history"], net["height"], net["width"], net["n_actions"], **extra)
+    return h.network(net["arch"], net["history"], net["height"], net["width"], net["n_actions"], **extra)
 
 
 def to_arrays(module: nn.Module) -> dict:

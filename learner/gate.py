@@ -13,9 +13,14 @@ in this order, and the first rule broken names the refusal:
 5. game: below the run's `settings.games`                            `bad_game`
 6. arrays: exactly those the algorithm declares                      `missing_array`, `unknown_array`
 7. fields: 1 <= n_steps <= steps_per_message, not terminal and truncated together   `bad_field`
-8. layout: frames of the run's size, as many as the layout needs; LSTM state shapes `bad_shape`
-9. values: actions in range, finite rewards and states, log-probabilities <= 0, priorities finite and >= 0   `bad_value`
+8. layout: frames of the run's size, as many as the layout needs; the shapes the algorithm
+   declares for its own arrays (A3C's LSTM state)                   `bad_shape`
+9. values: actions in range, finite rewards; the bounds the algorithm declares for its own
+   arrays (finite, log-probabilities <= 0, priorities >= 0)          `bad_value`
 10. episode: continues its stream's open episode, or opens a new one `bad_sequence`
+
+An algorithm declares each array it asks of actors beyond the base four with an `ArrayCheck`
+(its record's `arrays`, learner/algos/base.py); the gate knows no array by name but those four.
 
 What passes comes out as a `Chunk`: the arrays, the stream it continues and what the
 algorithm's assembler kept of that stream (its `tail`), and sane counters (frames played,
@@ -28,6 +33,7 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -39,6 +45,23 @@ MAX_OPEN = 4096  # open episode streams kept; the longest idle goes first
 
 
 @dataclass(frozen=True)
+class ArrayCheck:
+    """What the gate asks of an array an algorithm declares (beyond what the codec checked of
+    it: its dtype and symbolic shape, protos/messages.py): its shape, a function of the run's
+    spec (None: the codec's check alone), and its values: finite, and within [low, high]
+    (`means` says what the bound is, for the refusal)."""
+
+    shape: Callable[[ObsSpec], tuple] | None = None
+    finite: bool = True
+    low: float | None = None
+    high: float | None = None
+    means: str = ""
+
+
+LOG_PROBABILITIES = ArrayCheck(high=1e-6, means="<= 0 (log-probabilities)")  # (float32 rounding allowed for)
+
+
+@dataclass(frozen=True)
 class Rules:
     """What a chunk of this run must be."""
 
@@ -47,6 +70,13 @@ class Rules:
     games: int = 1  # settings.games
     steps_per_message: int = 1024  # settings.steps_per_message: the most steps a chunk holds
     action_repeat: int = 1  # env.action_repeat: bounds frames_played
+    checks: dict = field(default_factory=dict)  # array -> ArrayCheck, for those beyond the base four (default: finite)
+
+    def check_of(self, name: str) -> ArrayCheck:
+        return self.checks.get(name, DEFAULT_CHECK)
+
+
+DEFAULT_CHECK = ArrayCheck()
 
 
 @dataclass
@@ -98,6 +128,7 @@ class Gate:
     def __init__(self, rules: Rules, actors=None, max_open: int = MAX_OPEN):
         self.rules, self.actors, self.max_open = rules, actors, max_open
         self._arrays = frozenset(rules.arrays)
+        self._own = tuple((name, rules.check_of(name)) for name in rules.arrays if name not in BASE_ARRAYS)
         # (actor, game) -> (episode_id, next seq, tail, steps applied so far)
         self.open: collections.OrderedDict = collections.OrderedDict()
 
@@ -178,22 +209,24 @@ class Gate:
         want = expected_frames(m["n_steps"], m["first"], m["terminal"], spec)
         if frames.shape[0] != want:
             raise ProtocolError("bad_shape", f"{frames.shape[0]} frames for {m['n_steps']} steps, layout needs {want}")
-        for name in ("lstm_h", "lstm_c"):
-            if name in a and a[name].shape != (spec.lstm_layers, spec.lstm_size):
-                raise ProtocolError("bad_shape", f"{name} is {a[name].shape}, the network's state is "
-                                    f"{(spec.lstm_layers, spec.lstm_size)}")
+        for name, check in self._own:
+            if check.shape is not None and a[name].shape != (need := tuple(check.shape(spec))):
+                raise ProtocolError("bad_shape", f"{name} is {a[name].shape}, this run's is {need}")
 
     def _check_values(self, a: dict) -> None:
         actions, n_actions = a["actions"], self.rules.spec.n_actions
         if actions.size and (actions.min() < 0 or actions.max() >= n_actions):
             raise ProtocolError("bad_value", f"action outside [0, {n_actions})")
-        for name in ("rewards", "raw_rewards", "behaviour_logp", "lstm_h", "lstm_c"):
-            if name in a and not np.isfinite(a[name]).all():
+        for name in ("rewards", "raw_rewards"):
+            if not np.isfinite(a[name]).all():
                 raise ProtocolError("bad_value", f"{name} not finite")
-        if "behaviour_logp" in a and (a["behaviour_logp"] > 1e-6).any():
-            raise ProtocolError("bad_value", "behaviour_logp must be <= 0")
-        if "priorities" in a and not (np.isfinite(a["priorities"]).all() and (a["priorities"] >= 0).all()):
-            raise ProtocolError("bad_value", "priorities must be finite and >= 0")
+        for name, check in self._own:
+            x = a[name]
+            if check.finite and not np.isfinite(x).all():
+                raise ProtocolError("bad_value", f"{name} not finite")
+            if (check.low is not None and (x < check.low).any()) or (check.high is not None and (x > check.high).any()):
+                bounds = check.means or f"in [{check.low}, {check.high}]"
+                raise ProtocolError("bad_value", f"{name} must be {bounds}")
 
     def _continues(self, m: dict, stream: tuple) -> tuple:
         """(tail, step) the chunk continues from: (None, 0) for an episode's first chunk."""

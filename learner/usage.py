@@ -1,9 +1,12 @@
 """The learner's command line, without the learner: `doomfleet` builds its parsers from this
-(and its `--help` answers) before torch is imported; learner/cli.py runs what it parsed."""
+(its `--help` answers without torch; a command's flags are the config sections this process
+knows, its algorithms' among them, common.config.known_sections); learner/cli.py runs what it
+parsed."""
 from __future__ import annotations
 
 import argparse
 
+from common.config import known_sections
 from common.flags import add_flags
 from common.logs import add_log_level
 
@@ -15,7 +18,8 @@ rendered screen (the thesis's "time step", --env.frame_skip game tics)."""
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE.toml", help="TOML file with [env], [net], [dqn], [a3c], [run], [service], [policy] tables")
+    tables = ", ".join(f"[{name}]" for name in known_sections())
+    p.add_argument("--config", metavar="FILE.toml", help=f"TOML file with {tables} tables")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint "
                        "(its saved config is used; flags given here override it)")

@@ -16,7 +16,7 @@ import pytest
 import torch
 from conftest import wait_until
 
-from common.config import Config, opt
+from common.config import Config, Section, opt
 from common.networks import build_network
 from common.scenario import button_names, obs_spec
 from learner.algos import optim, registry
@@ -31,7 +31,7 @@ EPSILON = 0.5
 
 # -- the algorithm: what a contributor writes in learner/algos/tinypg/ ---------------------------
 @dataclass
-class TinyPGConfig:
+class TinyPGConfig(Section):
     """A feed-forward policy gradient on a Q head's outputs as logits (a test's algorithm)."""
 
     lr: float = opt(1e-3, "learning rate", min=0.0)

@@ -1,6 +1,6 @@
 """What the learner service asks of an algorithm: its record (`Algorithm`, one per folder of
-the wing, listed in registry.py) and its trainer's small role interfaces, in the manner of
-Acme's. Every trainer is a `Trainer`; the others are capabilities a trainer may have, and the
+the wing: its algorithm.py, listed in registry.py) and its trainer's small role interfaces, in
+the manner of Acme's. Every trainer is a `Trainer`; the others are capabilities a trainer may have, and the
 service uses each only where the trainer has it (no no-op methods to fill in).
 
 A trainer reads the service's counters through `Progress` and never writes them; it takes
@@ -14,7 +14,7 @@ from typing import Callable, NamedTuple, Protocol, runtime_checkable
 from torch import nn
 
 from common.config import Config, RunConfig
-from learner.gate import BASE_ARRAYS, Chunk, Rules
+from learner.gate import BASE_ARRAYS, ArrayCheck, Chunk, Rules
 from protos.experience import ObsSpec
 
 
@@ -113,7 +113,8 @@ class Algorithm:
     description, whose head fixes the acting rule, common/acting.py), the trainer the learner
     service drives, which of the trainer's state dicts holds the acting network in a
     checkpoint, the thesis's epoch and evaluation sizes, the agent steps per experience
-    message, the arrays a chunk carries, and how it is evaluated."""
+    message, the arrays a chunk carries and how the gate checks them, the actor settings it
+    adds, how it is evaluated, and its part of the progress line."""
 
     name: str
     network: Callable[[Config, ObsSpec], tuple]  # -> (network description, experience spec)
@@ -123,22 +124,32 @@ class Algorithm:
     eval_observations: int  # thesis 5.4
     steps_per_message: Callable[[Config], int]
     games: int | None = None  # games `doomfleet train` plays at once, --run.games_per_actor to a process; None: a process per core
-    arrays: tuple | Callable[[Config], tuple] = ()  # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays); a function of the config where options add some
+    # what a chunk carries beyond frames, actions, rewards and raw_rewards (settings.arrays):
+    # names, or name -> learner.gate.ArrayCheck (a name alone: finite values); a function of the
+    # config where options add some
+    arrays: tuple | dict | Callable[[Config], tuple | dict] = ()
     eval_epsilon: Callable[[Config], float] = lambda cfg: 0.0  # exploration of an epsilon-greedy head while evaluated
-    config: tuple | None = None  # (section name, dataclass): a section of its own beyond common/config.py's
+    config: tuple | None = None  # (section name, dataclass): its config section, registered with it
+    settings: Callable[[Config], dict] = lambda cfg: {}  # ActorSettings fields it sets (protos/settings.py), e.g. priority_gamma
+    progress: Callable[[dict], list] = lambda row: []  # its parts of the progress line, from a metrics row (learner/run/progress.py)
 
     @property
     def trains(self) -> bool:
         return self.trainer is not None
 
+    def array_checks(self, cfg: Config) -> dict:
+        """Each array it asks of actors beyond the base four, with the gate's check of it."""
+        arrays = self.arrays(cfg) if callable(self.arrays) else self.arrays
+        return dict(arrays) if isinstance(arrays, dict) else {name: ArrayCheck() for name in arrays}
+
     def chunk_arrays(self, cfg: Config) -> tuple:
         """Every array a chunk carries for it (the gate's rules, the welcome's settings.arrays)."""
-        return BASE_ARRAYS + tuple(self.arrays(cfg) if callable(self.arrays) else self.arrays)
+        return BASE_ARRAYS + tuple(self.array_checks(cfg))
 
     def rules(self, cfg: Config, spec: ObsSpec) -> Rules:
         """What the gate admits for this algorithm (learner/gate.py)."""
         return Rules(spec, self.chunk_arrays(cfg), cfg.run.games_per_actor, self.steps_per_message(cfg),
-                     cfg.env.action_repeat)
+                     cfg.env.action_repeat, self.array_checks(cfg))
 
 
 def trunk(cfg: Config, spec: ObsSpec) -> dict:

@@ -1,38 +1,32 @@
-"""The algorithms by name: the one place that lists them.
+"""The algorithms by name: the one place that lists them for the learner.
 
-Each algorithm is a folder of this wing whose package holds its record (`ALGORITHM`, a
-learner.algos.base.Algorithm) and one entry below. Adding one: its folder (losses, assembler,
-trainer; the roles of base.py), its entry here (or `register` from code that runs before the
-learner starts, as a test or a plugin does), and its hyperparameters as a config section
-(`Algorithm.config`, or a section of common/config.py). Nothing else knows algorithms by name.
+Each algorithm is a folder of this wing holding all that is its own (docs/architecture.md,
+"Adding an algorithm"): what every process of its runs needs, registered by its `plugin.py`
+(its config section, its heads and their acting rules), and its record for the learner, its
+`algorithm.py`'s ALGORITHM (a learner.algos.base.Algorithm). The built-in ones are listed
+below; any other registers its record with `register` from a plugin (common/plugins.py) or a
+test, and `get` finds it once this process's plugins are loaded.
 """
 from __future__ import annotations
 
-import dataclasses
-
-from common.config import Config, ConfigError, add_section, remove_section
-from learner.algos import a3c, dqn
-from learner.algos.base import Algorithm, budget, trunk
+from common import plugins
+from common.config import Config, ConfigError, register_section, unregister_section, values_of
+from learner.algos import baseline
+from learner.algos.base import Algorithm, budget
+from learner.algos.dqn.algorithm import ALGORITHM as DQN  # isort: skip - DQN's section first, as in --help ever since
+from learner.algos.a3c.algorithm import ALGORITHM as A3C  # isort: skip
 from protos.settings import ActorSettings
 
-
-def _uniform(cfg: Config, spec) -> tuple:
-    return {**trunk(cfg, spec), "head": "q"}, spec  # never given weights: it plays uniformly
-
-
-# the uniform random policy, evaluated like a learned one each epoch: a baseline
-RANDOM = Algorithm("random", _uniform, None, None, dqn.EPOCH_OBSERVATIONS, dqn.EVAL_OBSERVATIONS,
-                   lambda cfg: cfg.run.chunk_steps)
-
-ALGORITHMS = {a.name: a for a in (dqn.ALGORITHM, a3c.ALGORITHM, RANDOM)}
+ALGORITHMS = {a.name: a for a in (DQN, A3C, baseline.ALGORITHM)}
 
 
 def register(algorithm: Algorithm) -> None:
-    """Add an algorithm (and its config section) to the registry, for `--run.algo NAME`."""
+    """Add an algorithm (and its config section, if its record names one) to the registry, for
+    `--run.algo NAME`."""
     if algorithm.name in ALGORITHMS and ALGORITHMS[algorithm.name] is not algorithm:
         raise ValueError(f"an algorithm named {algorithm.name!r} is registered already")
     if algorithm.config is not None:
-        add_section(*algorithm.config)
+        register_section(*algorithm.config)
     ALGORITHMS[algorithm.name] = algorithm
 
 
@@ -40,10 +34,12 @@ def unregister(name: str) -> None:
     """Remove a registered algorithm and its config section (a test's or a plugin's)."""
     algorithm = ALGORITHMS.pop(name)
     if algorithm.config is not None:
-        remove_section(algorithm.config[0])
+        unregister_section(algorithm.config[0])
 
 
 def get(name: str) -> Algorithm:
+    if name not in ALGORITHMS:
+        plugins.load()
     try:
         return ALGORITHMS[name]
     except KeyError:
@@ -67,8 +63,8 @@ def run_budget(cfg: Config) -> int:
 
 
 def actor_settings(cfg: Config, algorithm: Algorithm) -> ActorSettings:
-    """What an actor needs to play and stream (a welcome's `settings`), and nothing else."""
-    return ActorSettings(env=dataclasses.asdict(cfg.env), steps_per_message=algorithm.steps_per_message(cfg),
+    """What an actor needs to play and stream (a welcome's `settings`), and nothing else: the
+    run's, and the fields the algorithm sets (Algorithm.settings)."""
+    return ActorSettings(env=values_of(cfg.env), steps_per_message=algorithm.steps_per_message(cfg),
                          send_window=cfg.run.send_window, seed=cfg.run.seed, game_timeout_s=cfg.run.game_timeout_s,
-                         games=cfg.run.games_per_actor, arrays=algorithm.chunk_arrays(cfg),
-                         priority_gamma=cfg.dqn.gamma)
+                         games=cfg.run.games_per_actor, arrays=algorithm.chunk_arrays(cfg), **algorithm.settings(cfg))

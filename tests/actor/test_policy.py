@@ -1,4 +1,5 @@
-"""Actor policies: epsilon-greedy DQN, and the sampling LSTM policy of A3C."""
+"""Actor policies: epsilon-greedy DQN, the sampling LSTM policy of A3C, and the arrays their
+acting rules fill for a chunk."""
 import numpy as np
 import torch
 
@@ -56,3 +57,27 @@ def test_epsilon_greedy_is_greedy_at_zero_and_uniform_before_weights():
     with torch.no_grad():
         best = int(g.model(torch.from_numpy(s)[None]).argmax())
     assert {g.act(s)[0] for _ in range(10)} == {best}
+
+
+def test_the_arrays_a_chunk_carries_are_the_ones_the_acting_rule_can_fill():
+    """What the welcome lists (settings.arrays), checked against the head's acting rule (its
+    `gives`), and what it makes the rule compute; a welcome listing none: what the rule sends."""
+    base = ("frames", "actions", "rewards", "raw_rewards")
+    q, lstm = Policy(dict(NET, head="q"), seed=0), Policy(dict(NET, head="lstm_actor_critic", lstm_size=16), seed=0)
+    assert q.chunk_arrays(None) == base and not (q.wants_logp or q.wants_q)
+    assert lstm.chunk_arrays(None) == base + ("behaviour_logp", "lstm_h", "lstm_c") and lstm.wants_logp
+    assert q.chunk_arrays(base + ("priorities",)) == base + ("priorities",) and q.wants_q and not q.wants_logp
+    assert q.chunk_arrays(base + ("behaviour_logp",)) and q.wants_logp and not q.wants_q
+    for policy, asked in ((q, "lstm_h"), (lstm, "priorities")):
+        try:
+            policy.chunk_arrays(base + (asked,))
+        except ValueError as e:
+            assert asked in str(e) and policy.net_desc["head"] in str(e)
+        else:
+            raise AssertionError(f"{policy.net_desc['head']} cannot give {asked}")
+    s = stacks(1)[0]
+    q.load(1, to_arrays(q.model))
+    q.epsilon = 0.0
+    q.chunk_arrays(base + ("behaviour_logp", "priorities"))
+    action, logp = q.act(s)
+    assert logp == 0.0 and q.last_q.shape == (1, 3) and int(q.last_q[0].argmax()) == action  # greedy: probability 1

@@ -140,7 +140,7 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
 def _bare_torch_step():
     import torch
 
-    from common.networks import QNetwork
+    from learner.algos.dqn.networks import QNetwork
 
     online, target = QNetwork("mnih2013", 6, 60, 80, 7), QNetwork("mnih2013", 6, 60, 80, 7)
     opt = torch.optim.RMSprop(online.parameters(), lr=2e-5, alpha=0.99)
@@ -207,7 +207,7 @@ def a3c_updates_side_by_side(seconds: float, batch: int, rounds: int = 4) -> lis
     `batch` rollouts per update, in alternating rounds on 1 torch thread."""
     import torch
 
-    from common.config import A3CConfig
+    from learner.algos.a3c.config import A3CConfig
     from learner.algos.a3c.rollouts import RolloutAssembler
     from learner.algos.a3c.trainer import A3C
     from learner.gate import BASE_ARRAYS, Gate, Rules

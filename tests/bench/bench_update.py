@@ -22,7 +22,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from harness import report  # noqa: E402
 
-from common.config import A3CConfig, Config  # noqa: E402
+from common.config import Config  # noqa: E402
+from learner.algos.a3c.config import A3CConfig  # noqa: E402
 from common.heap import keep_freed_memory  # noqa: E402
 from learner.algos.a3c.trainer import A3C  # noqa: E402
 from learner.algos.dqn.trainer import DQN  # noqa: E402

@@ -307,19 +307,18 @@ def test_options_beyond_the_thesis_default_to_the_thesis():
 
 
 def test_an_added_section_is_a_table_flags_and_an_attribute_and_goes_again():
-    """An algorithm's own section (learner/algos/registry.py registers it): [name] in a file,
+    """An algorithm's own section (its folder or a plugin registers it): [name] in a file,
     --name.field flags, cfg.name, in the written config; removed, a file naming it is refused."""
-    import argparse
     import dataclasses
 
-    from common.config import add_section, opt, remove_section
+    from common.config import Section, opt, register_section, unregister_section
 
     @dataclasses.dataclass
-    class Extra:
+    class Extra(Section):
         """an extra section"""
         rate: float = opt(0.5, "a rate", min=0.0, max=1.0)
 
-    add_section("extra", Extra)
+    register_section("extra", Extra)
     try:
         cfg = Config.from_dict({"extra": {"rate": 0.25}})
         assert cfg.extra.rate == 0.25 and cfg.to_dict()["extra"] == {"rate": 0.25}
@@ -331,9 +330,58 @@ def test_an_added_section_is_a_table_flags_and_an_attribute_and_goes_again():
         with pytest.raises(ConfigError, match="extra.rate must be between 0.0 and 1.0"):
             Config.from_dict({"extra": {"rate": 2.0}})
     finally:
-        remove_section("extra")
+        unregister_section("extra")
     with pytest.raises(ConfigError, match=r"unknown section \[extra\]"):
         Config.from_dict({"extra": {"rate": 0.25}})
     assert Config.from_dict({"extra": {"rate": 0.25}}, only_known=True).to_dict().keys() == Config().to_dict().keys()
+    assert not hasattr(cfg, "nothing")  # a name no section has is no attribute (nothing made on first use)
     with pytest.raises(ValueError):
-        remove_section("dqn")
+        unregister_section("env")
+
+
+def test_a_section_is_registered_once_under_a_name_no_config_attribute_has():
+    import dataclasses
+
+    from common.config import Section, known_sections, register_section
+
+    @dataclasses.dataclass
+    class Other(Section):
+        x: int = 1
+
+    @dataclasses.dataclass
+    class Plain:
+        x: int = 1
+
+    register_section("dqn", known_sections()["dqn"])  # the same class again: nothing changes
+    for name, cls, error in (("dqn", Other, ValueError), ("env", Other, ValueError), ("sections", Other, ValueError),
+                             ("to_dict", Other, ValueError), ("_x", Other, ValueError), ("plain", Plain, TypeError)):
+        with pytest.raises(error):
+            register_section(name, cls)
+    assert "plain" not in known_sections()
+
+
+def test_the_algorithms_sections_come_from_their_folders_after_env_and_net():
+    from learner.algos.a3c.config import A3CConfig
+    from learner.algos.dqn.config import DQNConfig
+
+    c = Config()
+    assert type(c.dqn) is DQNConfig and type(c.a3c) is A3CConfig
+    assert c.sections[:2] == ("env", "net") and c.sections[-4:] == ("run", "service", "policy", "group")
+    assert {"dqn", "a3c"} <= set(c.sections[2:-4])
+
+
+def test_the_optimiser_settings_are_one_definition_with_each_algorithm_s_defaults():
+    """lr, lr_final, rmsprop_*, grad_clip, optimizer and adam_eps: the same fields (help, bounds)
+    in [dqn] and [a3c], defined once (learner/algos/optim_config.py), each at the thesis's value,
+    Adam's epsilon its own per algorithm."""
+    import dataclasses
+
+    c = Config()
+    shared = ("lr", "lr_final", "rmsprop_alpha", "rmsprop_eps", "grad_clip", "optimizer", "adam_eps")
+    dqn, a3c = ({f.name: f for f in dataclasses.fields(s)} for s in (c.dqn, c.a3c))
+    for name in shared:
+        same = ("choices", "min", "max")
+        assert all(dqn[name].metadata[k] == a3c[name].metadata[k] for k in same), name
+    assert [getattr(c.dqn, n) for n in shared] == [2e-5, 0.0, 0.99, 1e-6, 10.0, "rmsprop", 1.5e-4]
+    assert [getattr(c.a3c, n) for n in shared] == [2e-5, 0.0, 0.99, 1e-6, 10.0, "rmsprop", 1e-6]
+    assert dqn["optimizer"].metadata["help"].count("--dqn.") == 2 and a3c["optimizer"].metadata["help"].count("--a3c.") == 2

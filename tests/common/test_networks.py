@@ -1,11 +1,13 @@
-"""The Q-networks: shapes on thesis-sized inputs, and the wire form of their weights."""
+"""The trunk and the registry of heads (with DQN's Q-network as the example: shapes on
+thesis-sized inputs), and the wire form of weights."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
 
-from common.networks import ARCHS, QNetwork, build_network, load_arrays, to_arrays
+from common.networks import ARCHS, ConvTrunk, build_network, head, known_heads, load_arrays, register_head, to_arrays, unregister_head
+from learner.algos.dqn.networks import QNetwork
 
 HISTORY, HEIGHT, WIDTH, N_ACTIONS = 6, 60, 80, 7
 
@@ -61,7 +63,7 @@ def test_build_network_for_dqn(arch):
     assert isinstance(net, QNetwork)
     with torch.no_grad():
         assert net(_frames(1)).shape == (1, N_ACTIONS)
-    with pytest.raises(ValueError, match="head one of q, dueling, lstm_actor_critic"):
+    with pytest.raises(ValueError, match=r"unknown head 'ppo'; known: .*q, dueling"):
         build_network({"arch": arch, "head": "ppo"})
     with pytest.raises(ValueError, match="lstm_size must be"):  # a recurrent head needs its size
         build_network({"arch": arch, "head": "lstm_actor_critic", "history": HISTORY, "height": HEIGHT,
@@ -162,6 +164,37 @@ def test_load_arrays_rejects_non_finite_values(arch, bad):
     with pytest.raises(ValueError, match="non-finite"):
         load_arrays(net, arrays)
     assert _unchanged(net, snapshot)
+
+
+class Tiny(torch.nn.Module):
+    """A head of a test's own, with a size of its own in the description."""
+
+    def __init__(self, arch, history, height, width, n_actions, width_of_head: int, normalize_input=False):
+        super().__init__()
+        self.trunk = ConvTrunk(arch, history, height, width, normalize_input)
+        self.out = torch.nn.Linear(self.trunk.out_dim, width_of_head * n_actions)
+
+
+def test_a_registered_head_is_built_from_its_description_with_the_sizes_it_declares():
+    register_head("tiny", Tiny, object, sizes=("width_of_head",))
+    try:
+        desc = {"arch": "mnih2013", "head": "tiny", "history": HISTORY, "height": HEIGHT, "width": WIDTH,
+                "n_actions": N_ACTIONS}
+        with pytest.raises(ValueError, match="width_of_head must be"):
+            build_network(desc)
+        net = build_network({**desc, "width_of_head": 2, "normalize_input": True})
+        assert isinstance(net, Tiny) and net.out.out_features == 2 * N_ACTIONS and net.trunk.norm is not None
+        assert "tiny" in known_heads() and head("tiny").acting is object
+        register_head("tiny", Tiny, object, sizes=("width_of_head",))  # the same again: no change
+        with pytest.raises(ValueError, match="registered already"):
+            register_head("tiny", QNetwork, object)
+    finally:
+        unregister_head("tiny")
+    with pytest.raises(ValueError, match="unknown head 'tiny'"):
+        build_network({**desc, "width_of_head": 2})
+    for bad in ({**desc, "head": None}, {**desc, "head": ["q"]}):  # a hostile description: refused, never looked up
+        with pytest.raises(ValueError, match="bad network description"):
+            build_network(bad)
 
 
 # -- normalize_input (--dqn. and --a3c.): running per-pixel statistics, sent with the weights -------------------

@@ -1,7 +1,8 @@
 """The LSTM-A3C network: shapes, episode-start resets, and exact recomputation of a rollout."""
 import torch
 
-from common.networks import RecurrentActorCritic, build_network
+from common.networks import build_network
+from learner.algos.a3c.networks import RecurrentActorCritic
 
 NET = {"arch": "mnih2013", "head": "lstm_actor_critic", "history": 6, "height": 60, "width": 80, "n_actions": 7, "lstm_size": 32}
 

@@ -17,7 +17,8 @@ if __name__ == "__main__":  # run as a script: the project first, before tests/'
     sys.path[0:1] = [os.path.dirname(os.path.dirname(HERE))]
     sys.path += [HERE, os.path.dirname(HERE)]
 
-from common.config import A3CConfig, Config  # noqa: E402
+from common.config import Config  # noqa: E402
+from learner.algos.a3c.config import A3CConfig  # noqa: E402
 from learner.algos.a3c.trainer import A3C  # noqa: E402
 from learner.algos.dqn.trainer import DQN  # noqa: E402
 from learner.algos.group import Group  # noqa: E402

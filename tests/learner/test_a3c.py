@@ -9,7 +9,8 @@ import torch
 
 from actor.env import DoomEnv
 from actor.policy import Policy
-from common.config import A3CConfig, EnvConfig
+from common.config import EnvConfig
+from learner.algos.a3c.config import A3CConfig
 from common.networks import to_arrays
 from learner.algos.a3c.trainer import A3C
 from feeding import RECURRENT, Fed

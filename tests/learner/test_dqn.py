@@ -125,7 +125,8 @@ def test_a_double_dqn_update_uses_its_targets():
 
 
 def test_the_dueling_head_is_a_value_plus_centred_advantages():
-    from common.networks import DuelingQNetwork, build_network
+    from common.networks import build_network
+    from learner.algos.dqn.networks import DuelingQNetwork
 
     cfg = Config()
     cfg.dqn.dueling = True

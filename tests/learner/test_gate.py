@@ -1,12 +1,16 @@
 """The gate (learner/gate.py): a test per refusal reason, the order the rules are asked in,
-and what an admitted chunk carries (its stream, tail, sane counters)."""
+and what an admitted chunk carries (its stream, tail, sane counters). The arrays beyond the
+base four are checked as the algorithms declare them (A3C's and DQN's records, and one of a
+test's own)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from learner.actors import ActorTable
-from learner.gate import BASE_ARRAYS, Gate, Rules
+from learner.algos.a3c.algorithm import ARRAYS as A3C_ARRAYS
+from learner.algos.dqn.algorithm import PRIORITIES
+from learner.gate import BASE_ARRAYS, ArrayCheck, Gate, Rules
 from protos import Message, ProtocolError, decode, encode
 from protos.experience import ObsSpec, expected_frames
 
@@ -14,7 +18,7 @@ SPEC = ObsSpec(height=6, width=8, history=6, frames_per_step=6, n_actions=7)
 RSPEC = ObsSpec(height=6, width=8, history=6, frames_per_step=6, n_actions=7, lstm_layers=1, lstm_size=4)
 DQN = Rules(SPEC, BASE_ARRAYS, games=2, steps_per_message=8, action_repeat=6)
 A3C = Rules(RSPEC, BASE_ARRAYS + ("behaviour_logp", "lstm_h", "lstm_c"), games=1, steps_per_message=5,
-            action_repeat=6)
+            action_repeat=6, checks=A3C_ARRAYS)
 RECURRENT = {"behaviour_logp": np.full(3, -0.5, np.float32), "lstm_h": np.zeros((1, 4), np.float32),
              "lstm_c": np.ones((1, 4), np.float32)}
 
@@ -185,6 +189,23 @@ def test_bad_value_of_behaviour_logp_and_lstm_state():
                   A3C) == "bad_value"
 
 
+def test_an_array_of_an_algorithm_s_own_is_checked_as_it_declares_and_finite_by_default():
+    """The gate knows no array beyond the base four by name: a record's ArrayCheck says what its
+    shape is (from the run's spec) and its bounds; a name declared without one: finite values."""
+    own = Rules(RSPEC, BASE_ARRAYS + ("lstm_h", "behaviour_logp"), games=1, steps_per_message=5, action_repeat=6,
+                checks={"lstm_h": ArrayCheck(shape=lambda spec: (spec.lstm_layers, 2 * spec.lstm_size), low=-1.0,
+                                             high=1.0, means="in [-1, 1] (a state of a test's own)")})
+    good = {"lstm_h": np.zeros((1, 8), np.float32), "behaviour_logp": np.full(3, 5.0, np.float32)}  # no bound declared
+    assert admitted(Gate(own), chunk(3, spec=RSPEC, **good))
+    assert reason(chunk(3, spec=RSPEC, **{**good, "lstm_h": np.zeros((1, 4), np.float32)}), own) == "bad_shape"
+    with pytest.raises(ProtocolError, match=r"lstm_h must be in \[-1, 1\] \(a state of a test's own\)"):
+        Gate(own).through(chunk(3, spec=RSPEC, **{**good, "lstm_h": np.full((1, 8), 2.0, np.float32)}),
+                          lambda c: (None, None))
+    nan = np.array([0.0, np.nan, 0.0], np.float32)
+    assert reason(chunk(3, spec=RSPEC, **{**good, "behaviour_logp": nan}), own) == "bad_value"
+    assert reason(chunk(3, spec=RSPEC, **{**RECURRENT, "lstm_h": np.zeros((1, 8), np.float32)}), A3C) == "bad_shape"
+
+
 def test_bad_sequence():
     gate = Gate(DQN)
     assert reason(chunk(first=True, seq=1), gate=gate) == "bad_sequence"  # a first chunk has seq 0
@@ -274,7 +295,8 @@ def _with(msg: Message, **meta) -> Message:
 
 
 # -- Ape-X's actor priorities (--dqn.actor_priorities) ---------------------------------------
-APEX = Rules(SPEC, BASE_ARRAYS + ("priorities",), games=2, steps_per_message=8, action_repeat=6)
+APEX = Rules(SPEC, BASE_ARRAYS + ("priorities",), games=2, steps_per_message=8, action_repeat=6,
+             checks={"priorities": PRIORITIES})
 
 
 def test_priorities_pass_when_declared_and_are_refused_otherwise():

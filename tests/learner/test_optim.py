@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from learner.algos import optim
-from common.networks import DuelingQNetwork
+from learner.algos.dqn.networks import DuelingQNetwork
 
 
 def _net():

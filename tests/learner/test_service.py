@@ -8,7 +8,8 @@ import zmq
 from conftest import wait_until
 
 from common.config import Config
-from common.networks import QNetwork, load_arrays
+from common.networks import load_arrays
+from learner.algos.dqn.networks import QNetwork
 from learner.cli import compose
 from protos import decode, encode
 from protos.experience import ObsSpec

@@ -18,10 +18,12 @@ import numpy as np
 import torch
 
 from common import devices
-from common.config import A3CConfig, Config
+from common.config import Config
 from common.networks import build_network
 from common.schedules import linear
 from learner.algos import optim
+from learner.algos.a3c import plugin
+from learner.algos.a3c.config import A3CConfig
 from learner.algos.a3c.losses import a3c_loss, n_step_returns_batch
 from learner.algos.a3c.rollouts import Rollout, RolloutAssembler, host_batch
 from learner.algos.a3c.vtrace import vtrace_batch
@@ -31,7 +33,6 @@ from learner.algos.group import shared_tensors
 from learner.gate import Chunk
 from protos.experience import ObsSpec
 
-HEAD = "lstm_actor_critic"
 EPOCH_OBSERVATIONS = 800_000  # thesis 5.4: an epoch, in observations
 EVAL_OBSERVATIONS = 100_000  # thesis 5.4: one evaluation, in observations
 
@@ -39,7 +40,7 @@ EVAL_OBSERVATIONS = 100_000  # thesis 5.4: one evaluation, in observations
 def describe(net: dict, cfg: A3CConfig) -> dict:
     """The network description of an A3C run: the trunk's, with the LSTM head (thesis 4.2);
     "normalize_input" only when it is on, so the thesis's description stays as it was."""
-    net = {**net, "head": HEAD, "lstm_size": cfg.lstm_size}
+    net = {**net, "head": plugin.HEAD, "lstm_size": cfg.lstm_size}
     return {**net, "normalize_input": True} if cfg.normalize_input else net
 
 

@@ -8,13 +8,15 @@ import logging
 import torch
 
 from common import devices
-from common.config import Config, ConfigError, DQNConfig
+from common.config import Config, ConfigError
 from common.networks import build_network
 from common.schedules import linear
 from learner.algos import optim
 from learner.algos.base import Ingested, Progress, budget
+from learner.algos.dqn import plugin  # noqa: F401 - DQN's heads, which build_network finds
 from learner.algos.dqn.assembler import Assembler
 from learner.algos.dqn.compressed_replay import CompressedReplayMemory
+from learner.algos.dqn.config import DQNConfig
 from learner.algos.dqn.device_replay import DeviceReplayMemory
 from learner.algos.dqn.losses import chosen_q, dqn_loss, double_td_targets, td_targets
 from learner.algos.dqn.priorities import Priorities
