@@ -9,7 +9,7 @@ thesis's "time step") is one rendered screen, `frame_skip` game tics.
 The sections here are the ones every run has. An algorithm's own hyperparameters are a section
 its folder registers (register_section: learner/algos/dqn/config.py's [dqn], ...), so a process
 knows the sections of the algorithms its plugins register (common/plugins.py) and only those.
-A Config holds the sections known when it is made.
+A Config holds the sections known when it is made; `freeze` makes it read-only.
 """
 from __future__ import annotations
 
@@ -38,8 +38,39 @@ def opt(default, help: str, choices=None, min=None, max=None, required: bool = F
     return field(metadata={"help": help, "choices": choices, "min": min, "max": max, "required": required}, **kw)
 
 
+READ_ONLY = "settings are read-only once the learner is composed"
+
+
 class Section:
-    """What every config section derives from: a dataclass of opt(...) fields."""
+    """What every config section derives from: a dataclass of opt(...) fields, whose values
+    can be set until the Config holding it is frozen (Config.freeze); then every setattr is a
+    ConfigError, and so is changing a list field in place."""
+
+    _frozen = ""  # the section's name once its Config is frozen
+
+    def __setattr__(self, name: str, value) -> None:
+        if self._frozen:
+            raise ConfigError(f"{READ_ONLY}: {self._frozen}.{name} cannot be set (change a copy, "
+                              "Config.thawed_copy(), before composing)")
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        if self._frozen:
+            raise ConfigError(f"{READ_ONLY}: {self._frozen}.{name} cannot be deleted")
+        object.__delattr__(self, name)
+
+
+class FrozenList(list):
+    """A list field of a frozen section: read as a list, changed by nothing."""
+
+    def _refuse(self, *args, **kwargs):
+        raise ConfigError(f"{READ_ONLY}: a list setting cannot change in place")
+
+    append = extend = insert = remove = pop = clear = sort = reverse = _refuse
+    __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
+
+    def __reduce_ex__(self, protocol):  # copy.deepcopy: a frozen list again, made without appending
+        return FrozenList, (list(self),)
 
 
 @dataclass
@@ -183,13 +214,14 @@ def known_sections() -> dict:
 class Config:
     """A run's settings: one section object per concern, each an attribute (cfg.env, cfg.dqn,
     ...). Its sections are those known when it is made (known_sections); a section object may
-    be replaced by another of its class."""
+    be replaced by another of its class until the config is frozen."""
 
     def __init__(self, **given):
         known = known_sections()
         unknown = sorted(set(given) - set(known))
         if unknown:
             raise ConfigError(f"unknown section [{unknown[0]}]; known: {', '.join(known)}")
+        object.__setattr__(self, "_frozen", False)
         object.__setattr__(self, "_sections", tuple(known))
         for name, cls in known.items():
             object.__setattr__(self, name, cls())
@@ -201,13 +233,43 @@ class Config:
         """The names of its sections, in order."""
         return self._sections
 
+    @property
+    def frozen(self) -> bool:
+        return self._frozen
+
     def __setattr__(self, name: str, value) -> None:
+        if self._frozen:
+            raise ConfigError(f"{READ_ONLY}: [{name}] cannot be replaced (change a copy, Config.thawed_copy(), "
+                              "before composing)")
         if name not in self._sections:
             raise AttributeError(f"a Config has no section {name!r}; it has {', '.join(self._sections)}")
         want = type(getattr(self, name))
         if type(value) is not want:
             raise TypeError(f"[{name}] must be a {want.__name__}, got {type(value).__name__}")
         object.__setattr__(self, name, value)
+
+    def freeze(self) -> "Config":
+        """Make it read-only: every section then refuses a new value with a ConfigError, and
+        the config a new section object. Returns the config itself."""
+        for name in self._sections:
+            section = getattr(self, name)
+            for f in dataclasses.fields(section):
+                value = getattr(section, f.name)
+                if isinstance(value, list) and not isinstance(value, FrozenList):
+                    object.__setattr__(section, f.name, FrozenList(value))
+            object.__setattr__(section, "_frozen", name)
+        object.__setattr__(self, "_frozen", True)
+        return self
+
+    def thawed_copy(self) -> "Config":
+        """A mutable copy, of the same sections and values (frozen or not, this one is left as it is)."""
+        copy = Config.__new__(Config)
+        object.__setattr__(copy, "_frozen", False)
+        object.__setattr__(copy, "_sections", self._sections)
+        for name in self._sections:
+            section = getattr(self, name)
+            object.__setattr__(copy, name, type(section)(**values_of(section)))
+        return copy
 
     def to_dict(self) -> dict:
         return {name: values_of(getattr(self, name)) for name in self._sections}
@@ -232,7 +294,7 @@ class Config:
 
 
 def values_of(section) -> dict:
-    """A section's values as a plain dict (lists as new lists)."""
+    """A section's values as a plain dict (lists as new lists, also of a frozen section)."""
     return {f.name: list(v) if isinstance(v := getattr(section, f.name), list) else v
             for f in dataclasses.fields(section)}
 

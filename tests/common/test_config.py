@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import copy as copy_module
 import json
 
 import pytest
@@ -385,3 +386,30 @@ def test_the_optimiser_settings_are_one_definition_with_each_algorithm_s_default
     assert [getattr(c.dqn, n) for n in shared] == [2e-5, 0.0, 0.99, 1e-6, 10.0, "rmsprop", 1.5e-4]
     assert [getattr(c.a3c, n) for n in shared] == [2e-5, 0.0, 0.99, 1e-6, 10.0, "rmsprop", 1e-6]
     assert dqn["optimizer"].metadata["help"].count("--dqn.") == 2 and a3c["optimizer"].metadata["help"].count("--a3c.") == 2
+
+
+# --------------------------------------------------------------------------------------------
+# frozen once composed
+# --------------------------------------------------------------------------------------------
+
+def test_a_frozen_config_refuses_every_change_and_a_thawed_copy_takes_them():
+    c = Config.from_dict({"dqn": {"lr": 1e-3}, "env": {"buttons": ["ATTACK"]}})
+    assert c.freeze() is c and c.frozen
+    for change in (lambda: setattr(c.dqn, "lr", 1.0), lambda: setattr(c.run, "seed", 2),
+                   lambda: setattr(c, "env", type(c.env)()), lambda: c.env.buttons.append("USE"),
+                   lambda: c.env.buttons.__setitem__(0, "USE"), lambda: delattr(c.net, "arch"),
+                   lambda: merge(c, {"run": {"epochs": 3}}, "flag ")):
+        with pytest.raises(ConfigError, match="read-only once the learner is composed"):
+            change()
+    assert c.dqn.lr == 1e-3 and c.run.seed == 1 and c.env.buttons == ["ATTACK"] and c.run.epochs == 20
+    assert c.to_dict() == Config.from_dict(c.to_dict()).to_dict() and type(c.to_dict()["env"]["buttons"]) is list
+    copy = c.thawed_copy()
+    assert copy == c and not copy.frozen
+    copy.dqn.lr, copy.run.seed = 0.5, 7
+    copy.env.buttons.append("USE")
+    assert (c.dqn.lr, c.run.seed, c.env.buttons) == (1e-3, 1, ["ATTACK"])  # the frozen one as it was
+    assert Config.from_dict(c.to_dict()).dqn.lr == 1e-3  # a config rebuilt from it is mutable too
+    deep = copy_module.deepcopy(c)
+    assert deep == c and deep.frozen
+    with pytest.raises(ConfigError, match="read-only"):
+        deep.env.buttons.append("USE")
