@@ -57,6 +57,15 @@ def alive(pid: int) -> bool:
     return os.path.exists(f"/proc/{pid}")
 
 
+def runs(pid: int) -> bool:
+    """Whether process pid runs: it exists and is no zombie (dead, waiting for its parent to reap it)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
+    except (OSError, IndexError):
+        return False
+
+
 def metrics_rows(run_dir: str) -> list:
     """The rows of a run's metrics.jsonl so far; a last line still being written is left out."""
     import json

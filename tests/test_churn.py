@@ -32,13 +32,18 @@ def rows(run_dir):
     return metrics_rows(run_dir) or [{}]
 
 
-def actor_table(run_dir) -> list:
-    """The learner's actors.json (written atomically: it is whole, or absent at the start)."""
+def table_file(run_dir) -> dict:
+    """The learner's actors.json (written atomically: it is whole, or absent at the start), with
+    the (wall-clock) time it was written."""
     try:
         with open(os.path.join(run_dir, "actors.json")) as fh:
-            return json.load(fh)["actors"]
+            return json.load(fh)
     except FileNotFoundError:
-        return []
+        return {"time": 0.0, "actors": []}
+
+
+def actor_table(run_dir) -> list:
+    return table_file(run_dir)["actors"]
 
 
 def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
@@ -50,22 +55,25 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                                "--workers", "3", "--audit-dir", audit],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rng = random.Random(int(time.time()))
-    kills, learner_kills, last_kill = 0, 0, time.monotonic()
+    kills, learner_kills = 0, 0
+    killed = {}  # pid: when that worker was killed (time.time(), as the learner's table is stamped)
     dead = set()  # actors the learner's table showed dead (it forgets one silent for 10 actor timeouts,
     # 30 s here, so the table read at the end may no longer hold the last killed)
     try:
         wait_until(lambda: glob.glob(os.path.join(root, "*", "checkpoints", "latest.json")), 120, "a first checkpoint")
         (run_dir,) = glob.glob(os.path.join(root, "*"))
         wait_until(lambda: rows(run_dir)[-1].get("charts/actors") == 3, 60, "three actors")
+        # the churn itself, not a wait for anything: 30 s (or more, below) of kills at random moments
         end = time.time() + 30
         learner_kill_at = time.time() + rng.uniform(10, 18)
         while time.time() < end:
             time.sleep(rng.uniform(0.5, 3.0))
             workers = actor_workers(actors.pid)
             if workers:
-                os.kill(rng.choice(workers), signal.SIGKILL)
+                victim = rng.choice(workers)
+                os.kill(victim, signal.SIGKILL)
                 kills += 1
-                last_kill = time.monotonic()
+                killed[victim] = time.time()
             dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
             if learner_kills == 0 and time.time() > learner_kill_at:
                 learner.kill()  # mid-training, no final checkpoint
@@ -81,14 +89,19 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
         # the killed actors were replaced, and the replacements hold current weights
         killed_at = len(rows(run_dir))
 
+        def a_killed_one(a: dict) -> bool:  # (not a newcomer given a killed one's pid again)
+            return a["pid"] in killed and (a["joined"] or 0) <= killed[a["pid"]]
+
         def caught_up():
-            dead.update(a["actor_id"] for a in actor_table(run_dir) if not a["alive"])
-            r = rows(run_dir)[killed_at:]
-            # well past the actor timeout (3 s; a row every 0.5 s) since the last kill: until then the
-            # learner may count the killed actor live, beside the two others, before its replacement
-            # joins as a fourth
-            if time.monotonic() - last_kill < 4.5:
+            table = table_file(run_dir)
+            dead.update(a["actor_id"] for a in table["actors"] if not a["alive"])
+            # the learner's own table, written since the last kill, shows none of the killed workers
+            # alive: each it knew has been silent past its actor timeout (3 s). Until then it may
+            # count a killed actor live, beside the two others, before its replacement joins as a fourth
+            if table["time"] <= max(killed.values(), default=0.0) or any(
+                    a["alive"] and a_killed_one(a) for a in table["actors"]):
                 return False
+            r = rows(run_dir)[killed_at:]  # (read after the table: as new as it, or newer)
             return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
                 r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
 

@@ -2,14 +2,15 @@
 import glob
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
+import urllib.error
 import urllib.request
 
 import pytest
-from conftest import run_cmd
+from conftest import run_cmd, wait_until
 from procs import actor_workers, alive, descendants, engines_of, learner_and_actors_to_the_end, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
@@ -21,6 +22,12 @@ SMALL = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.lear
 
 def rows(run_dir):
     return metrics_rows(run_dir)
+
+
+def the_run_once(root, going):
+    """The run directory under root once going(it) holds; None before."""
+    runs = glob.glob(os.path.join(root, "basic__dqn__*"))
+    return runs[0] if runs and going(runs[0]) else None
 
 
 def only_run(root):
@@ -86,26 +93,19 @@ def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port
     root = str(tmp_path)
     p = subprocess.Popen([*doomfleet_cmd, "train", *SMALL, "--run.run_root", root, "--service.port", str(base_port),
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        runs = glob.glob(os.path.join(root, "basic__dqn__*"))
-        if runs and os.path.exists(os.path.join(runs[0], "metrics.jsonl")) and any(
-                r["charts/observations"] > 300 for r in rows(runs[0])):
-            break
-        time.sleep(0.5)
-    else:
+    try:
+        wait_until(lambda: the_run_once(root, lambda d: any(r["charts/observations"] > 300 for r in rows(d))), 120,
+                   "training to get going (300 observations)", every=0.5)
+    except BaseException:
         p.kill()
-        pytest.fail("training did not get going")
+        raise
     below = descendants(p.pid)  # the actor supervisor, its fork server, workers and their game engines
     assert len(below) >= 1 + 1 + 2 + 2, below
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 0, err[-3000:]
     assert "final checkpoint" in err
-    deadline = time.time() + 10
-    while time.time() < deadline and any(alive(c) for c in below):
-        time.sleep(0.2)
-    assert not [c for c in below if alive(c)], "processes outlived doomfleet train"
+    wait_until(lambda: not any(alive(c) for c in below), 10, "every process below doomfleet train gone", every=0.2)
 
 
 def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
@@ -114,25 +114,40 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, *addr, "--run.run_root", root,
                                 "--run.total_observations", "1000000", "--run.checkpoint_interval_s", "1"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    health = f"http://127.0.0.1:{base_port + 5}/readyz"
     actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                               "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                               "--workers", "2", "--health-port", str(base_port + 5)],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def without_the_learner() -> list:
+        """How long each worker has heard nothing from its learner, as the supervisor's /readyz says."""
+        try:
+            body = urllib.request.urlopen(health, timeout=5).read().decode()
+        except urllib.error.HTTPError as e:  # 503: not ready (a worker stale, or none heard yet)
+            body = e.read().decode()
+        except OSError:  # not answering (yet)
+            return []
+        return [float(s) for s in re.findall(r"heard from the learner ([\d.]+) s ago", body)]
+
+    def gone_or_2_s_without_the_learner() -> bool:
+        if actors.poll() is not None:
+            return True  # the check after the wait says so
+        quiet = without_the_learner()
+        return len(quiet) == 2 and min(quiet) >= 2
+
     try:
-        deadline = time.time() + 120
-        while time.time() < deadline:
-            runs = glob.glob(os.path.join(root, "basic__dqn__*"))
-            if runs and os.path.exists(os.path.join(runs[0], "checkpoints", "latest.json")) and any(
-                    r["charts/updates"] > 20 for r in rows(runs[0])):
-                break
-            time.sleep(0.5)
-        else:
-            pytest.fail("training did not get going")
+        run_dir = wait_until(lambda: the_run_once(root, lambda d: os.path.exists(os.path.join(
+            d, "checkpoints", "latest.json")) and any(r["charts/updates"] > 20 for r in rows(d))), 120,
+            "training to get going (a checkpoint, 20 updates)", every=0.5)
         learner.kill()  # SIGKILL: no final checkpoint, no goodbye
         learner.wait()
-        run_dir = runs[0]
         n_before = len(rows(run_dir))
         with open(os.path.join(run_dir, "checkpoints", "latest.json")) as fh:
             _, ckpt_obs, ckpt_updates, _ = json.load(fh)["file"].split("_")  # ckpt_<obs>_<updates>_<ms>.pt
-        time.sleep(2)
+        # both workers 2 s without word from the learner, by their supervisor's own count (not a
+        # sleep of ours): they have had their chance to give up on it
+        wait_until(gone_or_2_s_without_the_learner, 60, "both workers 2 s without the learner, as their supervisor "
+                   "reports", every=0.5)
         assert actors.poll() is None, "actors must outlive the learner"
         resumed = subprocess.run([sys.executable, "-m", "learner", "--resume", run_dir, *addr,
                                   "--run.total_observations", str(rows(run_dir)[-1]["charts/observations"] + 600)],
@@ -195,36 +210,25 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
                                "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     try:
-        deadline = time.time() + 60
-        worker = engine = None
-        while time.time() < deadline and not engine:
+        def worker_and_engine():
             workers = actor_workers(actors.pid)
-            if workers:
-                worker = workers[0]
-                engine = engines_of(worker)
-            time.sleep(0.3)
-        assert engine, "the worker's game engine did not start"
+            engine = workers and engines_of(workers[0])
+            return (workers[0], engine) if engine else None
+
+        worker, engine = wait_until(worker_and_engine, 60, "the worker's game engine to start")
         os.kill(worker, signal.SIGKILL)
-        deadline = time.time() + 30
-        while time.time() < deadline and os.path.exists(f"/proc/{engine[0]}"):
-            time.sleep(0.2)
-        assert not os.path.exists(f"/proc/{engine[0]}"), "the dead worker's game engine is still running"
-        deadline = time.time() + 30
-        while time.time() < deadline:
-            fresh = [c for c in actor_workers(actors.pid) if c != worker]
-            if fresh:
-                break
-            time.sleep(0.3)
-        assert fresh, "the supervisor did not restart the worker"
+        wait_until(lambda: not os.path.exists(f"/proc/{engine[0]}"), 30, "the dead worker's game engine gone",
+                   every=0.2)
+        wait_until(lambda: [c for c in actor_workers(actors.pid) if c != worker], 30,
+                   "the supervisor to restart the worker")
         # the new process plays other games than the one killed: the learner gave it a seed of its own
         table = os.path.join(only_run(str(tmp_path)), "actors.json")
-        deadline = time.time() + 30
-        while time.time() < deadline:
-            seeds = [a["seed"] for a in json.load(open(table))["actors"]] if os.path.exists(table) else []
-            if len(seeds) == 2:
-                break
-            time.sleep(0.3)
-        assert len(seeds) == 2 and None not in seeds and seeds[0] != seeds[1], seeds
+
+        def seeds() -> list:
+            return [a["seed"] for a in json.load(open(table))["actors"]] if os.path.exists(table) else []
+
+        wait_until(lambda: len(seeds()) == 2, 30, "both workers in the learner's table")
+        assert None not in seeds() and seeds()[0] != seeds()[1], seeds()
     finally:
         for p in (actors, learner):
             p.send_signal(signal.SIGTERM)
@@ -241,16 +245,21 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
     final weights, telling actors that come late to leave, until SIGTERM."""
     from doomfleet_client import PolicyClient
 
-    run_dir = str(tmp_path / "job")
+    run_dir, log = str(tmp_path / "job"), tmp_path / "learner.log"
     p = base_port
-    learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "600",
-                                "--run-dir", run_dir, "--service.port", str(p), "--service.metrics_port", str(p + 4),
-                                "--run.when_done", "serve"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    with open(log, "w") as fh:
+        learner = subprocess.Popen([sys.executable, "-m", "learner", *SMALL, "--run.total_observations", "600",
+                                    "--run-dir", run_dir, "--service.port", str(p),
+                                    "--service.metrics_port", str(p + 4), "--run.when_done", "serve"],
+                                   stdout=fh, stderr=subprocess.STDOUT)
     actor = [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{p}", "--workers", "1"]
+    staying = "serving its final weights until stopped"
     try:
         r = run_cmd(actor, timeout=180)
         assert r.returncode == 0, r.stderr[-3000:]  # told the run is over
-        time.sleep(2)
+        # past its final checkpoint, the learner says it stays (or exits): the moment it would have left
+        wait_until(lambda: staying in log.read_text() or learner.poll() is not None, 60,
+                   "the learner to say it stays, or to exit")
         assert learner.poll() is None, "the learner exited after its budget"
         assert urllib.request.urlopen(f"http://127.0.0.1:{p + 4}/readyz", timeout=5).status == 200
         final = rows(run_dir)[-1]
@@ -276,6 +285,6 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
         assert late.returncode == 0 and "over" in late.stderr, late.stderr[-3000:]
     finally:
         stop(learner)
-    out = learner.stdout.read()
+    out = log.read_text()
     assert learner.returncode == 0, out[-3000:]
-    assert "serving its final weights until stopped" in out
+    assert staying in out

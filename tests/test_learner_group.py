@@ -10,13 +10,13 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 import torch
+from conftest import wait_until
 
 from common import checkpoint
-from procs import children, metrics_rows, stop
+from procs import children, metrics_rows, runs, stop
 
 pytestmark = pytest.mark.slow
 
@@ -105,19 +105,16 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     learner = group(run, base_port, "--run.total_observations", "3000", "--run.checkpoint_interval_s", "1", resume=True)
     acts = actors(base_port)
     try:
-        deadline = time.time() + 150
-        while time.time() < deadline:
+        def going() -> bool:
             newer = [u for u in updates_held(os.path.join(run, "rank1", "checkpoints")) if u > last["charts/updates"]]
-            if newer and any(r["charts/updates"] > last["charts/updates"] + 10
-                             for r in metrics_rows(os.path.join(run, "rank1"))):
-                break
-            time.sleep(0.5)
-        else:
-            pytest.fail("the resumed group did not get going")
+            return bool(newer) and any(r["charts/updates"] > last["charts/updates"] + 10
+                                       for r in metrics_rows(os.path.join(run, "rank1")))
+
+        wait_until(going, 150, "the resumed group to get going (a newer checkpoint on rank 1)", every=0.5)
         victim = rank_process(learner.pid, 1)
         assert victim is not None, "torchrun's rank 1 not found"
         os.kill(victim, signal.SIGKILL)
-        time.sleep(0.2)
+        wait_until(lambda: not runs(victim), 30, "the killed rank 1 gone (it writes no checkpoint more)", every=0.05)
         # the turns both ranks hold: rank 1 writes no more, and rank 0 only newer ones
         held = updates_held(os.path.join(run, "rank1", "checkpoints")) & updates_held(os.path.join(run, "checkpoints"))
         n_killed = {d: len(metrics_rows(d)) for d in (run, os.path.join(run, "rank1"))}

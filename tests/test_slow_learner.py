@@ -44,6 +44,9 @@ def test_actors_block_on_a_stalled_learner_with_flat_memory_and_it_is_reported(t
         rss0 = memory_kb(worker)["rss"]
         learner.send_signal(signal.SIGSTOP)
         peak = rss0
+        # the 8 s the learner stays stopped are the fault under test, not a wait for anything: the
+        # worker's memory is sampled meanwhile, and how long it was held back is read afterwards
+        # from the learner's own counters (blocked_s, below)
         for _ in range(16):
             time.sleep(0.5)
             peak = max(peak, memory_kb(worker)["rss"])
