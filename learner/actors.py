@@ -8,6 +8,7 @@ import logging
 import time
 
 from common.files import write_json
+from common.metric_names import Metric
 
 log = logging.getLogger("learner")
 
@@ -16,6 +17,22 @@ FORGET_AFTER = 10  # actor timeouts of silence before an entry is dropped (resta
 SHOWN = ("host", "pid", "joined", "seed", "frames", "version", "restarts", "blocked_s", "dropped", "rejected",
          "credits", "credit_upto", "over_window", "protocol")
 
+
+
+METRICS = (
+    Metric("actors/live", "how many actors are alive", old=("charts/actors",)),
+    Metric("actors/version_min", "the oldest weights version the live actors report acting with",
+           old=("charts/actor_version_min",)),
+    Metric("actors/version_max", "the newest weights version the live actors report acting with",
+           old=("charts/actor_version_max",)),
+    Metric("actors/game_restarts", "games the live actors restarted (a game engine that crashed or hung, "
+           "--run.game_timeout_s)", "counter", old=("charts/game_restarts",)),
+    Metric("actors/blocked_s", "seconds the live actors waited for credit, summed (a slow learner, or one that "
+           "paces them)", "counter"),
+    Metric("actors/dropped", "messages the live actors dropped", "counter"),
+    Metric("wire/rejected_by_actors", "messages from the learner's side the live actors refused", "counter",
+           old=("actors/rejected",)),
+)
 
 class ActorSeeds:
     """A seed of its own for each actor a learner welcomes, so that no two actors of a run play
@@ -120,11 +137,15 @@ class ActorTable:
         self.actors[actor_id].pop("sent_away", None)  # it stayed
         return True
 
-    def credited(self, actor_id: str, alive: bool = True) -> None:
-        """A credit went back for a chunk of this actor's; one it sent validly shows it alive."""
+    def credited(self, actor_id: str, alive: bool = True, version: int | None = None) -> None:
+        """A credit went back for a chunk of this actor's; one it sent validly shows it alive, and
+        acting with at least the weights `version` it was acted with (heartbeats say it only
+        once a second)."""
         a = self.actors.get(actor_id)
         if a is not None:
             a["credits"] += 1
+            if version is not None:
+                a["version"] = max(a.get("version") or 0, version)
             if alive:
                 a["seen"] = time.monotonic()
                 a.pop("sent_away", None)
@@ -156,14 +177,14 @@ class ActorTable:
         """The live actors' figures for a metrics row (those sent to another rank not among them)."""
         live = self.staying()
         return {
-            "charts/actors": len(live),
-            "charts/actor_version_min": min((a["version"] for a in live), default=None),
-            "charts/actor_version_max": max((a["version"] for a in live), default=None),
-            "charts/game_restarts": sum(a.get("restarts", 0) for a in live),
+            "actors/live": len(live),
+            "actors/version_min": min((a["version"] for a in live), default=None),
+            "actors/version_max": max((a["version"] for a in live), default=None),
+            "actors/game_restarts": sum(a.get("restarts", 0) for a in live),
             # a slow learner: what the live actors waited for credit, and what they dropped
             "actors/blocked_s": round(sum(a.get("blocked_s", 0.0) for a in live), 3),
             "actors/dropped": sum(a.get("dropped", 0) for a in live),
-            "actors/rejected": sum(a.get("rejected", 0) for a in live),  # bad messages from the learner's side
+            "wire/rejected_by_actors": sum(a.get("rejected", 0) for a in live),  # bad messages from the learner's side
         }
 
     def write(self, path: str, weights_version: int) -> None:

@@ -136,7 +136,8 @@ class Desk:
         if v.named:
             if v.inside:
                 self.actors.grant(actor_id, v.answer["chunk"])
-            self.actors.credited(actor_id, alive=error is None)
+            self.actors.credited(actor_id, alive=error is None,
+                                 version=v.chunk.meta["policy_version"] if v.chunk is not None and error is None else None)
             self.wire.reply(actor_id.encode(), "credit", {"upto": self.actors.upto(actor_id)}, version=r.version)
 
     # -- the end ------------------------------------------------------------------------------

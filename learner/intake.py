@@ -37,7 +37,7 @@ class Intake:
         self._threads = [threading.Thread(target=self._receive, name="experience-receive", daemon=True)]
         self._threads += [threading.Thread(target=self._decode, args=(box,), name=f"experience-decode-{i}", daemon=True)
                           for i, box in enumerate(self._inboxes)]
-        self.failures = 0  # messages that could not be read or decoded for a defect (charts/intake_failures)
+        self.failures = 0  # messages that could not be read or decoded for a defect (wire/intake_failures)
 
     def start(self) -> None:
         for t in self._threads:

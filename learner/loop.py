@@ -181,7 +181,7 @@ class Loop:
     def _report(self) -> dict:
         p = self.p
         row = p.row.report(self.c.observations)
-        p.experience.live_actors = row["charts/actors"]
+        p.experience.live_actors = row["actors/live"]
         p.actors.prune()
         p.actors.write(os.path.join(p.run_state.run_dir, "actors.json"), self.c.version)
         return row

@@ -23,12 +23,22 @@ import torch
 
 from common.checkpoint import CheckpointError
 from common.config import ConfigError
+from common.metric_names import Metric
 from learner.algos.base import Grouped, Paced, Progress, Trainer
 from learner.algos.group import Group
 from learner.lockstep import READ, Lockstep, Placer, agree, common_turn, learn_alike
 from learner.run.runstate import RunCounters, RunState
 
 log = logging.getLogger("learner")
+
+METRICS = (
+    Metric("group/rank", "this learner's rank"),
+    Metric("group/drift", "at the last alignment (the start, each checkpoint), the largest difference between this "
+           "rank's weights or optimizer state and rank 0's, which then replaced them: rounding (about 1e-7), or 0; "
+           "anything larger is a defect to report"),
+    Metric("group/wait_s", "seconds this rank spent in the group's collectives since it started: waiting for "
+           "slower ranks, and the all-reduces themselves", "counter"),
+)
 
 
 class Turn(NamedTuple):

@@ -33,6 +33,7 @@ from common.logs import Rejections
 from learner.actors import ActorSeeds, ActorTable
 from learner.algos import registry
 from learner.algos.group import Group
+from learner.catalogue import catalogue
 from learner.desk import Desk
 from learner.experience import Experience
 from learner.gate import Gate
@@ -46,7 +47,7 @@ from learner.run.checkpoints import Checkpoints
 from learner.run.epoch_ends import EpochEnds
 from learner.run.epochs import EpochLog
 from learner.run.evaluations import Evaluations
-from learner.run.metrics import MetricRow
+from learner.run.metrics import MetricRow, run_figures
 from learner.run.runstate import RunState
 from learner.telemetry import Telemetry
 from learner.wire import Wire
@@ -63,6 +64,7 @@ class Learner:
         learner's torch threads take only the cores they leave (at least 1): a thread more than the
         cores waits at every parallel op for one descheduled. group: the learner group this is a
         rank of, run_id: the group's run; placement: its ports and device (learner/placement.py)."""
+        cfg.freeze()  # read from here on, never written (Config.thawed_copy() for another)
         self.cfg, self.run_dir, self.action_names = cfg, run_dir, list(action_names)
         self.placement = p = placement or place(cfg)
         algorithm = registry.of(cfg)
@@ -71,7 +73,7 @@ class Learner:
         devices.prepare(p.device, cfg.run.amp)
         if cfg.run.keep_heap and not keep_freed_memory():
             log.info("--run.keep_heap: this C library has no glibc mallopt; its own allocator stays")
-        self.trainer = trainer = algorithm.trainer(cfg, self.net, self.spec)
+        self.trainer = trainer = algorithm.trainer(cfg, self.net, self.spec, p.device)
         self.rank = None if group is None else Rank(group, trainer, self._learning(algorithm), self._rank_address)
         self.run_state = RunState(run_dir, cfg.run.keep_checkpoints, run_id)
         progress = self.run_state.progress
@@ -100,11 +102,12 @@ class Learner:
             "run_id": self.run_state.run_id, "algo": algorithm.name, "settings": settings.to_wire(),
             "net": self.net, "ports": {"experience": p.ports.experience, "weights": p.ports.weights}},
             settings.send_window, ActorSeeds(cfg.run.seed, p.rank, self.run_state.count_start()))
-        self.telemetry = Telemetry(cfg.service.host, p.ports.metrics) if p.ports.metrics else None
+        self.telemetry = Telemetry(cfg.service.host, p.ports.metrics, catalogue()) if p.ports.metrics else None
         self.row = MetricRow(run_dir, epoch_log, [self._run_figures, self.actors.figures, self.experience.figures,
                                                   self._rejections, self.checkpoints.figures, self.wire.figures,
                                                   *(h.metrics for h in hooks), trainer.metrics,
-                                                  *([self.rank.metrics] if self.rank else [])], self.telemetry)
+                                                  *([self.rank.metrics] if self.rank else [])], self.telemetry,
+                             algorithm.progress)
         self.stopping = False  # set by a signal: the loop ends at its next turn (a group's: the turn its ranks agree on)
         self.loop = Loop(Parts(self.wire, self.desk, self.actors, trainer, self.experience, self.explore, self.publisher,
                                self.run_state, self.checkpoints, self.epochs, self.evals, self.row, self.telemetry,
@@ -146,14 +149,10 @@ class Learner:
             self.rank.start(self.c)
 
     def _run_figures(self) -> dict:
-        c = self.c
-        return {"time/elapsed_s": self.run_state.elapsed_s(), "charts/frames": c.frames,
-                "charts/observations": c.observations, "charts/budget": registry.run_budget(self.cfg),
-                "charts/updates": self.trainer.updates, "charts/episodes": c.episodes, "charts/epoch": c.epoch,
-                "charts/epochs": self.cfg.run.epochs, "charts/epsilon": self.explore.epsilon,
-                "charts/weights_version": c.version, "charts/wire_bytes": c.wire_bytes}
+        return run_figures(self.run_state, self.trainer.updates, registry.run_budget(self.cfg), self.cfg.run.epochs,
+                           self.explore.epsilon)
 
     def _rejections(self) -> dict:
-        return {"charts/rejected": self.rejected.total, "policy/rejected": 0,
-                **{f"rejected/{k}": v for k, v in self.rejected.counts.items()}}
+        return {"wire/rejected": self.rejected.total, "wire/rejected_by_policy_service": 0,
+                **{f"wire/rejected/{k}": v for k, v in self.rejected.counts.items()}}
 

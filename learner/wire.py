@@ -15,6 +15,7 @@ import zmq
 
 from common import security
 from common.config import ServiceConfig
+from common.metric_names import Metric
 from common.sockets import bound, recv_with_peer
 from learner.intake import Intake
 from protos import PROTOCOL_VERSION, Message, ProtocolError, decode, encode
@@ -26,6 +27,15 @@ log = logging.getLogger("learner")
 CONTROL_MAX_BYTES = 1 << 20
 PUB_MAX_BYTES = 1 << 16  # the weights socket reads nothing but subscriptions
 CONTROL_KINDS = ("hello", "heartbeat", "weights_request")
+METRICS = (
+    Metric("wire/experience_bytes", "bytes of experience messages read", "counter", old=("charts/wire_bytes",)),
+    Metric("wire/rejected", "messages the learner rejected, all reasons", "counter", old=("charts/rejected",)),
+    Metric("wire/rejected/<reason>", "messages the learner rejected, by reason tag (protos/PROTOCOL.md, \"Reason "
+           "tags\")", "counter", old=("rejected/<reason>",)),
+    Metric("wire/intake_failures", "with --service.decode_threads above 0: experience messages its threads could "
+           "not read, or could not decode for a defect (not the codec's refusals, which are wire/rejected/...); 0 is "
+           "the only right value", "counter", old=("charts/intake_failures",)),
+)
 
 
 @dataclass
@@ -154,7 +164,7 @@ class Wire:
 
     def figures(self) -> dict:
         """For the metrics row."""
-        return {"charts/intake_failures": self.intake.failures} if self.intake is not None else {}
+        return {"wire/intake_failures": self.intake.failures} if self.intake is not None else {}
 
     def take_bytes_in(self) -> int:
         """Experience bytes read since the last call."""

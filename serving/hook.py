@@ -7,9 +7,18 @@ import threading
 
 import zmq
 
+from common.metric_names import Metric
 from common.security import CLIENTS
 from common.sockets import bound
 from serving.server import PolicyServer
+
+
+METRICS = (
+    Metric("policy_service/answered", "observations the policy service answered (present when it runs)", "counter",
+           old=("policy/answered",)),
+    Metric("wire/rejected_by_policy_service", "requests the policy service rejected (0 when it is off)", "counter",
+           old=("policy/rejected",)),
+)
 
 
 class PolicyHook:
@@ -37,7 +46,8 @@ class PolicyHook:
         self.server.set_weights(version, model.state_dict())
 
     def metrics(self) -> dict:
-        return {"policy/rejected": self.server.rejected.total, "policy/answered": self.server.answered}
+        return {"wire/rejected_by_policy_service": self.server.rejected.total,
+                "policy_service/answered": self.server.answered}
 
     def stop(self) -> None:
         self._stop = True

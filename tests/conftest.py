@@ -1,3 +1,4 @@
+import contextlib
 import os
 import socket
 import subprocess
@@ -33,14 +34,15 @@ def _reserve(port: int):
     return s
 
 
-@pytest.fixture
-def base_port():
+@contextlib.contextmanager
+def hold_ports():
     """A port P with P .. P+6 free for a learner (control, experience, weights, policy service, a
-    metrics port) and two actors' health ports, held for the whole test. The learner takes one --service.port and binds P..P+3
-    itself (no port 0), so these are probed; to keep the probe from racing, each port stays bound
-    (not listening) until the test ends: any other probe, ours in another pytest or a plain bind,
-    fails against it, and only a socket with SO_REUSEADDR (ZeroMQ's and http.server's listeners)
-    shares it. Sockets a test binds itself should take bind_to_random_port instead."""
+    metrics port) and two actors' health ports, held while the block runs. The learner takes one
+    --service.port and binds P..P+3 itself (no port 0), so these are probed; to keep the probe
+    from racing, each port stays bound (not listening) until the block ends: any other probe,
+    ours in another pytest or a plain bind, fails against it, and only a socket with SO_REUSEADDR
+    (ZeroMQ's and http.server's listeners) shares it. Sockets a test binds itself should take
+    bind_to_random_port instead."""
     import random
 
     lo, hi = _port_range()
@@ -62,6 +64,13 @@ def base_port():
         for s in held:
             s.close()
     pytest.fail(f"no {PORTS} consecutive free ports in {lo}..{hi}")
+
+
+@pytest.fixture
+def base_port():
+    """hold_ports() for the whole test."""
+    with hold_ports() as p:
+        yield p
 
 
 @pytest.fixture

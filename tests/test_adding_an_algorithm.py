@@ -106,7 +106,7 @@ class TinyPG:
     It keeps what the actor said it did (`acted`: the weights version, stacks, actions and
     behaviour log-probabilities of each chunk acted with weights it was sent)."""
 
-    def __init__(self, cfg: Config, net: dict, spec):
+    def __init__(self, cfg: Config, net: dict, spec, device):
         self.c, self.spec = cfg.tinypg, spec
         torch.manual_seed(cfg.run.seed)
         self.model = build_network(net)

@@ -62,7 +62,7 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
     try:
         wait_until(lambda: glob.glob(os.path.join(root, "*", "checkpoints", "latest.json")), 120, "a first checkpoint")
         (run_dir,) = glob.glob(os.path.join(root, "*"))
-        wait_until(lambda: rows(run_dir)[-1].get("charts/actors") == 3, 60, "three actors")
+        wait_until(lambda: rows(run_dir)[-1].get("actors/live") == 3, 60, "three actors")
         # the churn itself, not a wait for anything: 30 s (or more, below) of kills at random moments
         end = time.time() + 30
         learner_kill_at = time.time() + rng.uniform(10, 18)
@@ -102,8 +102,8 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
                     a["alive"] and a_killed_one(a) for a in table["actors"]):
                 return False
             r = rows(run_dir)[killed_at:]  # (read after the table: as new as it, or newer)
-            return r and r[-1].get("charts/actors") == 3 and r[-1]["charts/actor_version_min"] is not None and (
-                r[-1]["charts/weights_version"] - r[-1]["charts/actor_version_min"] <= 10)
+            return r and r[-1].get("actors/live") == 3 and r[-1]["actors/version_min"] is not None and (
+                r[-1]["run/weights_version"] - r[-1]["actors/version_min"] <= 10)
 
         wait_until(caught_up, 30, "three actors on current weights after the last kill")
         table = actor_table(run_dir)

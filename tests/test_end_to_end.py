@@ -46,13 +46,13 @@ def test_learner_and_two_actor_processes_train_and_spread_weights(tmp_path, base
     assert actors_rc == 0, actor_out[-3000:]  # the actors leave when told the run is over
     run_dir = only_run(root)
     last = rows(run_dir)[-1]
-    assert last["charts/observations"] >= 1200  # transitions arrived
-    assert last["charts/frames"] >= 1200 * 6
-    assert last["charts/updates"] > 0  # training happened
-    assert last["charts/episodes"] > 0
-    assert last["charts/rejected"] == 0
+    assert last["run/observations"] >= 1200  # transitions arrived
+    assert last["run/frames"] >= 1200 * 6
+    assert last["run/updates"] > 0  # training happened
+    assert last["run/episodes"] > 0
+    assert last["wire/rejected"] == 0
     # new weight versions reached both actors: each reports a version past the first broadcast
-    seen = [r for r in rows(run_dir) if r["charts/actors"] == 2 and (r["charts/actor_version_min"] or 0) > 1]
+    seen = [r for r in rows(run_dir) if r["actors/live"] == 2 and (r["actors/version_min"] or 0) > 1]
     assert seen, "no metrics row shows both actors running with trained weights"
     assert "actors 2" in out  # the progress line shows connected actors
     assert os.path.isfile(os.path.join(run_dir, "checkpoints", "latest.json"))
@@ -81,12 +81,12 @@ def test_train_resume_continues_counters(tmp_path, base_port, doomfleet_cmd):
     assert "resumed" in r.stderr
     second = rows(run_dir)[len(first_rows):]
     resumed = second[-1]
-    assert resumed["charts/observations"] >= 800
-    assert resumed["charts/updates"] > first["charts/updates"]
-    assert resumed["charts/weights_version"] > first["charts/weights_version"]
+    assert resumed["run/observations"] >= 800
+    assert resumed["run/updates"] > first["run/updates"]
+    assert resumed["run/weights_version"] > first["run/weights_version"]
     # every row of the resumed learner starts from the saved counters, not from zero
-    assert all(x["charts/observations"] >= first["charts/observations"] for x in second)
-    assert all(x["charts/episodes"] >= first["charts/episodes"] for x in second)
+    assert all(x["run/observations"] >= first["run/observations"] for x in second)
+    assert all(x["run/episodes"] >= first["run/episodes"] for x in second)
 
 
 def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port, doomfleet_cmd):
@@ -94,7 +94,7 @@ def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port
     p = subprocess.Popen([*doomfleet_cmd, "train", *SMALL, "--run.run_root", root, "--service.port", str(base_port),
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        wait_until(lambda: the_run_once(root, lambda d: any(r["charts/observations"] > 300 for r in rows(d))), 120,
+        wait_until(lambda: the_run_once(root, lambda d: any(r["run/observations"] > 300 for r in rows(d))), 120,
                    "training to get going (300 observations)", every=0.5)
     except BaseException:
         p.kill()
@@ -137,7 +137,7 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
 
     try:
         run_dir = wait_until(lambda: the_run_once(root, lambda d: os.path.exists(os.path.join(
-            d, "checkpoints", "latest.json")) and any(r["charts/updates"] > 20 for r in rows(d))), 120,
+            d, "checkpoints", "latest.json")) and any(r["run/updates"] > 20 for r in rows(d))), 120,
             "training to get going (a checkpoint, 20 updates)", every=0.5)
         learner.kill()  # SIGKILL: no final checkpoint, no goodbye
         learner.wait()
@@ -150,7 +150,7 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
                    "reports", every=0.5)
         assert actors.poll() is None, "actors must outlive the learner"
         resumed = subprocess.run([sys.executable, "-m", "learner", "--resume", run_dir, *addr,
-                                  "--run.total_observations", str(rows(run_dir)[-1]["charts/observations"] + 600)],
+                                  "--run.total_observations", str(rows(run_dir)[-1]["run/observations"] + 600)],
                                  capture_output=True, text=True, timeout=180)
         assert resumed.returncode == 0, resumed.stderr[-3000:]
         actor_out, _ = actors.communicate(timeout=30)
@@ -161,20 +161,20 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     assert actors.returncode == 0, actor_out[-3000:]
     assert "restarting" not in actor_out  # the same actor processes carried on
     before, after = rows(run_dir)[:n_before], rows(run_dir)[n_before:]
-    assert max(r["charts/actors"] for r in after) == 2  # both rejoined the new learner
-    assert after[0]["charts/observations"] > 0 and after[0]["charts/updates"] > 0  # counters resumed
+    assert max(r["actors/live"] for r in after) == 2  # both rejoined the new learner
+    assert after[0]["run/observations"] > 0 and after[0]["run/updates"] > 0  # counters resumed
     # exactly from the last whole checkpoint (what it trained on after it is lost with the learner)
     assert f"at {int(ckpt_obs)} observations, {int(ckpt_updates)} updates" in resumed.stderr, resumed.stderr[-2000:]
-    assert after[0]["charts/updates"] >= int(ckpt_updates)
-    assert after[-1]["charts/updates"] > after[0]["charts/updates"]  # and training went on
+    assert after[0]["run/updates"] >= int(ckpt_updates)
+    assert after[-1]["run/updates"] > after[0]["run/updates"]  # and training went on
     # weight versions only grow across the restart, though the checkpoint was older
-    assert min(r["charts/weights_version"] for r in after) > max(r["charts/weights_version"] for r in before)
+    assert min(r["run/weights_version"] for r in after) > max(r["run/weights_version"] for r in before)
     # they played on with the seeds the first learner gave them: the second shows none it did not give
     with open(os.path.join(run_dir, "actors.json")) as fh:
         table = json.load(fh)["actors"]
     assert table and all(a["seed"] is None for a in table), table
     # at most the chunks that were in flight when the learner died (send window and queues)
-    assert after[-1]["charts/rejected"] <= 2 * 8
+    assert after[-1]["wire/rejected"] <= 2 * 8
 
 
 def test_a3c_actors_stream_rollouts_and_the_learner_applies_them_then_resumes(tmp_path, base_port, doomfleet_cmd):
@@ -188,18 +188,18 @@ def test_a3c_actors_stream_rollouts_and_the_learner_applies_them_then_resumes(tm
     (run_dir,) = glob.glob(os.path.join(root, "basic__a3c__*"))
     first = rows(run_dir)
     last = first[-1]
-    assert last["charts/observations"] >= 1500 and last["charts/rejected"] == 0
-    assert last["charts/updates"] >= 1500 // 5  # one update per rollout of 5 steps (fewer steps at episode ends)
+    assert last["run/observations"] >= 1500 and last["wire/rejected"] == 0
+    assert last["run/updates"] >= 1500 // 5  # one update per rollout of 5 steps (fewer steps at episode ends)
     assert "losses/entropy" in last and "losses/value_loss" in last and "entropy" in r.stderr
     assert 0.0 <= last["offpolicy/log_ratio_abs"] <= last["offpolicy/log_ratio_max"]
-    assert "charts/policy_lag_p90" in last
-    assert any((x["charts/actor_version_min"] or 0) > 1 for x in first if x["charts/actors"] == 2)
+    assert "offpolicy/lag_p90" in last
+    assert any((x["actors/version_min"] or 0) > 1 for x in first if x["actors/live"] == 2)
     r = run_cmd([*doomfleet_cmd, "train", "--resume", run_dir, "--run.total_observations", "1700", "--workers", "2"],
                 timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     second = rows(run_dir)[len(first):]
-    assert second[0]["charts/updates"] >= last["charts/updates"]  # resumed from the final checkpoint, not restarted
-    assert second[-1]["charts/observations"] >= 1700
+    assert second[0]["run/updates"] >= last["run/updates"]  # resumed from the final checkpoint, not restarted
+    assert second[-1]["run/observations"] >= 1700
 
 
 def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(tmp_path, base_port):
@@ -263,7 +263,7 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
         assert learner.poll() is None, "the learner exited after its budget"
         assert urllib.request.urlopen(f"http://127.0.0.1:{p + 4}/readyz", timeout=5).status == 200
         final = rows(run_dir)[-1]
-        assert final["charts/observations"] >= 600
+        assert final["run/observations"] >= 600
         # the weights it serves are the final checkpoint's, not the last ones published on the way
         import numpy as np
         import torch
@@ -279,7 +279,7 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
         with torch.no_grad():
             q = model(torch.from_numpy(obs)[None])[0].numpy()
         with PolicyClient(f"tcp://127.0.0.1:{p + 3}") as c:
-            assert c.info()["version"] == final["charts/weights_version"]
+            assert c.info()["version"] == final["run/weights_version"]
             np.testing.assert_allclose(c.act(obs)["q"], q, rtol=1e-5, atol=1e-6)
         late = run_cmd(actor, timeout=60)
         assert late.returncode == 0 and "over" in late.stderr, late.stderr[-3000:]

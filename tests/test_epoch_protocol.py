@@ -44,8 +44,8 @@ def test_each_epoch_is_evaluated_apart_from_training_and_recorded(tmp_path, base
         assert sum(ep["steps"] for ep in detail["episodes"]) <= 60
     # evaluation observations never reached the learner: its count is training's alone
     last = read_jsonl(os.path.join(run_dir, "metrics.jsonl"))[-1]
-    assert 600 <= last["charts/observations"] < 600 + 2 * 8 * 2
-    assert last["charts/epoch"] == 2
+    assert 600 <= last["run/observations"] < 600 + 2 * 8 * 2
+    assert last["run/epoch"] == 2
     with open(os.path.join(run_dir, "epochs.csv"), newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [int(t["epoch"]) for t in table] == [1, 2]

@@ -34,7 +34,7 @@ def run_to_the_end(root: str, port: int, learner_flags: list, actor_flags: list)
     assert f"{GAMES} games" in actor_out, actor_out[-2000:]
     (run_dir,) = glob.glob(os.path.join(root, "*"))
     last = metrics_rows(run_dir)[-1]
-    assert last.get("charts/rejected", 0) == 0, {k: v for k, v in last.items() if k.startswith("rejected")}
+    assert last.get("wire/rejected", 0) == 0, {k: v for k, v in last.items() if k.startswith("rejected")}
     return run_dir, last
 
 
@@ -48,8 +48,8 @@ def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, b
                                     "--dqn.replay_compress", "zlib", "--dqn.prioritized", "true",
                                     "--dqn.actor_priorities", "true"],
                                    ["--audit-dir", audit])
-    assert last["charts/updates"] > 0 and last["charts/priorities_refused"] == 0, last
-    assert last["charts/priorities_from_actors"] >= 1500, last  # each came with its actor's (none refused: above)
+    assert last["run/updates"] > 0 and last["replay/priorities_refused"] == 0, last
+    assert last["replay/priorities_from_actors"] >= 1500, last  # each came with its actor's (none refused: above)
     assert len(os.listdir(audit)) == GAMES  # one record file per game of the one actor process
     snap = replay_snapshot(os.path.join(run_dir, "checkpoints"))
     assert "frames" not in snap and "frame_blocks" in snap and "priorities" in snap  # packed, with priorities
@@ -70,5 +70,5 @@ def test_an_a3c_actor_of_three_games_is_learned_from_without_a_refused_rollout(t
                              ["--run.algo", "a3c", "--a3c.rollout_steps", "8", "--a3c.batch_rollouts", "4",
                               "--a3c.lstm_size", "32", "--a3c.correction", "vtrace", "--run.total_observations",
                               "2000"], [])
-    assert last["charts/observations"] >= 2000 and last["charts/updates"] >= 2000 // (8 * 4) // 2, last
-    assert last["charts/episodes"] > 0 and last["charts/rollouts_dropped_for_lag"] == 0
+    assert last["run/observations"] >= 2000 and last["run/updates"] >= 2000 // (8 * 4) // 2, last
+    assert last["run/episodes"] > 0 and last["experience/rollouts_dropped_for_lag"] == 0

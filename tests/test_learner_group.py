@@ -16,7 +16,10 @@ import torch
 from conftest import wait_until
 
 from common import checkpoint
+from learner.catalogue import catalogue
+from learner.telemetry import families
 from procs import children, metrics_rows, runs, stop
+from test_metric_names import page_names
 
 pytestmark = pytest.mark.slow
 
@@ -55,7 +58,7 @@ def to_the_end(learner, acts, timeout=300) -> tuple:
 def ranks_agree(run: str) -> dict:
     """The ranks' last rows and final checkpoints hold the same counters, weights and version."""
     first, second = metrics_rows(run)[-1], metrics_rows(os.path.join(run, "rank1"))[-1]
-    for key in ("charts/observations", "charts/frames", "charts/episodes", "charts/updates", "charts/weights_version"):
+    for key in ("run/observations", "run/frames", "run/episodes", "run/updates", "run/weights_version"):
         assert first[key] == second[key], key  # the group's counters, on every rank
     a = checkpoint.load_latest(os.path.join(run, "checkpoints"))
     b = checkpoint.load_latest(os.path.join(run, "rank1", "checkpoints"))
@@ -92,9 +95,13 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     run = str(tmp_path / "run")
     first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "1600"), actors(base_port))
     last = ranks_agree(run)
-    assert last["charts/observations"] >= 1600 and last["charts/updates"] > 0
+    # the group's metric family: what a rank's row gives its Prometheus endpoint is what
+    # docs/metrics.md lists (the other families: tests/test_metric_names.py)
+    served = {f.name for f in families(metrics_rows(os.path.join(run, "rank1"))[-1], catalogue())}
+    assert {n for n in served if n.startswith("doomfleet_group_")} == {prom for _, prom in page_names()["group"]}
+    assert last["run/observations"] >= 1600 and last["run/updates"] > 0
     for rank_dir in (run, os.path.join(run, "rank1")):  # both ranks read their own actor's experience
-        assert any(r["charts/actors"] == 1 for r in metrics_rows(rank_dir)), rank_dir
+        assert any(r["actors/live"] == 1 for r in metrics_rows(rank_dir)), rank_dir
     assert "rank 1 of a group of 2 learners" in first_out
 
     # --resume RUN: each rank from its own final checkpoint, the group's counters going on; once
@@ -106,8 +113,8 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     acts = actors(base_port)
     try:
         def going() -> bool:
-            newer = [u for u in updates_held(os.path.join(run, "rank1", "checkpoints")) if u > last["charts/updates"]]
-            return bool(newer) and any(r["charts/updates"] > last["charts/updates"] + 10
+            newer = [u for u in updates_held(os.path.join(run, "rank1", "checkpoints")) if u > last["run/updates"]]
+            return bool(newer) and any(r["run/updates"] > last["run/updates"] + 10
                                        for r in metrics_rows(os.path.join(run, "rank1")))
 
         wait_until(going, 150, "the resumed group to get going (a newer checkpoint on rank 1)", every=0.5)
@@ -118,7 +125,7 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
         # the turns both ranks hold: rank 1 writes no more, and rank 0 only newer ones
         held = updates_held(os.path.join(run, "rank1", "checkpoints")) & updates_held(os.path.join(run, "checkpoints"))
         n_killed = {d: len(metrics_rows(d)) for d in (run, os.path.join(run, "rank1"))}
-        most_before = max(r["charts/updates"] for d in n_killed for r in metrics_rows(d))
+        most_before = max(r["run/updates"] for d in n_killed for r in metrics_rows(d))
     except BaseException:
         stop(learner, *acts)
         raise
@@ -127,13 +134,13 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     resumed = RESUMED.findall(out)
     assert len(resumed) == 4, out[-3000:]  # both ranks resumed, then both came back after the kill
     assert resumed[0] == resumed[1] and resumed[2] == resumed[3], resumed  # each time at one turn
-    assert int(resumed[0][0]) == last["charts/observations"] and int(resumed[0][1]) == last["charts/updates"]
-    assert int(resumed[2][1]) == max(held) > last["charts/updates"], (resumed, held)
+    assert int(resumed[0][0]) == last["run/observations"] and int(resumed[0][1]) == last["run/updates"]
+    assert int(resumed[2][1]) == max(held) > last["run/updates"], (resumed, held)
     end = ranks_agree(run)
-    assert end["charts/observations"] >= 3000 and end["charts/updates"] > most_before
+    assert end["run/observations"] >= 3000 and end["run/updates"] > most_before
     after = metrics_rows(run)[n_before:]
-    assert min(r["charts/observations"] for r in after) >= last["charts/observations"]  # nothing counted again
-    assert min(r["charts/weights_version"] for r in after) >= last["charts/weights_version"]
+    assert min(r["run/observations"] for r in after) >= last["run/observations"]  # nothing counted again
+    assert min(r["run/weights_version"] for r in after) >= last["run/weights_version"]
     for d, n in n_killed.items():  # each rank's actor rejoined it once the group was back
-        again = [r for r in metrics_rows(d)[n:] if r["charts/updates"] > most_before]
-        assert again and any(r["charts/actors"] == 1 for r in again), d
+        again = [r for r in metrics_rows(d)[n:] if r["run/updates"] > most_before]
+        assert again and any(r["actors/live"] == 1 for r in again), d

@@ -52,7 +52,7 @@ def rows(root):
 def settled(after_cut, n=3):
     """The observations the learner counted, once n metrics rows written since the cut (0.5 s
     apart) show the same count: what was queued before the cut has been read. None before."""
-    counts = [r["charts/observations"] for r in after_cut[-n:]]
+    counts = [r["run/observations"] for r in after_cut[-n:]]
     return counts[0] if len(counts) == n and len(set(counts)) == 1 else None
 
 
@@ -74,23 +74,23 @@ def test_actors_survive_a_10_s_link_cut_and_resume_sending(tmp_path, base_port, 
                               f"tcp://{LEARNER_IP}:{base_port}", "--workers", "1"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        wait_until(lambda: rows(root) and rows(root)[-1]["charts/observations"] > 100, 90, "experience over the link")
+        wait_until(lambda: rows(root) and rows(root)[-1]["run/observations"] > 100, 90, "experience over the link")
         (worker,) = worker_pids(actor.pid)
         rss_before = memory_kb(worker)["rss"]
         sh("ip", "link", "set", link, "down")
         down_at, written = time.monotonic(), len(rows(root))
         cut_at = wait_until(lambda: settled(rows(root)[written:]), 30, "the learner to read what was already queued")
-        wait_until(lambda: rows(root)[-1]["charts/actors"] == 0, 20, "the learner to see the actor go silent")
+        wait_until(lambda: rows(root)[-1]["actors/live"] == 0, 20, "the learner to see the actor go silent")
         # the rest of the 10 s the link stays down is the fault under test, not a wait for anything
         time.sleep(max(0.0, down_at + 10 - time.monotonic()))
         during = rows(root)[-1]
-        assert during["charts/observations"] == cut_at  # nothing gets through a cut link
-        assert during["charts/actors"] == 0  # the learner saw the actor go silent
+        assert during["run/observations"] == cut_at  # nothing gets through a cut link
+        assert during["actors/live"] == 0  # the learner saw the actor go silent
         assert actor.poll() is None and worker in worker_pids(actor.pid)  # the same worker, alive
         assert memory_kb(worker)["rss"] < rss_before + 50_000  # under 50 MB more: nothing piled up
         sh("ip", "link", "set", link, "up")
-        wait_until(lambda: rows(root)[-1]["charts/observations"] > cut_at + 200, 60, "experience after the link came back")
-        assert rows(root)[-1]["charts/actors"] == 1
+        wait_until(lambda: rows(root)[-1]["run/observations"] > cut_at + 200, 60, "experience after the link came back")
+        assert rows(root)[-1]["actors/live"] == 1
         assert worker in worker_pids(actor.pid)
     finally:
         stop(learner, actor)

@@ -45,6 +45,6 @@ def test_an_actor_joins_a_learner_whose_welcome_has_fields_it_does_not_know(tmp_
     assert "does not know (ignored): frame_budget, env.crop_top" in actor_out, actor_out[-3000:]
     (run_dir,) = glob.glob(os.path.join(root, "basic__dqn__*"))
     rows = metrics_rows(run_dir)
-    assert rows[-1]["charts/observations"] >= 800 and rows[-1]["charts/rejected"] == 0
-    assert any((r["charts/actor_version_max"] or 0) > 1 for r in rows), "the actor never took trained weights"
+    assert rows[-1]["run/observations"] >= 800 and rows[-1]["wire/rejected"] == 0
+    assert any((r["actors/version_max"] or 0) > 1 for r in rows), "the actor never took trained weights"
     assert os.path.isfile(os.path.join(run_dir, "checkpoints", "latest.json"))

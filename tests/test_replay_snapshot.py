@@ -26,7 +26,7 @@ def test_a_resumed_learner_keeps_its_replay_memory(tmp_path, base_port):
                  "--service.port", str(base_port)], timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
     (run_dir,) = glob.glob(str(tmp_path / "basic__dqn__*"))
-    kept = rows(run_dir)[-1]["charts/replay_size"]
+    kept = rows(run_dir)[-1]["replay/size"]
     assert kept >= 200
     snaps = glob.glob(os.path.join(run_dir, "checkpoints", "replay_*.npz"))
     assert len(snaps) == 1  # only the latest checkpoint's
@@ -38,8 +38,8 @@ def test_a_resumed_learner_keeps_its_replay_memory(tmp_path, base_port):
     assert r.returncode == 0, r.stderr[-3000:]
     assert f"replay memory restored: {kept} transitions" in r.stderr
     resumed = rows(run_dir)[n:]
-    assert resumed[0]["charts/replay_size"] >= kept  # not refilled from empty
-    assert resumed[-1]["charts/updates"] > rows(run_dir)[n - 1]["charts/updates"]  # it trained within 60 observations
+    assert resumed[0]["replay/size"] >= kept  # not refilled from empty
+    assert resumed[-1]["run/updates"] > rows(run_dir)[n - 1]["run/updates"]  # it trained within 60 observations
 
 
 def test_a_damaged_snapshot_is_reported_and_ignored(tmp_path, caplog):

@@ -127,7 +127,7 @@ def impersonate(port, keys_dir, victim, root):
         control.send_multipart(hello("impostor"))
         assert control.poll(5000)  # its own id registers: the key is listed
         push.send_multipart(chunk)  # 2: from a key that registered another actor
-        wait_until(lambda: last_row(root).get("rejected/wrong_peer", 0) >= 2, 30, "both chunks refused as wrong_peer")
+        wait_until(lambda: last_row(root).get("wire/rejected/wrong_peer", 0) >= 2, 30, "both chunks refused as wrong_peer")
     finally:
         ctx.destroy(linger=0)
 
@@ -168,7 +168,7 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
                  actor(base_port, logs / "keyless.log"),
                  actor(base_port, logs / "unlisted.log", unlisted_actor, unlisted_health),
                  actor(base_port, logs / "foreign.log", f"{other}/actor1")]
-        wait_until(lambda: last_row(root).get("charts/observations", 0) >= 60, 90, "the listed actor's experience")
+        wait_until(lambda: last_row(root).get("run/observations", 0) >= 60, 90, "the listed actor's experience")
         # What shows that nothing else got in is meant: the learner answers handshakes, accepting
         # a listed key and refusing no key, an unlisted one and another deployment's, each with a
         # hello or a chunk queued that would be read (and counted, or register someone) had the
@@ -198,9 +198,9 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         n = row_count(root)
         wait_until(lambda: row_count(root) >= n + 2, 30, "a metrics row written after all those attempts")
         row = last_row(root)
-        assert row.get("charts/observations", 0) >= 60  # the listed actor's experience arrives
-        assert row["charts/actors"] == 1  # the keyless, unlisted and foreign actors never registered
-        assert row["charts/rejected"] == 0  # nothing they sent was even read
+        assert row.get("run/observations", 0) >= 60  # the listed actor's experience arrives
+        assert row["actors/live"] == 1  # the keyless, unlisted and foreign actors never registered
+        assert row["wire/rejected"] == 0  # nothing they sent was even read
         assert all(p.poll() is None for p in procs)  # they wait, rather than crash
         assert not any("Traceback" in read(logs / f"{name}.log") for name in ("keyless", "unlisted", "foreign"))
         addr = f"tcp://127.0.0.1:{base_port + 3}"
@@ -215,7 +215,7 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         with open(os.path.join(run_dir, "actors.json")) as fh:
             (victim,) = [a["actor_id"] for a in json.load(fh)["actors"]]
         impersonate(base_port, f"{keys}/actor2", victim, root)
-        assert last_row(root).get("rejected/wrong_peer") == 2, last_row(root)
+        assert last_row(root).get("wire/rejected/wrong_peer") == 2, last_row(root)
         # a learner gone: the listed actor waits for it, alive and no longer ready (--stale-s 3)
         learner.send_signal(signal.SIGKILL)
         learner.wait(30)

@@ -108,13 +108,13 @@ def test_learner_two_actor_hosts_and_a_client_on_separate_hosts_with_keys(tmp_pa
             rows = metrics_rows(runs[0]) if runs else []
             return rows[-1] if rows else {}
 
-        wait_until(lambda: row().get("charts/actors") == 2 and row().get("charts/updates", 0) > 0, 180,
+        wait_until(lambda: row().get("actors/live") == 2 and row().get("run/updates", 0) > 0, 180,
                    "both actor hosts streaming and the learner training")
         client = subprocess.run(on(hosts["client"], here(lines["client"])), capture_output=True, text=True,
                                 timeout=60)
         assert client.returncode == 0, client.stderr[-2000:]
         assert "'algo': 'dqn'" in client.stdout and "'action_names'" in client.stdout
-        assert row()["charts/actors"] == 2  # the stranger never joined
+        assert row()["actors/live"] == 2  # the stranger never joined
         assert "joined" not in open(tmp_path / "stranger.log").read()
     finally:
         stop(stranger, *actors, learner)

@@ -37,7 +37,7 @@ def test_actors_block_on_a_stalled_learner_with_flat_memory_and_it_is_reported(t
     try:
         wait_until(lambda: glob.glob(os.path.join(root, "*", "metrics.jsonl")), 60, "the learner's metrics")
         (run_dir,) = glob.glob(os.path.join(root, "*"))
-        wait_until(lambda: last(run_dir).get("charts/observations", 0) > 300, 90, "experience flowing")
+        wait_until(lambda: last(run_dir).get("run/observations", 0) > 300, 90, "experience flowing")
         (worker,) = actor_workers(actors.pid)
         before = rows(run_dir)[-1]
         assert before["actors/blocked_s"] < 5
@@ -55,9 +55,9 @@ def test_actors_block_on_a_stalled_learner_with_flat_memory_and_it_is_reported(t
         assert peak - rss0 < 20_000, f"actor memory grew by {(peak - rss0) // 1024} MB while the learner was stopped"
         wait_until(lambda: rows(run_dir)[-1]["actors/blocked_s"] >= before["actors/blocked_s"] + 6, 20,
                    "the learner to report the time its actor was blocked")
-        n = rows(run_dir)[-1]["charts/observations"]
-        wait_until(lambda: rows(run_dir)[-1]["charts/observations"] > n + 100, 30, "experience to flow again")
-        assert rows(run_dir)[-1]["charts/actors"] == 1
+        n = rows(run_dir)[-1]["run/observations"]
+        wait_until(lambda: rows(run_dir)[-1]["run/observations"] > n + 100, 30, "experience to flow again")
+        assert rows(run_dir)[-1]["actors/live"] == 1
         with open(os.path.join(run_dir, "actors.json")) as fh:
             (entry,) = json.load(fh)["actors"]
         assert entry["alive"] and entry["blocked_s"] >= 6 and entry["pid"] == worker, entry

@@ -14,6 +14,7 @@ from typing import Callable, NamedTuple, Protocol, runtime_checkable
 from torch import nn
 
 from common.config import Config, RunConfig
+from common.devices import Resolved
 from learner.gate import BASE_ARRAYS, ArrayCheck, Chunk, Rules
 from protos.experience import ObsSpec
 
@@ -118,7 +119,7 @@ class Algorithm:
 
     name: str
     network: Callable[[Config, ObsSpec], tuple]  # -> (network description, experience spec)
-    trainer: Callable[[Config, dict, ObsSpec], Trainer] | None  # None: nothing trains
+    trainer: Callable[[Config, dict, ObsSpec, Resolved], Trainer] | None  # (cfg, net, spec, device); None: nothing trains
     policy_key: str | None  # the trainer state dict that holds the acting network
     epoch_observations: int  # thesis 5.4
     eval_observations: int  # thesis 5.4
@@ -132,6 +133,7 @@ class Algorithm:
     config: tuple | None = None  # (section name, dataclass): its config section, registered with it
     settings: Callable[[Config], dict] = lambda cfg: {}  # ActorSettings fields it sets (protos/settings.py), e.g. priority_gamma
     progress: Callable[[dict], list] = lambda row: []  # its parts of the progress line, from a metrics row (learner/run/progress.py)
+    metrics: tuple = ()  # the common.metric_names.Metric of each figure its trainer's metrics() gives (docs/metrics.md)
 
     @property
     def trains(self) -> bool:

@@ -19,6 +19,13 @@ from typing import Callable
 import numpy as np
 import torch
 
+from common.metric_names import Metric
+
+HOST_TO_DEVICE = Metric("device/host_to_device_mb", "MiB of batches copied from host memory to the learner's device so "
+                        "far (0 on the CPU, where a batch is not copied; with --dqn.replay_device learner only a batch's "
+                        "small arrays: the ring's own frame writes and the indices of its gathers are not counted)",
+                        "counter", old=("charts/host_to_device_mb",))
+
 
 class ToDevice:
     def __init__(self, device: torch.device):

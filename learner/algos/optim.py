@@ -8,6 +8,11 @@ from __future__ import annotations
 
 import torch
 
+from common.metric_names import Metric
+
+LEARNING_RATE = Metric("charts/learning_rate", "the learning rate of the newest update (--dqn.lr to --dqn.lr_final, or "
+                       "--a3c.lr to --a3c.lr_final, linearly over the budget)")
+
 
 def clip_gradients(params, c: float) -> None:
     """Set each gradient element x to max(-c, min(x, c)) (thesis 5.3); c = 0 leaves them."""

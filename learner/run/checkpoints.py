@@ -13,10 +13,14 @@ import torch
 
 from common import devices
 from common.checkpoint import CheckpointError
+from common.metric_names import Metric
 from learner.algos.base import Replays, Trainer
 from learner.run.runstate import RunState
 
 log = logging.getLogger("learner")
+
+METRICS = (Metric("run/checkpoint_failures", "checkpoints that could not be written", "counter",
+                  old=("charts/checkpoint_failures",)),)
 
 
 class Checkpoints:
@@ -79,4 +83,4 @@ class Checkpoints:
         self.last = now
 
     def figures(self) -> dict:
-        return {"charts/checkpoint_failures": self.run_state.writer.failures}
+        return {"run/checkpoint_failures": self.run_state.writer.failures}

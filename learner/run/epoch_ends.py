@@ -38,7 +38,7 @@ class EpochEnds:
         c, k = self.run_state.c, self.run_state.c.epoch + 1
         figures = {"observations": c.observations, "frames": c.frames, "updates": self.trainer.updates,
                    "elapsed_s": self.run_state.elapsed_s(), **self.stats.take_epoch(), **self.figures(),
-                   "charts/weights_version": c.version,
+                   "run/weights_version": c.version,
                    "checkpoint": os.path.join(self.run_state.ckpt_dir, f"epoch_{k:04d}.pt")}
         figures.update({key: v for key, v in self.trainer.metrics().items() if key.startswith("losses/")})
         write_train(self.epoch_log, k, figures)

@@ -21,6 +21,7 @@ import os
 import re
 
 from common.files import write_json
+from common.metric_names import Metric
 from learner.run.rundir import line_start
 
 log = logging.getLogger("learner")
@@ -30,6 +31,22 @@ EVAL_KEYS = ("eval/observations", "eval/episodes", "eval/frames", "eval/score_me
              "eval/raw_score_mean", "eval/kills_mean", "eval/deaths_mean", "eval/length_mean", "eval/items_mean",
              "eval/weapons_mean", "eval/attack_fraction", "eval/stuck_fraction")
 MAX_EVAL_FILE = 64 << 20  # an evaluation result larger than this is refused unread
+METRICS = (
+    Metric("eval/observations", "the evaluation's size in agent steps"),
+    Metric("eval/episodes", "evaluation episodes played"),
+    Metric("eval/frames", "game frames they played"),
+    Metric("eval/score_mean", "mean score per evaluation episode (the sum of normalized rewards)"),
+    Metric("eval/score_std", "the standard deviation of the evaluation episodes' scores"),
+    Metric("eval/raw_score_mean", "mean raw score (the game's own reward) per evaluation episode"),
+    Metric("eval/kills_mean", "kills per evaluation episode"),
+    Metric("eval/deaths_mean", "deaths per evaluation episode"),
+    Metric("eval/length_mean", "evaluation episode length in agent steps"),
+    Metric("eval/items_mean", "items picked up per episode (thesis 5.5)"),
+    Metric("eval/weapons_mean", "weapons picked up per episode (thesis 5.5)"),
+    Metric("eval/attack_fraction", "how often the agent shoots: the share of its actions that attack"),
+    Metric("eval/stuck_fraction", "share of movement actions that left the position unchanged (stuck on a wall)"),
+    Metric("eval/action_<button>", "how often each action is chosen (the share of the evaluation's actions)"),
+)
 
 
 def _finite_or_none(v):

@@ -7,8 +7,53 @@ import collections
 
 import numpy as np
 
+from common.metric_names import Metric
 from learner.run.progress import Rates, lag_percentiles, progress_line, show
 from learner.run.rundir import MetricsWriter
+
+
+LAG = "weight versions between acting and learning, over the last 1,000 chunks read: the learner's version when it read a chunk less the version the chunk was acted with"
+METRICS = (
+    Metric("time/elapsed_s", "wall-clock seconds the run has trained, across restarts"),
+    Metric("run/frames", "game frames the actors' steps played (a frame is --env.frame_skip tics: the thesis's time "
+           "step); epsilon anneals over these", "counter", old=("charts/frames",)),
+    Metric("run/observations", "agent steps received as experience (each is one observation); budgets and epochs "
+           "count these", "counter", old=("charts/observations",)),
+    Metric("run/budget", "the run's budget in observations (--run.total_observations, or the epochs times their "
+           "size)", old=("charts/budget",)),
+    Metric("run/updates", "gradient updates applied", "counter", old=("charts/updates",)),
+    Metric("run/episodes", "episodes the actors finished", "counter", old=("charts/episodes",)),
+    Metric("run/epoch", "epochs ended so far", old=("charts/epoch",)),
+    Metric("run/epochs", "the run's epochs (--run.epochs)", old=("charts/epochs",)),
+    Metric("run/weights_version", "the newest weights version published", old=("charts/weights_version",)),
+    Metric("charts/frames_per_s", "game frames per second since the previous row (since the start or resume, at "
+           "the first)"),
+    Metric("charts/updates_per_s", "updates per second since the previous row"),
+    Metric("charts/score_mean", "mean score of the last 100 training episodes: the sum of an episode's normalized "
+           "rewards (--env.reward_clip, --env.reward_scale, --env.ammo_cost); null until one has finished"),
+    Metric("charts/raw_score_mean", "mean raw score of the last 100 training episodes: the game's own reward"),
+    Metric("charts/epsilon", "the exploration rate of the global schedule actors follow (DQN; 0 for an algorithm "
+           "that does not explore by epsilon)"),
+    Metric("offpolicy/lag_mean", "mean policy lag: " + LAG, old=("charts/policy_lag_mean",)),
+    Metric("offpolicy/lag_p50", "the median policy lag", old=("charts/policy_lag_p50",)),
+    Metric("offpolicy/lag_p90", "the 90th percentile of the policy lag", old=("charts/policy_lag_p90",)),
+    Metric("offpolicy/lag_p99", "the 99th percentile of the policy lag", old=("charts/policy_lag_p99",)),
+    Metric("offpolicy/lag_max", "the largest policy lag", old=("charts/policy_lag_max",)),
+    Metric("train/episodes", "training episodes that ended during the epoch"),
+    Metric("train/score_mean", "their mean score (the sum of normalized rewards)"),
+    Metric("train/score_std", "the standard deviation of their scores"),
+    Metric("train/raw_score_mean", "their mean raw score (the game's own reward)"),
+    Metric("train/length_mean", "their mean length in agent steps"),
+)
+
+
+def run_figures(run_state, updates: int, budget: int, epochs: int, epsilon: float) -> dict:
+    """The run's progress and schedules, for the metrics row."""
+    c = run_state.c
+    return {"time/elapsed_s": run_state.elapsed_s(), "run/frames": c.frames, "run/observations": c.observations,
+            "run/budget": budget, "run/updates": updates, "run/episodes": c.episodes, "run/epoch": c.epoch,
+            "run/epochs": epochs, "charts/epsilon": epsilon, "run/weights_version": c.version,
+            "wire/experience_bytes": c.wire_bytes}
 
 
 class Stats:
@@ -41,7 +86,7 @@ class Stats:
     def figures(self) -> dict:
         return {"charts/score_mean": float(np.mean(self.scores)) if self.scores else None,
                 "charts/raw_score_mean": float(np.mean(self.raw_scores)) if self.raw_scores else None,
-                "charts/policy_lag_mean": float(np.mean(self.lags)) if self.lags else None,
+                "offpolicy/lag_mean": float(np.mean(self.lags)) if self.lags else None,
                 **lag_percentiles(self.lags)}
 
 
@@ -49,8 +94,10 @@ class Reporter:
     """Where each metrics row goes: metrics.jsonl, TensorBoard (through the epoch log) and the
     progress line on stderr."""
 
-    def __init__(self, run_dir: str, epoch_log, frames: int = 0, updates: int = 0):
+    def __init__(self, run_dir: str, epoch_log, frames: int = 0, updates: int = 0, progress=lambda row: []):
+        """progress(row): the algorithm's parts of the progress line."""
         self.metrics = MetricsWriter(run_dir)
+        self.progress = progress
         self.epoch_log = epoch_log
         self.rates = Rates(frames=frames, updates=updates)  # from where the run starts or resumes
 
@@ -61,7 +108,7 @@ class Reporter:
     def report(self, row: dict, observations: int) -> None:
         self.metrics.write(row)
         self.epoch_log.scalars(row, observations)
-        show(progress_line(row))
+        show(progress_line(row, self.progress))
 
     def close(self) -> None:
         self.metrics.close()
@@ -73,19 +120,20 @@ class MetricRow:
     the run started or resumed. Every progress interval it goes to metrics.jsonl, TensorBoard,
     the progress line and the Prometheus endpoint (learner/telemetry.py)."""
 
-    def __init__(self, run_dir: str, epoch_log, parts: list, telemetry=None):
+    def __init__(self, run_dir: str, epoch_log, parts: list, telemetry=None, progress=lambda row: []):
         self.run_dir, self.epoch_log, self.parts, self.telemetry = run_dir, epoch_log, list(parts), telemetry
+        self.progress = progress  # the algorithm's parts of the progress line
         self.reporter: Reporter | None = None
 
     def start(self, frames: int, updates: int) -> None:
-        self.reporter = Reporter(self.run_dir, self.epoch_log, frames, updates)
+        self.reporter = Reporter(self.run_dir, self.epoch_log, frames, updates, self.progress)
 
     def build(self) -> dict:
         row = {}
         for part in self.parts:
             row.update(part())
         if self.reporter is not None:
-            row.update(self.reporter.rates_of(row["charts/frames"], row["charts/updates"]))
+            row.update(self.reporter.rates_of(row["run/frames"], row["run/updates"]))
         return row
 
     def report(self, observations: int) -> dict:

@@ -27,8 +27,8 @@ def lag_percentiles(lags) -> dict:
     if not lags:
         return {}
     p = np.percentile(np.asarray(lags), [50, 90, 99])
-    return {"charts/policy_lag_p50": float(p[0]), "charts/policy_lag_p90": float(p[1]),
-            "charts/policy_lag_p99": float(p[2]), "charts/policy_lag_max": float(max(lags))}
+    return {"offpolicy/lag_p50": float(p[0]), "offpolicy/lag_p90": float(p[1]),
+            "offpolicy/lag_p99": float(p[2]), "offpolicy/lag_max": float(max(lags))}
 
 
 def fmt_duration(s: float) -> str:
@@ -36,21 +36,18 @@ def fmt_duration(s: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
-def progress_line(row: dict) -> str:
+def progress_line(row: dict, algorithm=lambda row: []) -> str:
+    """The progress line of a metrics row; algorithm(row): the algorithm's own parts of it
+    (learner/algos/base.py's Algorithm.progress: DQN's replay and epsilon, A3C's entropy)."""
     score = row.get("charts/score_mean")
     score_s = "   n/a" if score is None else f"{score:6.2f}"
     parts = [f"[{fmt_duration(row['time/elapsed_s'])}] "
-             f"frames {row['charts/frames']:,} ({row['charts/frames_per_s']:,.0f}/s)",
-             f"obs {row['charts/observations']:,}/{row['charts/budget']:,}",
-             f"epoch {min(row.get('charts/epoch', 0) + 1, row.get('charts/epochs', 1))}/{row.get('charts/epochs', 1)}",
-             f"updates {row['charts/updates']:,} ({row['charts/updates_per_s']:,.1f}/s)",
-             f"episodes {row['charts/episodes']:,} score(100) {score_s}"]
-    if "charts/replay_size" in row:  # DQN
-        parts += [f"replay {row['charts/replay_size']:,}/{row['charts/replay_capacity']:,}",
-                  f"eps {row['charts/epsilon']:.3f}"]
-    if "losses/entropy" in row:  # A3C
-        parts += [f"entropy {row['losses/entropy']:.3f}", f"value loss {row['losses/value_loss']:.4f}"]
-    parts += [f"weights v{row['charts/weights_version']}", f"actors {row['charts/actors']}"]
+             f"frames {row['run/frames']:,} ({row['charts/frames_per_s']:,.0f}/s)",
+             f"obs {row['run/observations']:,}/{row['run/budget']:,}",
+             f"epoch {min(row.get('run/epoch', 0) + 1, row.get('run/epochs', 1))}/{row.get('run/epochs', 1)}",
+             f"updates {row['run/updates']:,} ({row['charts/updates_per_s']:,.1f}/s)",
+             f"episodes {row['run/episodes']:,} score(100) {score_s}"]
+    parts += [*algorithm(row), f"weights v{row['run/weights_version']}", f"actors {row['actors/live']}"]
     return " | ".join(parts)
 
 

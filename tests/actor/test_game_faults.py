@@ -70,7 +70,7 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
                               "--workers", "1", "--log-level", "DEBUG"], stdout=subprocess.DEVNULL,
                              stderr=open(log_path, "w"))
     try:
-        wait_until(lambda: last_row(root).get("charts/observations", 0) > 50, 90, "experience")
+        wait_until(lambda: last_row(root).get("run/observations", 0) > 50, 90, "experience")
         engine = engine_of(actor.pid)
         assert engine
         os.kill(engine, signal.SIGKILL)  # the game crashes
@@ -81,8 +81,8 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
             return log.count("starting a new one") + log.count("restarting this actor process")
 
         wait_until(lambda: recoveries() >= 1, 30, "a restarted game")
-        crashed_at = last_row(root)["charts/observations"]
-        wait_until(lambda: last_row(root)["charts/observations"] > crashed_at + 50, 30, "experience after the crash")
+        crashed_at = last_row(root)["run/observations"]
+        wait_until(lambda: last_row(root)["run/observations"] > crashed_at + 50, 30, "experience after the crash")
         wait_until(lambda: len(engines_of(actor.pid)) == games, 30, "every game's engine")
         hung, *others = engines_of(actor.pid)
         assert hung != engine
@@ -91,16 +91,16 @@ def test_a_crashed_or_hung_game_is_restarted_and_the_actor_carries_on(tmp_path, 
         wedged = "restarting this actor process" in log_path.read_text()  # ViZDoom stayed blocked: a new process
         if not wedged:
             assert all(running(e) for e in others)  # the watchdog killed the hung game's engine only
-        hung_at = last_row(root)["charts/observations"]
+        hung_at = last_row(root)["run/observations"]
         # every game steps in each turn of the actor's loop: with 50 observations more, each of the
         # others has stepped since the replacement, and one that failed too would have been replaced
-        wait_until(lambda: last_row(root)["charts/observations"] > hung_at + 50, 30, "experience after the hang")
+        wait_until(lambda: last_row(root)["run/observations"] > hung_at + 50, 30, "experience after the hang")
         wedged = wedged or "restarting this actor process" in log_path.read_text()
         if not wedged:
             assert recoveries() == 2  # and only that game was replaced: the others played on
-            assert last_row(root)["charts/actors"] == 1  # the same actor process throughout
-            assert last_row(root)["charts/game_restarts"] >= 2  # and the learner shows its game restarts
-        assert last_row(root)["charts/rejected"] == 0
+            assert last_row(root)["actors/live"] == 1  # the same actor process throughout
+            assert last_row(root)["actors/game_restarts"] >= 2  # and the learner shows its game restarts
+        assert last_row(root)["wire/rejected"] == 0
     finally:
         stop(learner, actor)
         err = log_path.read_text()

@@ -49,7 +49,7 @@ def filled_trainer(device: str, batch: int, replay_device: str, amp: bool, trans
     d.batch_size, d.optimizer, d.double, d.dueling, d.loss, d.n_step = batch, "adam", True, True, "huber", 3
     d.replay_capacity, d.learning_starts, d.replay_ratio, d.target_update_period = transitions, 1, 0.0, 1000
     d.replay_device = replay_device
-    trainer = DQNTrainer(cfg, NET, SPEC)
+    trainer = DQNTrainer(cfg, NET, SPEC, resolve(cfg.run.device))
     replay, rng = trainer.replay, np.random.default_rng(0)
     ids = replay.add_frames(rng.integers(0, 255, (4, 60, 80), dtype=np.uint8))
     state, previous = ids, None

@@ -121,7 +121,7 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
             time.sleep(1)
             dirs = glob.glob(os.path.join(root, "*"))
             rows = _rows(dirs[0]) if dirs else []
-            ready = next((r["time/elapsed_s"] for r in rows if r.get("charts/actors", 0) >= workers), None)
+            ready = next((r["time/elapsed_s"] for r in rows if r.get("actors/live", 0) >= workers), None)
         if ready is None:
             raise RuntimeError(f"{workers} actors did not all register within 300 s")
         time.sleep(warmup + seconds)
@@ -132,9 +132,9 @@ def pipeline(workers: int, seconds: float, train: bool, port: int, warmup: float
     rows = [r for r in _rows(run_dir) if r["time/elapsed_s"] >= ready + warmup][:-1]  # drop the final (partial) row
     a, b = rows[0], rows[-1]
     dt = b["time/elapsed_s"] - a["time/elapsed_s"]
-    frames = b["charts/frames"] - a["charts/frames"]
-    return {"frames_per_s": frames / dt, "updates_per_s": (b["charts/updates"] - a["charts/updates"]) / dt,
-            "wire_bytes_per_frame": (b["charts/wire_bytes"] - a["charts/wire_bytes"]) / max(frames, 1)}
+    frames = b["run/frames"] - a["run/frames"]
+    return {"frames_per_s": frames / dt, "updates_per_s": (b["run/updates"] - a["run/updates"]) / dt,
+            "wire_bytes_per_frame": (b["wire/experience_bytes"] - a["wire/experience_bytes"]) / max(frames, 1)}
 
 
 def _bare_torch_step():

@@ -63,7 +63,7 @@ def one(image: str, pin: str, seconds: float) -> float:
         def frames():
             runs = [os.path.join(root, d) for d in os.listdir(root)]
             rows = metrics_rows(runs[0]) if runs else []
-            return (rows[-1].get("charts/frames", 0), rows[-1].get("charts/actors", 0)) if rows else (0, 0)
+            return (rows[-1].get("run/frames", 0), rows[-1].get("actors/live", 0)) if rows else (0, 0)
 
         deadline = time.monotonic() + 120
         while frames()[1] < 2 and time.monotonic() < deadline:

@@ -29,10 +29,10 @@ def train_then_evaluate(flags: list, root: str, episodes: int) -> dict:
     learned = evaluate(cfg.env, net, weights, episodes, cfg.dqn.eval_epsilon)
     random_ = evaluate(cfg.env, net, None, episodes, 1.0)
     last = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))][-1]
-    return {"observations": last["charts/observations"], "frames": last["charts/frames"],
-            "updates": last["charts/updates"], "train_s": train_s,
+    return {"observations": last["run/observations"], "frames": last["run/frames"],
+            "updates": last["run/updates"], "train_s": train_s,
             "random_score": random_["score_mean"], "learned_score": learned["score_mean"],
             "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
             "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"],
             "learned_kills": learned["kills_mean"], "random_kills": random_["kills_mean"],
-            "lag_p90": last.get("charts/policy_lag_p90"), "run_dir": run_dir}
+            "lag_p90": last.get("offpolicy/lag_p90"), "run_dir": run_dir}

@@ -101,14 +101,14 @@ def run_doomfleet(system: str, args, out: str) -> dict:
                     break  # a line still being written: read it next time
                 seen += 1
                 last = row
-                score = row.get("charts/raw_score_mean") if row.get("charts/episodes", 0) >= 100 else None
-                curve.append((now, score, row.get("charts/frames", 0) * FRAME_SKIP, row.get("charts/observations", 0)))
+                score = row.get("charts/raw_score_mean") if row.get("run/episodes", 0) >= 100 else None
+                curve.append((now, score, row.get("run/frames", 0) * FRAME_SKIP, row.get("run/observations", 0)))
     finally:
         stop(proc)
     if proc.returncode not in (0, -signal.SIGINT, 130) and not curve:
         raise RuntimeError(f"{system} failed; see {log.name}")
     row = summary(system, curve, args)
-    row["updates_per_s"] = last.get("charts/updates", 0) / max(curve[-1][0], 1e-9) if curve else 0.0
+    row["updates_per_s"] = last.get("run/updates", 0) / max(curve[-1][0], 1e-9) if curve else 0.0
     if system not in COLLECT and args.episodes:
         row.update(evaluate_final(root, args.episodes))
     return {"row": row, "curve": curve}

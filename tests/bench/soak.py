@@ -47,7 +47,7 @@ def counted(run_dir: str) -> int:
     """Rejections the learner (control and experience) and its policy service counted, as of the
     last metrics row of its life (a SIGKILLed learner's last second is missing)."""
     r = (rows(run_dir) or [{}])[-1]
-    return r.get("charts/rejected", 0) + r.get("policy/rejected", 0)
+    return r.get("wire/rejected", 0) + r.get("wire/rejected_by_policy_service", 0)
 
 
 def hostile_messages(scenario: str, rng) -> dict:
@@ -238,8 +238,8 @@ def main() -> int:
                 next_learner = time.monotonic() + args.learner_every
             r = (rows(run_dir) or [{}])[-1]
             print(f"  {time.monotonic() - t0:5.0f} s: {kills} actor kills, {sum(restarts.values())} learner restarts, "
-                  f"{sum(fuzzer.sent.values())} fuzzed, {r.get('charts/observations', 0):,} observations, "
-                  f"{r.get('charts/actors', 0)} actors", flush=True)
+                  f"{sum(fuzzer.sent.values())} fuzzed, {r.get('run/observations', 0):,} observations, "
+                  f"{r.get('actors/live', 0)} actors", flush=True)
         time.sleep(10)  # let the last replacements join
         final = (rows(run_dir) or [{}])[-1]
         fuzzer.stop.set()
@@ -261,8 +261,8 @@ def main() -> int:
             if not any(a < later[0] and t < b for a, b in down):  # the learner was up all along
                 rejoin_up.append(later[0] - t)
     row = {
-        "minutes": args.minutes, "workers": args.workers, "observations": final.get("charts/observations"),
-        "updates": final.get("charts/updates"), "actors_killed": kills,
+        "minutes": args.minutes, "workers": args.workers, "observations": final.get("run/observations"),
+        "updates": final.get("run/updates"), "actors_killed": kills,
         "replacements_joined": len(watch.seen) - args.workers,
         "rejoin_s_p50": float(np.median(rejoin_up)) if rejoin_up else None,
         "rejoin_s_max": float(max(rejoin_up)) if rejoin_up else None,
@@ -276,7 +276,7 @@ def main() -> int:
         "replay_transitions": check["transitions"], "checked": check["checked"], "matched": check["matched"],
         "corrupted": check["corrupted"], "duplicated": check["duplicated"], "lost_mid_episode": check["holes"],
         "in_flight_tail": check["unheld_tail"], "in_flight_episodes": check["unheld_episodes"],
-        "actors_at_end": final.get("charts/actors"),
+        "actors_at_end": final.get("actors/live"),
         **{f"peak_mb_{k}": round(v / 1024, 1) for k, v in watch.peak_kb.items()},
     }
     report("soak", [row], {"matched/checked": check["matched"] / max(1, check["checked"]),

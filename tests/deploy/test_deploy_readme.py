@@ -146,7 +146,7 @@ def test_the_kubernetes_section_as_written_from_a_fresh_clone(tmp_path, base_por
                                    capture_output=True, text=True, timeout=240)
         assert actor_run.returncode == 0, actor_run.stderr[-3000:]  # joined, played, told the run is over
         assert "joined run" in actor_run.stderr
-        assert metrics_rows(run_dir)[-1]["charts/observations"] >= 300
+        assert metrics_rows(run_dir)[-1]["run/observations"] >= 300
         with PolicyClient(f"tcp://127.0.0.1:{base_port + 3}", keys=os.path.join(clone, "keys", "client1")) as c:
             assert c.info()["algo"] == "dqn"
 

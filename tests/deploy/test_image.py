@@ -128,16 +128,16 @@ def test_the_image_trains_and_a_killed_learner_container_resumes_from_its_volume
             rows = metrics_rows(str(runs / "main"))
             return rows[-1] if rows else {}
 
-        wait_until(lambda: last().get("charts/actors") == 2 and last().get("charts/updates", 0) > 200, 240,
+        wait_until(lambda: last().get("actors/live") == 2 and last().get("run/updates", 0) > 200, 240,
                    "two actor containers streaming to the learner container")
         wait_until(lambda: os.path.isfile(runs / "main" / "checkpoints" / "latest.json"), 30, "a periodic checkpoint")
         podman("kill", NAMES[0])  # SIGKILL: no final checkpoint, as a node that dies
         podman("rm", "-f", NAMES[0])
-        before = last()["charts/observations"]
+        before = last()["run/observations"]
         podman(*learner)
         wait_until(lambda: "resumed main" in podman("logs", NAMES[0]).stderr + podman("logs", NAMES[0]).stdout, 120,
                    "the new learner container to resume the run on its volume")
-        wait_until(lambda: last().get("charts/actors") == 2 and last().get("charts/observations", 0) > before, 120,
+        wait_until(lambda: last().get("actors/live") == 2 and last().get("run/observations", 0) > before, 120,
                    "the actors to rejoin and experience to flow again")
         assert os.listdir(runs) == ["main"]  # the same run, carried on
     finally:

@@ -9,6 +9,7 @@ import torch
 
 from actor.env import DoomEnv
 from actor.policy import Policy
+from common.devices import resolve
 from common.config import EnvConfig
 from learner.algos.a3c.config import A3CConfig
 from common.networks import to_arrays
@@ -225,7 +226,7 @@ def test_the_trainer_applies_one_update_per_batch_of_fresh_rollouts():
 
     cfg = Config()
     cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=3)
-    trainer = A3CTrainer(cfg, NET, learner_spec())
+    trainer = A3CTrainer(cfg, NET, learner_spec(), resolve(cfg.run.device))
     rng = np.random.default_rng(5)
     z = np.zeros((1, 32), np.float32)
     at = Progress(observations=0, frames=0, version=0)
@@ -244,7 +245,7 @@ def test_rollouts_before_learning_starts_are_counted_and_dropped():
 
     cfg = Config()
     cfg.a3c = A3CConfig(lstm_size=32, batch_rollouts=2, learning_starts=10)
-    trainer = A3CTrainer(cfg, NET, learner_spec())
+    trainer = A3CTrainer(cfg, NET, learner_spec(), resolve(cfg.run.device))
     rng = np.random.default_rng(5)
     z = np.zeros((1, 32), np.float32)
     for i, seen in enumerate([0, 5, 10, 15]):  # observations the run had counted before each rollout
@@ -253,7 +254,7 @@ def test_rollouts_before_learning_starts_are_counted_and_dropped():
         fed = Fed(lambda c: trainer.ingest(c, at), learner_spec(), RECURRENT)
         assert fed.add(chunk(f"a{i}", 1, 0, True, frames, [0] * 5, [-1.0] * 5, z, z)) == 5
         trainer.train(at)
-    assert trainer.metrics()["charts/rollouts_before_learning"] == 2
+    assert trainer.metrics()["experience/rollouts_before_learning"] == 2
     assert trainer.updates == 1 and not trainer.pending  # the two from 10 on made one batch
 
 

@@ -34,14 +34,14 @@ def test_liveness_figures_and_forgetting_the_long_silent():
     t.hello("b", "h", 2, None)
     t.heartbeat("a", BEAT, None)
     figs = t.figures()
-    assert figs["charts/actors"] == 2 and figs["charts/game_restarts"] == 1 and figs["actors/dropped"] == 2
-    assert figs["charts/actor_version_min"] == 0 and figs["charts/actor_version_max"] == 3
-    wait_until(lambda: t.figures()["charts/actors"] == 0, 10, "both actors silent past the 0.2 s timeout", every=0.02)
+    assert figs["actors/live"] == 2 and figs["actors/game_restarts"] == 1 and figs["actors/dropped"] == 2
+    assert figs["actors/version_min"] == 0 and figs["actors/version_max"] == 3
+    wait_until(lambda: t.figures()["actors/live"] == 0, 10, "both actors silent past the 0.2 s timeout", every=0.02)
     assert time.monotonic() - start >= 0.2  # not before the timeout
     t.credited("b", alive=True)  # a valid chunk shows b alive
     t.credited("a", alive=False)  # a rejected one does not
     assert [a["pid"] for a in t.live()] == [2]
-    assert t.figures()["charts/actors"] == 1
+    assert t.figures()["actors/live"] == 1
     assert t.prune() == 0  # silent, not yet for long
     pruned = []  # (when, how many) of each prune that forgot someone
     def forgotten():

@@ -3,6 +3,7 @@ per message, network descriptions, and that every trainer has the roles the serv
 import pytest
 
 from common.config import Config, ConfigError
+from common.devices import resolve
 from learner.algos import registry
 from learner.algos.base import Explores, Paced, Replays, Trainer
 from protos.experience import ObsSpec
@@ -63,7 +64,7 @@ def test_each_trainer_has_the_roles_it_claims_and_no_others(name, roles):
     c.run.algo, c.a3c.lstm_size, c.dqn.replay_capacity = name, 16, 100
     algorithm = registry.of(c)
     net, spec = algorithm.network(c, SPEC)
-    trainer = algorithm.trainer(c, net, spec)
+    trainer = algorithm.trainer(c, net, spec, resolve("cpu"))
     assert isinstance(trainer, Trainer)
     assert {r for r in (Explores, Paced, Replays) if isinstance(trainer, r)} == roles
     assert algorithm.policy_key in trainer.state_dict()  # checkpoints name the acting network by it
@@ -97,7 +98,7 @@ def test_an_algorithm_sets_the_actor_settings_and_checks_that_are_its_own():
 
 
 def test_each_algorithm_s_part_of_the_progress_line_is_its_own():
-    row = {"charts/replay_size": 10, "charts/replay_capacity": 100, "charts/epsilon": 0.5,
+    row = {"replay/size": 10, "replay/capacity": 100, "charts/epsilon": 0.5,
            "losses/entropy": 1.0, "losses/value_loss": 0.25}
     assert registry.get("dqn").progress(row) == ["replay 10/100", "eps 0.500"]
     assert registry.get("a3c").progress(row) == ["entropy 1.000", "value loss 0.2500"]

@@ -35,6 +35,11 @@ SPEC = ObsSpec(60, 80, 2, 1, 3)  # history 2, one frame a step: small stacks
 NET = {"arch": "mnih2013", "history": 2, "height": 60, "width": 80, "n_actions": 3}
 
 
+def dqn(cfg: Config) -> DQNTrainer:
+    """A DQN trainer on the device its settings ask for."""
+    return DQNTrainer(cfg, NET, SPEC, resolve(cfg.run.device))
+
+
 def dqn_cfg(device="cpu", **run) -> Config:
     cfg = Config()
     cfg.run.device = device
@@ -102,7 +107,7 @@ class Devices(TorchDispatchMode):
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_every_tensor_of_a_dqn_update_is_on_the_learners_device(device):
-    trainer = DQNTrainer(dqn_cfg(device, run__prefetch="on"), NET, SPEC)
+    trainer = dqn(dqn_cfg(device, run__prefetch="on"))
     fill(trainer)
     assert trainer.train(Progress(96, 96, 0))  # the first batch: sampled now, the next one prepared
     with Devices() as mode:
@@ -113,7 +118,7 @@ def test_every_tensor_of_a_dqn_update_is_on_the_learners_device(device):
     for key in ("online", "target"):
         assert all(t.device.type == device for t in state[key].values())
     assert all(t.device.type == device for s in state["optimizer"]["state"].values() for k, t in s.items() if k != "step")
-    bytes_moved = trainer.metrics()["charts/host_to_device_mb"]
+    bytes_moved = trainer.metrics()["device/host_to_device_mb"]
     assert bytes_moved > 0 if device == "cuda" else bytes_moved == 0
 
 
@@ -177,8 +182,8 @@ def test_prefetching_gives_the_same_batches_in_the_same_order_and_resumes_where_
     sampler runs as often and in the same order, so a seeded replay gives the same batches
     and the same weights. A checkpoint taken with a batch prepared ahead holds the replay's
     random state from before it: the resumed trainer samples that batch again."""
-    plain = DQNTrainer(dqn_cfg(run__prefetch="off"), NET, SPEC)
-    ahead = DQNTrainer(dqn_cfg(run__prefetch="on"), NET, SPEC)
+    plain = dqn(dqn_cfg(run__prefetch="off"))
+    ahead = dqn(dqn_cfg(run__prefetch="on"))
     assert not plain.batches.ahead and ahead.batches.ahead
     got = {}
     for name, trainer in (("plain", plain), ("ahead", ahead)):
@@ -194,7 +199,7 @@ def test_prefetching_gives_the_same_batches_in_the_same_order_and_resumes_where_
     for a, b in zip(plain.model.state_dict().values(), ahead.model.state_dict().values()):
         assert torch.equal(a, b)
 
-    resumed = DQNTrainer(dqn_cfg(run__prefetch="on"), NET, SPEC)
+    resumed = dqn(dqn_cfg(run__prefetch="on"))
     resumed.load_state_dict(ahead.state_dict())
     resumed.restore_replay({k: np.array(v) for k, v in ahead.replay_arrays().items()})
     after = batches_seen(resumed)
@@ -205,9 +210,9 @@ def test_prefetching_gives_the_same_batches_in_the_same_order_and_resumes_where_
 
 
 def test_prefetching_follows_the_device_unless_told():
-    assert not DQNTrainer(dqn_cfg(), NET, SPEC).batches.ahead  # auto, on the CPU: off
+    assert not dqn(dqn_cfg()).batches.ahead  # auto, on the CPU: off
     if CUDA:
-        assert DQNTrainer(dqn_cfg("cuda"), NET, SPEC).batches.ahead
+        assert dqn(dqn_cfg("cuda")).batches.ahead
 
 
 def test_the_replay_kept_as_a_tensor_samples_what_the_numpy_replay_samples():
@@ -238,8 +243,8 @@ def test_the_replay_kept_as_a_tensor_samples_what_the_numpy_replay_samples():
 
 
 def test_a_trainer_with_the_replay_on_the_learners_device_trains_as_the_host_one():
-    host = DQNTrainer(dqn_cfg(), NET, SPEC)
-    dev = DQNTrainer(dqn_cfg(dqn__replay_device="learner"), NET, SPEC)
+    host = dqn(dqn_cfg())
+    dev = dqn(dqn_cfg(dqn__replay_device="learner"))
     assert isinstance(dev.replay, DeviceReplayMemory)
     for trainer in (host, dev):
         fill(trainer)
@@ -250,8 +255,8 @@ def test_a_trainer_with_the_replay_on_the_learners_device_trains_as_the_host_one
 
 
 def test_amp_on_the_cpu_leaves_the_update_in_exact_float32():
-    plain = DQNTrainer(dqn_cfg(), NET, SPEC)
-    amp = DQNTrainer(dqn_cfg(run__amp=True), NET, SPEC)
+    plain = dqn(dqn_cfg())
+    amp = dqn(dqn_cfg(run__amp=True))
     for trainer in (plain, amp):
         fill(trainer)
         trainer.train(Progress(96, 96, 0))

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from common.config import Config
+from common.devices import resolve
 from feeding import Fed
 from learner.algos.dqn.losses import dqn_loss, td_targets
 from learner.algos.dqn.trainer import DQN
@@ -188,7 +189,7 @@ def test_the_trainer_trains_on_n_step_returns_when_asked():
     for n in (1, 3):
         cfg = Config()
         cfg.dqn.n_step, cfg.dqn.learning_starts, cfg.dqn.replay_ratio, cfg.dqn.batch_size = n, 1, 0.0, 16
-        trainer = DQNTrainer(cfg, {**NET, "history": 2}, ObsSpec(60, 80, 2, 1, 3))
+        trainer = DQNTrainer(cfg, {**NET, "history": 2}, ObsSpec(60, 80, 2, 1, 3), resolve(cfg.run.device))
         Fed(lambda c: trainer.ingest(c, Progress(0, 0, 0)), ObsSpec(60, 80, 2, 1, 3)).add(msg)
         assert trainer.train(Progress(6, 6, 0))
         losses[n] = trainer.metrics()["losses/td_loss"]

@@ -9,7 +9,8 @@ import zmq
 from common.config import Config
 from protos import decode, encode
 from protos.codec import sender_of
-from test_service import dealer, hello, running, wait_for
+from conftest import wait_until
+from test_service import dealer, hello, running
 
 ACTORS, CHUNKS, STEPS = 3, 12, 8
 
@@ -53,8 +54,9 @@ def test_interleaved_actors_reach_the_replay_whole_and_each_in_order(learner, ba
                 push.send_multipart(experience(f"actor-{i}", n, rng))
         pushes[0].send_multipart([b"\xc1 not a header"])
         total = ACTORS * CHUNKS * STEPS
-        assert wait_for(lambda: learner.c.observations == total and learner.rejected.total == 1, 30), \
-            (learner.c.observations, dict(learner.rejected.counts))
+        wait_until(lambda: learner.c.observations == total and learner.rejected.total == 1, 30,
+                   f"{total} observations and one rejection (so far {learner.c.observations}, "
+                   f"{dict(learner.rejected.counts)})")
         assert dict(learner.rejected.counts) == {"bad_header": 1}  # nothing refused for its order
         replay = learner.replay
         assert len(replay) == total

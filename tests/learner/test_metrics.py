@@ -14,7 +14,7 @@ def test_figures_of_the_last_hundred_episodes_and_the_lags():
     f = s.figures()
     assert f["charts/score_mean"] == pytest.approx(sum(range(50, 150)) / 100)
     assert f["charts/raw_score_mean"] == pytest.approx(2 * sum(range(50, 150)) / 100)
-    assert f["charts/policy_lag_max"] == 1.0 and min(s.lags) == 0  # a negative lag counts as none
+    assert f["offpolicy/lag_max"] == 1.0 and min(s.lags) == 0  # a negative lag counts as none
 
 
 def test_an_epoch_takes_its_episodes_and_the_next_starts_empty():

@@ -4,6 +4,7 @@ keep them exactly."""
 import numpy as np
 import pytest
 
+from common.devices import resolve
 from feeding import Fed
 from learner.algos.dqn.assembler import Assembler
 from learner.algos.dqn.priorities import Priorities
@@ -150,14 +151,14 @@ def test_the_trainer_weights_its_loss_and_feeds_the_td_errors_back_as_priorities
         cfg.dqn.learning_starts, cfg.dqn.replay_ratio, cfg.dqn.batch_size = 1, 0.0, 16
         cfg.dqn.prioritized = kind != "uniform"
         cfg.dqn.replay_compress = "zlib" if kind.endswith("zlib") else "none"
-        trainer = DQNTrainer(cfg, net, spec)
+        trainer = DQNTrainer(cfg, net, spec, resolve(cfg.run.device))
         Fed(lambda c: trainer.ingest(c, Progress(0, 0, 0)), spec).add(msg)
         assert trainer.train(Progress(20, 20, 0))
         losses[kind] = trainer.metrics()["losses/td_loss"]
         if kind != "uniform":
             p = trainer.replay.priorities.tree.get(np.arange(20))
             assert len(set(np.round(p, 9))) > 3  # no longer all the same: each got its own TD error
-            assert trainer.metrics()["charts/priority_beta"] == pytest.approx(0.4, abs=1e-3)
+            assert trainer.metrics()["replay/priority_beta"] == pytest.approx(0.4, abs=1e-3)
     assert losses["prioritized"] != pytest.approx(losses["uniform"], rel=1e-4)  # weighted, and other draws
     assert losses["prioritized+zlib"] == pytest.approx(losses["prioritized"], rel=1e-6)  # the same frames
 

@@ -186,3 +186,22 @@ def test_credits_are_grants_a_repeated_hello_cannot_inflate_and_unregistered_ids
     assert ghost.poll(5000)
     assert decode(ghost.recv_multipart(), expect="error").meta["reason"] == "unregistered"
     assert learner.rejected.counts["unregistered"] == 1 and len(learner.replay) == 8
+
+
+def test_a_composed_learners_settings_are_read_only(tmp_path, base_port):
+    """Composition freezes the settings: no part can rewrite what another read (a rank's ports
+    and the device are a Placement's, learner/placement.py)."""
+    from common.config import ConfigError
+
+    cfg = Config()
+    cfg.env.scenario = "basic"
+    cfg.service.port, cfg.service.policy_service = base_port, False
+    ln = compose(cfg, str(tmp_path / "run"), SPEC, ["MOVE_LEFT", "MOVE_RIGHT", "ATTACK"])
+    with pytest.raises(ConfigError, match="read-only"):
+        ln.cfg.service.port = base_port + 1
+    with pytest.raises(ConfigError, match="read-only"):
+        cfg.run.device = "cpu"
+    assert ln.placement.ports.control == base_port and ln.placement.device.device.type == "cpu"
+    again = cfg.thawed_copy()
+    again.run.epochs = 2  # a copy is anyone's to change
+    assert again.run.epochs == 2 and cfg.run.epochs == 20

@@ -7,10 +7,11 @@ import os
 import numpy as np
 import pytest
 import zmq
+from conftest import wait_until
 from hostile import variants
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_service import SPEC, chunk, ctx, dealer, hello, learner, wait_for  # noqa: F401  (fixtures)
+from test_service import SPEC, chunk, ctx, dealer, hello, learner  # noqa: F401  (fixtures)
 
 from protos import decode
 
@@ -50,7 +51,7 @@ def test_crafted_hostile_messages_never_reach_the_replay_and_are_each_counted(le
     before = learner.rejected.total
     for frames in bad:
         push.send_multipart(frames)
-    assert wait_for(lambda: learner.rejected.total - before >= len(bad)), learner.rejected.counts
+    wait_until(lambda: learner.rejected.total - before >= len(bad), 10, f"{len(bad)} rejections")
     assert len(learner.replay) == 0 and learner.trainer.updates == 0
     reasons = set(learner.rejected.counts)
     assert {"wrong_version", "bad_shape"} <= reasons, reasons
@@ -65,6 +66,6 @@ def test_crafted_hostile_messages_never_reach_the_replay_and_are_each_counted(le
     sock = dealer(ctx, base_port)
     assert hello(sock).kind == "welcome"
     push.send_multipart(chunk(7, 0, True, 4, rng))
-    assert wait_for(lambda: len(learner.replay) == 4)
+    wait_until(lambda: len(learner.replay) == 4, 10, "the valid chunk's 4 transitions")
     sock.close()
     push.close()

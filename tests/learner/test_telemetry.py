@@ -8,6 +8,7 @@ from conftest import wait_until
 
 from common.config import Config
 from learner.cli import compose
+from learner.catalogue import catalogue
 from learner.telemetry import families
 from protos.experience import ObsSpec
 
@@ -23,16 +24,19 @@ def get(url: str) -> tuple:
 
 
 def test_rows_become_typed_families_with_units():
-    row = {"charts/frames": 120, "charts/actors": 2, "actors/blocked_s": 1.5, "charts/policy_lag_p90": 1.0,
-           "rejected/bad_shape": 3, "losses/td_loss": 0.25, "charts/score_mean": None}
-    by_name = {f.name: f for f in families(row)}
-    assert by_name["doomfleet_frames"].type == "counter"  # exposed as doomfleet_frames_total
-    assert by_name["doomfleet_actors"].type == "gauge"
+    row = {"run/frames": 120, "actors/live": 2, "actors/blocked_s": 1.5, "offpolicy/lag_p90": 1.0,
+           "wire/rejected/bad_shape": 3, "wire/rejected/wrong_peer": 1, "losses/td_loss": 0.25,
+           "charts/score_mean": None, "not/declared": 1}
+    by_name = {f.name: f for f in families(row, catalogue())}
+    assert by_name["doomfleet_run_frames"].type == "counter"  # exposed as doomfleet_run_frames_total
+    assert by_name["doomfleet_actors_live"].type == "gauge"
     assert by_name["doomfleet_actors_blocked_seconds"].type == "counter"
-    assert by_name["doomfleet_policy_lag_p90"].type == "gauge"
-    assert [(s.labels, s.value) for s in by_name["doomfleet_rejected_by_reason"].samples] == [({"reason": "bad_shape"}, 3)]
-    assert by_name["doomfleet_loss"].samples[0].labels == {"term": "td_loss"}
-    assert "doomfleet_score_mean" not in by_name  # no value yet: left out, not 0
+    assert by_name["doomfleet_offpolicy_lag_p90"].type == "gauge"
+    assert sorted((s.labels["reason"], s.value) for s in by_name["doomfleet_wire_rejected_by_reason"].samples) == \
+        [("bad_shape", 3), ("wrong_peer", 1)]  # one labelled metric
+    assert by_name["doomfleet_losses_td_loss"].type == "gauge"
+    assert "doomfleet_charts_score_mean" not in by_name  # no value yet: left out, not 0
+    assert len(by_name) == 6  # a key nothing declares is not served
 
 
 @pytest.fixture
@@ -57,9 +61,9 @@ def test_metrics_health_and_readiness_mean_something(learner):
     ln, url = learner
     wait_until(lambda: get(url + "/readyz")[0] == 200, 20, "the learner to be ready")
     assert get(url + "/healthz") == (200, "ok\n")
-    wait_until(lambda: "doomfleet_frames_total" in get(url + "/metrics")[1], 10, "a metrics row")
+    wait_until(lambda: "doomfleet_run_frames_total" in get(url + "/metrics")[1], 10, "a metrics row")
     text = get(url + "/metrics")[1]
-    assert "# TYPE doomfleet_frames_total counter" in text and "# TYPE doomfleet_actors gauge" in text
+    assert "# TYPE doomfleet_run_frames_total counter" in text and "# TYPE doomfleet_actors_live gauge" in text
     assert get(url + "/anything")[0] == 404  # not prometheus_client's 200 on every path
     # a loop that stops turning (a step that hangs) turns both probes red
     ln.telemetry.stall_s = 0.5

@@ -4,10 +4,13 @@ from __future__ import annotations
 import dataclasses
 
 from common.config import Config
+from common.metric_names import Metric
 from learner.algos.a3c import plugin
 from learner.algos.a3c.config import A3CConfig
 from learner.algos.a3c.trainer import EPOCH_OBSERVATIONS, EVAL_OBSERVATIONS, A3CTrainer, describe
 from learner.algos.base import Algorithm, trunk
+from learner.algos.feed import HOST_TO_DEVICE
+from learner.algos.optim import LEARNING_RATE
 from learner.gate import LOG_PROBABILITIES, ArrayCheck
 from protos.experience import ObsSpec
 
@@ -28,7 +31,25 @@ def progress(row: dict) -> list:
     return [f"entropy {row['losses/entropy']:.3f}", f"value loss {row['losses/value_loss']:.4f}"]
 
 
+METRICS = (
+    Metric("losses/policy_loss", "the newest update's policy-gradient loss"),
+    Metric("losses/value_loss", "the newest update's critic loss"),
+    Metric("losses/entropy", "the policy's mean entropy over the newest update (ln of the number of actions for a "
+           "uniform policy)"),
+    LEARNING_RATE,
+    Metric("offpolicy/log_ratio_abs", "over the newest update's actions, the mean of the absolute log pi/mu: how far "
+           "the learner's policy is from the one the actors acted with (about 0 when the learner recomputes what the "
+           "actors computed and the weights have not moved since; 1 for an action the actor thought e times less "
+           "likely)"),
+    Metric("offpolicy/log_ratio_max", "the largest of the same"),
+    Metric("experience/rollouts_dropped_for_lag", "rollouts dropped for being more than --a3c.max_policy_lag versions "
+           "old", "counter", old=("charts/rollouts_dropped_for_lag",)),
+    Metric("experience/rollouts_before_learning", "rollouts counted and dropped before --a3c.learning_starts",
+           "counter", old=("charts/rollouts_before_learning",)),
+    HOST_TO_DEVICE,
+)
+
 # thesis 5.4: "16 learning threads", each its own game
 ALGORITHM = Algorithm("a3c", network, A3CTrainer, "model", EPOCH_OBSERVATIONS, EVAL_OBSERVATIONS,
                       lambda cfg: cfg.a3c.rollout_steps, games=16, arrays=ARRAYS, config=(plugin.SECTION, A3CConfig),
-                      progress=progress)
+                      progress=progress, metrics=METRICS)

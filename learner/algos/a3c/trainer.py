@@ -194,10 +194,10 @@ class A3C:
 
 
 class A3CTrainer:
-    def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
+    def __init__(self, cfg: Config, net: dict, spec: ObsSpec, resolved: devices.Resolved):
+        """resolved: the learner's device, resolved once (learner/placement.py)."""
         self.cfg = cfg.a3c
-        self.algo = A3C(cfg.a3c, net, run_budget(cfg.run, EPOCH_OBSERVATIONS), cfg.run.seed,
-                        devices.resolve(cfg.run.device), cfg.run.amp)
+        self.algo = A3C(cfg.a3c, net, run_budget(cfg.run, EPOCH_OBSERVATIONS), cfg.run.seed, resolved, cfg.run.amp)
         self.assembler = RolloutAssembler(spec)
         self.last_losses: dict = {}
         self.stale = 0  # rollouts dropped for policy lag
@@ -256,8 +256,8 @@ class A3CTrainer:
         return self.algo.idle_step(at.observations)
 
     def metrics(self) -> dict:
-        return {"charts/rollouts_dropped_for_lag": self.stale, "charts/rollouts_before_learning": self.unlearned,
-                "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
+        return {"experience/rollouts_dropped_for_lag": self.stale, "experience/rollouts_before_learning": self.unlearned,
+                "device/host_to_device_mb": self.algo.to_device.bytes / 2**20,
                 **{k: float(v) for k, v in self.last_losses.items()}}
 
     def state_dict(self) -> dict:

@@ -143,9 +143,9 @@ class DQNTrainer:
     """Chunks become replay transitions; updates sample the replay at the replay ratio, and
     exploration follows one epsilon schedule driven by the global frame count."""
 
-    def __init__(self, cfg: Config, net: dict, spec: ObsSpec):
+    def __init__(self, cfg: Config, net: dict, spec: ObsSpec, resolved: devices.Resolved):
+        """resolved: the learner's device, resolved once (learner/placement.py)."""
         self.cfg, self.d = cfg, cfg.dqn
-        resolved = devices.resolve(cfg.run.device)
         self.algo = DQN(cfg, net, resolved)
         self.replay = self._replay(spec, resolved)
         ahead = cfg.run.prefetch == "on" or (cfg.run.prefetch == "auto" and resolved.cuda)
@@ -302,12 +302,12 @@ class DQNTrainer:
         return True
 
     def metrics(self) -> dict:
-        return {"charts/replay_size": len(self.replay), "charts/replay_capacity": self.replay.capacity,
-                "charts/replay_frames_mb": self.replay.frame_bytes() / 2**20,
-                "charts/replay_valid": self.replay.valid_count(), "charts/host_to_device_mb": self.algo.to_device.bytes / 2**20,
-                **({"charts/priority_beta": self.beta(self._observations),
-                    "charts/priorities_refused": self.replay.priorities.refused,
-                    "charts/priorities_from_actors": self.replay.priorities.from_actors} if self.d.prioritized else {}),
+        return {"replay/size": len(self.replay), "replay/capacity": self.replay.capacity,
+                "replay/frames_mb": self.replay.frame_bytes() / 2**20,
+                "replay/valid": self.replay.valid_count(), "device/host_to_device_mb": self.algo.to_device.bytes / 2**20,
+                **({"replay/priority_beta": self.beta(self._observations),
+                    "replay/priorities_refused": self.replay.priorities.refused,
+                    "replay/priorities_from_actors": self.replay.priorities.from_actors} if self.d.prioritized else {}),
                 **{k: float(v) for k, v in self.last_losses.items()}}
 
     def replay_arrays(self, streamed: bool = False) -> dict:
