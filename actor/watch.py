@@ -97,6 +97,7 @@ class Recorder:
 
 def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = None, seed: int = 7,
           epsilon: float | None = None, scale: int = 1) -> dict:
+    from common.acting import rule_of
     from common.checkpoint import load_file, network_weights
 
     algo, net, weights = network_weights(load_file(checkpoint))
@@ -106,7 +107,8 @@ def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = Non
     env = DoomEnv(cfg.env, seed)
     env.keep_screens = True
     try:
-        policy = make_eval_policy(net, weights, cfg.dqn.eval_epsilon if epsilon is None else epsilon, seed)
+        exploration = rule_of(net).eval_epsilon(cfg) if epsilon is None else epsilon  # the run's, as its head reads it
+        policy = make_eval_policy(net, weights, exploration, seed)
         rec = Recorder(env.action_names, sink, scale)
         eps, _ = play(env, policy, episodes=episodes, on_step=rec.on_step, on_reset=rec.on_reset)
     finally:

@@ -9,7 +9,6 @@ here reads a request body.
 from __future__ import annotations
 
 import http.server
-import logging
 import threading
 from typing import Callable
 

@@ -90,7 +90,7 @@ class WatchOptions:
     episodes: int = opt(1, "episodes to record", min=1)
     config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
     seed: int = opt(7, "seed of the game")
-    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the run's --dqn.eval_epsilon", min=-1.0,
+    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the run's evaluation epsilon (DQN's --dqn.eval_epsilon)", min=-1.0,
                          max=1.0)
     scale: int = opt(1, "enlarge each frame this many times (1: the game's resolution)", min=1, max=16)
 
@@ -106,7 +106,7 @@ class EvaluateOptions:
     random: bool = opt(False, "the random-policy baseline")
     observations: int = opt(0, "agent steps to evaluate on (thesis 5.4: 10^4 for DQN); 0 = give --episodes", min=0)
     episodes: int = opt(0, "or a number of episodes", min=0)
-    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the config's --dqn.eval_epsilon",
+    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the config's evaluation epsilon (DQN's --dqn.eval_epsilon)",
                          min=-1.0, max=1.0)
     seed: int = opt(EVAL_SEED, "seed of the evaluation games")
 

@@ -40,7 +40,7 @@ def test_an_absent_learner_gets_no_backlog_and_a_burst_of_status_one_hello(base_
         router.bind(f"tcp://127.0.0.1:{base_port}")
         wait_until(lambda: link.control.poll(0, zmq.POLLOUT), 10, "the link to connect", every=0.02)
         assert drain(router) == [], "heartbeats of the learner's absence arrived on reconnect"
-        link._last_hello = 0.0
+        link.channel._last_hello = 0.0
         words = []
         link.on_word = lambda: words.append(1)  # called on each message from the learner it reads
         for _ in range(11):  # a burst of `registered: false`
