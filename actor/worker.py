@@ -6,29 +6,35 @@ stacks stepped through one batched forward pass: on a CPU a pass over 4 stacks c
 more than over 1, so the network's cost per decision falls about 4x. It learns what it needs
 from the learner's welcome (the game, its preprocessing, chunking, send window, seed, game
 time-out and the network: protos/settings.py), so `--learner ADDRESS` is all it needs to be
-told. The link to the learner is actor/link.py; a game and its running episode, actor/game.py.
+told.
+
+The actor composes parts that each keep their own state: the link to the learner
+(actor/link.py), the games and the watchdog over them (actor/games.py; one game and its running
+episode: actor/game.py), the policy (actor/policy.py) and the experience sent from the games'
+steps (actor/experience.py: chunks, their headers, Ape-X priorities). It keeps the loop that
+drives them. What the process does to itself first is actor/process.py.
 """
 from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
-import threading
 import time
 import uuid
-from multiprocessing import connection, parent_process
 
 import numpy as np
 import torch
 import zmq
 
-from actor.env import DoomEnv, EnvError
-from actor.game import Game, game_seed, one_step_priorities
-from actor.gameguard import GAME_ERRORS, Watchdog, engine_pids
-from actor.exits import CONFIG_EXIT, NEW_RUN_EXIT
+from actor.env import EnvError
+from actor.exits import CONFIG_EXIT
+from actor.experience import Experience
+from actor.game import Game
+from actor.gameguard import GAME_ERRORS
+from actor.games import Games
 from actor.link import Link, read_welcome
 from actor.policy import Policy
+from actor.process import lower_priority, stop_when_orphaned
 from common.config import ConfigError
 from common.sockets import parse_address
 from common.stopping import stop_on_signals
@@ -49,10 +55,9 @@ class Actor:
         self.index = index
         self.seed_override = seed
         self.actor_id = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.frames = self.episodes = self.game_restarts = 0
-        self.link = None
+        self.link = self.policy = self.experience = None  # once the learner has welcomed us
+        self.games = Games()
         self.on_word = lambda: None  # called on each message from the learner (actor/health.py)
-        self.games: list = []
         self._stop_early = False
 
     @property
@@ -65,63 +70,24 @@ class Actor:
         if self.link is not None:
             self.link.stopping = value
 
+    frames = property(lambda self: 0 if self.experience is None else self.experience.frames)
+    episodes = property(lambda self: 0 if self.experience is None else self.experience.episodes)
+    game_restarts = property(lambda self: self.games.restarts)
+
     def _counters(self) -> dict:
         return {"frames": self.frames, "episodes": self.episodes, "restarts": self.game_restarts}
 
-    # -- experience -------------------------------------------------------------------------
-    def _send_chunk(self, game: "Game", meta: dict) -> None:
-        arrays = game.chunk_arrays(self.arrays, (self.env_h, self.env_w))  # what the learner's algorithm asks for
-        audit = game.audit
-        self.link.send(meta, arrays, before_send=None if audit is None else audit.flush)
-
-    def _begin(self, game: "Game") -> None:
+    # -- playing ------------------------------------------------------------------------------
+    def _begin(self, game: Game) -> None:
         """A new episode of one game (its first stack played, its recurrent state zeroed)."""
-        with self.watchdog.over(game.engines):
-            first = game.env.reset()
-        self.policy.begin_episode(game.index)
-        game.begin(first, self.policy.state_arrays(game.index))  # the state before the chunk's first step
+        self.experience.begin(game, self.games.reset(game))
 
-    def _step(self, game: "Game", state: np.ndarray, action: int, logp, version: int, chunk_steps: int,
+    def _step(self, game: Game, state: np.ndarray, action: int, logp, version: int, chunk_steps: int,
               q: np.ndarray | None = None) -> None:
-        """Play one decision of one game; send its chunk when full or when the episode ends.
+        """Play one decision of one game; its chunk is sent when full or when the episode ends.
         q: the Q-values of `state` (when the learner asks for priorities)."""
-        env, audit = game.env, game.audit
-        game.logps.append(logp)
-        if q is not None:
-            game.q_taken.append(float(q[action]))
-            game.q_max.append(float(q.max()))
-        with self.watchdog.over(game.engines):
-            r = env.step(action)
-        if audit is not None:
-            audit.record(game.episode_id, game.steps, state, action, r.reward, r.terminal, r.truncated,
-                         state if r.terminal else env.stack)
-        game.steps += 1
-        game.score += r.reward
-        game.frames.append(r.frames)
-        game.actions.append(action)
-        game.rewards.append(r.reward)
-        game.raw.append(r.raw_reward)
-        done = r.terminal or r.truncated
-        if done or len(game.actions) >= chunk_steps:
-            meta = {"actor_id": self.actor_id, "episode_id": game.episode_id, "seq": game.seq, "first": game.seq == 0,
-                    "terminal": r.terminal, "truncated": r.truncated, "n_steps": len(game.actions),
-                    "policy_version": version, "frames_played": env.frames_played - game.played}
-            if len(self.games) > 1:
-                meta["game"] = game.index
-            self.frames += env.frames_played - game.played
-            game.played = env.frames_played
-            if done:
-                meta["episode"] = {"score": game.score, "raw_score": float(env.episode_raw_score),
-                                   "steps": game.steps, "frames": env.frames_played, "kills": env.kills()}
-            if q is not None:
-                boot = 0.0 if r.terminal else self.policy.state_value(env.stack)
-                game.priorities = one_step_priorities(game.q_taken, game.q_max, game.rewards, r.terminal, boot,
-                                                      self.priority_gamma)
-            self._send_chunk(game, meta)
-            game.next_chunk(self.policy.state_arrays(game.index))
-        if done:
-            self.episodes += 1
-            game.episode_id = None  # the next decision begins a new episode
+        r = self.games.step(game, action)
+        self.experience.record(game, state, action, logp, q, r, version, chunk_steps)
 
     def _play(self, chunk_steps: int) -> bool:
         """Play every game side by side until the learner stops us: one batched forward pass
@@ -138,7 +104,7 @@ class Actor:
                     try:
                         self._begin(game)
                     except GAME_ERRORS as e:
-                        if not self._restart_game(game, e):
+                        if not games.replace(game, e):
                             return False
             link.service()
             if link.abandon_episode or link.stopping:
@@ -154,7 +120,7 @@ class Actor:
                     self._step(game, stacks[i], int(actions[i]), None if logps is None else float(logps[i]),
                                version, chunk_steps, None if qs is None else qs[i])
                 except GAME_ERRORS as e:
-                    if not self._restart_game(game, e):
+                    if not games.replace(game, e):
                         return False
                 if link.abandon_episode or link.stopping:
                     break  # the rest of this step belongs to episodes the learner will not see continued
@@ -173,119 +139,45 @@ class Actor:
         except (ConfigError, ProtocolError, KeyError, TypeError, ValueError) as e:
             log.error("learner sent a welcome this actor cannot use: %s", e)
             return CONFIG_EXIT
-        seed = self.seed_override if self.seed_override is not None else settings.seed_of(self.index)
-        torch.manual_seed(seed)
-        self.watchdog = Watchdog(settings.game_timeout_s)
-        self.env_cfg, self.seed = env_cfg, seed
-        try:
-            for j in range(settings.games):  # one by one, so that a failure closes those already started
-                self.games.append(Game(j, *self._new_game(game_seed(seed, j))))
-        except EnvError as e:
-            log.error("%s", e)
-            self._close_games()
-            return CONFIG_EXIT
-        spec = self.games[0].env.obs_spec()
-        self.env_h, self.env_w = spec.height, spec.width
-        if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
-            log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
-            self._close_games()
-            return CONFIG_EXIT
-        self.policy = Policy(net, seed, settings.games)
-        try:
-            self.arrays = self.policy.chunk_arrays(settings.arrays)
-            self.priority_gamma = settings.priority_gamma
-        except ValueError as e:
-            log.error("%s", e)
-            self._close_games()
+        if not self._set_up(env_cfg, settings, net):
+            self.games.close()
             return CONFIG_EXIT
         link.connect(welcome, settings, ports, self.policy)
         if self.audit_dir:
-            from common.audit import AuditLog
-
-            for game in self.games:
-                game.audit = AuditLog(self.audit_dir, self.actor_id + (f"-g{game.index}" if settings.games > 1 else ""))
+            self.games.audit_to(self.audit_dir, self.actor_id)
         log.info("actor %s joined run %s (%s on %s, %d game%s, seed %d)", self.actor_id, welcome["run_id"],
-                 welcome["algo"], env_cfg.scenario, settings.games, "s" * (settings.games > 1), seed)
+                 welcome["algo"], env_cfg.scenario, settings.games, "s" * (settings.games > 1), self.seed)
         try:
             if not self._play(settings.steps_per_message):
                 return 1  # the supervisor starts a fresh process
         finally:
-            self._close_games()
+            self.games.close()
             ctx.destroy(linger=0)
         return link.exit_code
 
-    def _close_games(self) -> None:
-        self.watchdog.close()
-        for game in self.games:
-            try:
-                game.env.close()
-            except GAME_ERRORS:
-                pass
-
-    def _new_game(self, seed: int) -> tuple:
-        """A new game and the pids of its engine (the process's engines that were not there before)."""
-        before = set(engine_pids())
-        env = DoomEnv(self.env_cfg, seed)
-        return env, sorted(set(engine_pids()) - before)
-
-    def _restart_game(self, game: "Game", error: Exception, tries: int = 5) -> bool:
-        """A game crashed or hung: its episode is abandoned (the learner never stitches it onto
-        another), and a new game takes its place; the actor's other games play on."""
-        self.game_restarts += 1
-        log.warning("game %d failed (%s: %s); starting a new one (restart %d); its episode is abandoned",
-                    game.index, type(error).__name__, str(error)[:200], self.game_restarts)
+    def _set_up(self, env_cfg, settings, net: dict) -> bool:
+        """The games, the policy and the experience of the welcome's settings; False (the reason
+        logged) if this actor cannot play them."""
+        self.seed = self.seed_override if self.seed_override is not None else settings.seed_of(self.index)
+        torch.manual_seed(self.seed)
         try:
-            game.env.close()
-        except Exception:  # noqa: BLE001 - the old engine is gone or broken either way
-            pass
-        game.episode_id = None
-        for attempt in range(tries):
-            try:
-                game.env, game.engines = self._new_game(game_seed(self.seed, game.index) + 7919 * self.game_restarts
-                                                        + attempt)
-                return True
-            except (EnvError, *GAME_ERRORS) as e:
-                log.error("cannot start a new game (%s); retrying", e)
-                time.sleep(min(5.0, 0.5 * (attempt + 1)))
-        log.error("gave up starting a game after %d tries", tries)
-        return False
-
-
-def lower_priority(nice: int) -> None:
-    """Yield the CPU to processes of normal priority: this process's niceness, which the game
-    engines (our children) inherit, and, where the kernel groups processes by session
-    (sched_autogroup), our session's (each worker has a session of its own), since niceness
-    counts only within a session there."""
-    os.nice(nice)
-    if os.getsid(0) != os.getpid():
-        return  # a session we share with others (a shell's): leave its priority alone
-    for _ in range(20):
+            self.games.start(env_cfg, self.seed, settings.games, settings.game_timeout_s)
+        except EnvError as e:
+            log.error("%s", e)
+            return False
+        spec = self.games[0].env.obs_spec()
+        if (net["height"], net["width"], net["n_actions"]) != (spec.height, spec.width, spec.n_actions):
+            log.error("this actor's game gives %s but the learner's network expects %s; same ViZDoom version and scenario on both?", spec, net)
+            return False
+        self.policy = Policy(net, self.seed, settings.games)
         try:
-            with open("/proc/self/autogroup", "w") as fh:
-                fh.write(str(nice))
-            return
-        except BlockingIOError:  # the kernel takes one change every 0.1 s from an unprivileged user
-            time.sleep(0.1)
-        except OSError:
-            return  # no autogroups here: the niceness alone does it
-    log.warning("could not lower this session's priority (/proc/self/autogroup); the niceness alone applies")
-
-
-def stop_when_orphaned() -> None:
-    """Stop this worker as SIGTERM would once its supervisor is gone: one killed outright sends
-    no signal, and a worker left playing beside a supervisor started again would double the
-    host's actors. The supervisor holds the far end of a pipe whose end is this process's
-    parent sentinel (through the fork server too): it reads as closed when the supervisor exits."""
-    parent = parent_process()
-    if parent is None:  # not started by a supervisor
-        return
-
-    def watch():
-        connection.wait([parent.sentinel])
-        log.warning("the actor supervisor is gone: stopping")
-        os.kill(os.getpid(), signal.SIGTERM)
-
-    threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
+            arrays = self.policy.chunk_arrays(settings.arrays)
+        except ValueError as e:
+            log.error("%s", e)
+            return False
+        self.experience = Experience(self.actor_id, self.link, self.policy, arrays, (spec.height, spec.width),
+                                     settings.priority_gamma, settings.games > 1)
+        return True
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
