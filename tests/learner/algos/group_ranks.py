@@ -1,6 +1,6 @@
-"""One rank of a learner group for tests/learner/test_group.py, as a process of its own:
+"""One rank of a learner group for tests/learner/algos/test_group.py, as a process of its own:
 
-    python tests/learner/group_ranks.py ALGO RANK SIZE RENDEZVOUS OUT
+    python tests/learner/algos/group_ranks.py ALGO RANK SIZE RENDEZVOUS OUT
 
 It joins the group (gloo on loopback), takes the rounds of `plan(ALGO)` with its share of each
 round's batch (none: an idle step), and writes its parameters, buffers and counters to OUT (.npz).
@@ -13,9 +13,10 @@ import numpy as np
 import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+TESTS = os.path.dirname(os.path.dirname(HERE))  # tests/ (this is tests/learner/algos/)
 if __name__ == "__main__":  # run as a script: the project first, before tests/'s folders of the same names
-    sys.path[0:1] = [os.path.dirname(os.path.dirname(HERE))]
-    sys.path += [HERE, os.path.dirname(HERE)]
+    sys.path[0:1] = [os.path.dirname(TESTS)]
+    sys.path += [HERE, TESTS]
 
 from common.config import Config  # noqa: E402
 from learner.algos.a3c.config import A3CConfig  # noqa: E402
@@ -62,6 +63,7 @@ def a3c_round(k: int) -> list:
     """Round k's union of rollouts, of different lengths, some ending in a terminal."""
     from feeding import RECURRENT, Fed
     from learner.algos.a3c.rollouts import RolloutAssembler
+    sys.path.append(os.path.join(HERE, "a3c"))  # (tests/learner/algos/a3c/test_a3c.py)
     from test_a3c import learner_spec, random_rollouts
 
     rng = np.random.default_rng(200 + k)

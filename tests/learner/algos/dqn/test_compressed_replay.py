@@ -161,5 +161,5 @@ def test_real_frames_take_a_fraction_of_their_size(scenario):
     spec = env.obs_spec()
     memory = CompressedReplayMemory(400, 4, (spec.height, spec.width), 1, frame_capacity=400, codec="zlib")
     memory.add_frames(frames)
-    np.testing.assert_array_equal(memory._frames_array(400), frames)
+    np.testing.assert_array_equal(memory.ring.array(400), frames)
     assert memory.frame_bytes() < 0.8 * frames.nbytes, memory.frame_bytes() / frames.nbytes

@@ -42,7 +42,7 @@ def test_the_streamed_frames_are_the_ring_as_it_was_while_the_loop_overwrites_it
     assert not np.array_equal(replay.snapshot()["frames"], want)  # the ring did move on
     assert stream.closed
     written(replay, BLOCK_FRAMES, 9000)
-    assert stream.copied == 2 and not replay._streaming  # a finished snapshot is forgotten
+    assert stream.copied == 2 and not replay.ring.streaming  # a finished snapshot is forgotten
 
 
 def test_a_snapshot_written_in_the_background_restores_the_memory_as_it_was(tmp_path):
@@ -59,7 +59,7 @@ def test_a_snapshot_written_in_the_background_restores_the_memory_as_it_was(tmp_
     fresh = ReplayMemory(2000, 2, (H, W), 1, frame_capacity=replay.frame_capacity)
     fresh.restore(arrays)
     np.testing.assert_array_equal(fresh.frames[:len(plain["frames"])], plain["frames"])
-    assert not replay._streaming or all(s.closed for s in replay._streaming)
+    assert not replay.ring.streaming or all(s.closed for s in replay.ring.streaming)
 
 
 def test_a_write_that_fails_stops_the_stream(tmp_path):

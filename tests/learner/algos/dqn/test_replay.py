@@ -133,13 +133,13 @@ def test_chunk_that_skips_a_sequence_number_is_rejected_and_the_stream_waits_for
 def test_rejected_chunk_leaves_replay_untouched():
     asm, replay = make(n_actions=2)
     asm.add(chunk("a", 1, 0, True, [1, 2, 3, 4, 5, 6], [0]))
-    before = (len(replay), replay.next_frame_id, replay._frames_array(replay.next_frame_id).copy())
+    before = (len(replay), replay.next_frame_id, replay.ring.array(replay.next_frame_id).copy())
     with pytest.raises(ProtocolError):
         asm.add(chunk("a", 1, 1, False, [7, 8, 9], [5]))  # action out of range
     with pytest.raises(ProtocolError):
         asm.add(chunk("b", 3, 0, True, [1, 2, 3, 4, 5], [0]))  # one frame short
     assert (len(replay), replay.next_frame_id) == before[:2]
-    assert np.array_equal(replay._frames_array(replay.next_frame_id), before[2])
+    assert np.array_equal(replay.ring.array(replay.next_frame_id), before[2])
 
 
 def test_wraparound_keeps_only_transitions_whose_frames_survive():
