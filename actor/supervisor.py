@@ -5,7 +5,7 @@ the supervisor exits 1, once the others are done). SIGINT/SIGTERM stop them all,
 supervisor exits 128 + the signal's number: only "the run is over" is a success. A stop sent to
 every process at once (systemd's) restarts none; workers outlive the fork server that started
 them, if it is killed; and a supervisor killed outright leaves no worker behind: each stops
-when it sees its supervisor gone (actor/worker.py, stop_when_orphaned)."""
+when it sees its supervisor gone (actor/process.py, stop_when_orphaned)."""
 from __future__ import annotations
 
 import logging
