@@ -19,6 +19,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))  # the project before tests/learner/
 from procs import metrics_rows, stop  # noqa: E402
 
 CACHE = os.environ.get("DOOMFLEET_PODMAN_CACHE", "/var/tmp/doomfleet-podman")

@@ -14,6 +14,8 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
+# the project too, or tests/learner/ (a folder, not a package) would stand for the learner package
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 from learning import train_then_evaluate  # noqa: E402
 from test_learns import BARS, STEPS, flags_of  # noqa: E402
 
