@@ -112,7 +112,7 @@ def filled(kind: str, capacity: int, history: int, per_step: int, frames: np.nda
         b = m.block
         distinct = [frame_codec.pack(kind, frames[i:i + b]) for i in range(0, len(frames) // b * b, b)]
         for i in range(len(m.blocks)):
-            m._store(i, distinct[i % len(distinct)])
+            m.ring.store(i, distinct[i % len(distinct)])
     m.next_frame_id = fc
     first = fc - capacity * per_step - history
     ids = first + np.arange(capacity)[:, None] * per_step + np.arange(history)[None, :]
