@@ -127,7 +127,7 @@ def test_every_tensor_of_an_a3c_update_is_on_the_learners_device(device):
     from learner.algos.a3c.rollouts import RolloutAssembler
     from learner.algos.a3c.trainer import A3C
     from learner.algos.a3c.config import A3CConfig
-    from test_a3c import NET as A3C_NET, learner_spec, random_rollouts
+    from rollouts import NET as A3C_NET, learner_spec, random_rollouts
 
     a3c = A3C(A3CConfig(lstm_size=32, correction="vtrace", normalize_input=True), A3C_NET, budget=100,
               device=resolve(device))

@@ -63,8 +63,7 @@ def a3c_round(k: int) -> list:
     """Round k's union of rollouts, of different lengths, some ending in a terminal."""
     from feeding import RECURRENT, Fed
     from learner.algos.a3c.rollouts import RolloutAssembler
-    sys.path.append(os.path.join(HERE, "a3c"))  # (tests/learner/algos/a3c/test_a3c.py)
-    from test_a3c import learner_spec, random_rollouts
+    from rollouts import learner_spec, random_rollouts
 
     rng = np.random.default_rng(200 + k)
     n = sum(SHARES[k])

@@ -16,22 +16,9 @@ from common.networks import to_arrays
 from learner.algos.a3c.trainer import A3C
 from feeding import RECURRENT, Fed
 from learner.algos.a3c.rollouts import RolloutAssembler
-from protos import ProtocolError, decode, encode
+from protos import ProtocolError
+from rollouts import NET, chunk, learner_spec, random_rollouts
 
-NET = {"arch": "mnih2013", "history": 6, "height": 60, "width": 80, "n_actions": 3}
-
-
-def chunk(actor, episode, seq, first, frames, actions, logp, h, c, terminal=False, truncated=False, version=0,
-          game=None):
-    n = len(actions)
-    meta = {"actor_id": actor, "episode_id": episode, "seq": seq, "first": first, "terminal": terminal,
-            "truncated": truncated, "n_steps": n, "policy_version": version, "chunk": seq}
-    if game is not None:
-        meta["game"] = game
-    arrays = {"frames": frames, "actions": np.asarray(actions, np.int32), "rewards": -np.ones(n, np.float32),
-              "raw_rewards": -np.ones(n, np.float32), "behaviour_logp": np.asarray(logp, np.float32),
-              "lstm_h": h, "lstm_c": c}
-    return decode(encode("experience", meta, arrays))
 
 
 @pytest.fixture
@@ -154,12 +141,6 @@ def test_terminal_rollout_has_no_state_after_it_and_no_bootstrap(learner):
     assert learner.updates == 1
 
 
-def learner_spec():
-    from protos.experience import ObsSpec
-
-    return ObsSpec(60, 80, 6, 6, 3, 1, 32)
-
-
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
 def test_an_update_moves_the_policy_towards_a_rewarded_action(correction):
     torch.manual_seed(0)
@@ -185,19 +166,6 @@ def test_rollouts_older_than_the_maximum_lag_are_refused():
     r = type("R", (), {"policy_version": 10})()
     assert a3c.fresh_enough(r, version=13) and not a3c.fresh_enough(r, version=14)
     assert A3C(A3CConfig(lstm_size=32), NET, budget=100).fresh_enough(r, version=10**6)
-
-
-def random_rollouts(asm, rng, lengths_terminal):
-    """Rollouts of the given (steps, terminal) from distinct actors, with random frames and states."""
-    out = []
-    for i, (n, terminal) in enumerate(lengths_terminal):
-        frames = rng.integers(0, 255, (6 + 6 * (n - int(terminal)), 60, 80), dtype=np.uint8)
-        h, c = (rng.standard_normal((1, 32)).astype(np.float32) * 0.3 for _ in range(2))
-        msg = chunk(f"a{i}", 1, 0, True, frames, rng.integers(0, 3, n).tolist(), [-1.0] * n, h, c,
-                    terminal=terminal, truncated=not terminal)
-        msg.arrays["rewards"] = rng.standard_normal(n).astype(np.float32)
-        out.append(asm.add(msg))
-    return out
 
 
 @pytest.mark.parametrize("correction", ["none", "vtrace"])
