@@ -5,12 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import TYPE_CHECKING
-
 from common.section import ConfigError
-
-if TYPE_CHECKING:
-    from common.config import Config
 
 try:
     import tomllib
@@ -36,8 +31,9 @@ def coerce(name: str, f: dataclasses.Field, value):
     return value
 
 
-def merge(cfg: Config, data: dict, origin: str) -> None:
-    """Apply a nested dict onto cfg, rejecting unknown sections, keys and wrong types."""
+def merge(cfg, data: dict, origin: str) -> None:
+    """Apply a nested dict onto cfg (a common.config.Config: not imported here, which imports
+    this), rejecting unknown sections, keys and wrong types."""
     if not isinstance(data, dict):
         raise ConfigError(f"{origin or 'config'}: expected a table of sections")
     for section, values in data.items():
