@@ -29,12 +29,12 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes (the test's 50)")
     args = ap.parse_args()
     bar = BARS[args.algo]
-    print(f"{args.algo}: bar {bar} raw (and under {STEPS} of random's steps); {args.runs} runs")
+    print(f"{args.algo}: bar {bar} raw (and under {STEPS[args.algo]} of random's steps); {args.runs} runs")
     rows = []
     for i in range(args.runs):
         root = tempfile.mkdtemp(prefix="ci-learning-")
         r = train_then_evaluate(flags_of(args.algo, root, args.port, args.observations), root, args.episodes)
-        ok = r["learned_raw"] >= bar and r["learned_steps"] < STEPS * r["random_steps"]
+        ok = r["learned_raw"] >= bar and r["learned_steps"] < STEPS[args.algo] * r["random_steps"]
         rows.append(r)
         print(json.dumps({"run": i + 1, "observations": r["observations"], "updates": r["updates"],
                           "train_s": round(r["train_s"], 1), "learned_raw": round(r["learned_raw"], 1),
