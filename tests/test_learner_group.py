@@ -93,13 +93,13 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     a group's start costs its processes' imports): train, then --resume, during which rank 1 is
     killed outright."""
     run = str(tmp_path / "run")
-    first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "1600"), actors(base_port))
+    first_out, _ = to_the_end(group(run, base_port, "--run.total_observations", "800"), actors(base_port))
     last = ranks_agree(run)
     # the group's metric family: what a rank's row gives its Prometheus endpoint is what
     # docs/metrics.md lists (the other families: tests/test_metric_names.py)
     served = {f.name for f in families(metrics_rows(os.path.join(run, "rank1"))[-1], catalogue())}
     assert {n for n in served if n.startswith("doomfleet_group_")} == {prom for _, prom in page_names()["group"]}
-    assert last["run/observations"] >= 1600 and last["run/updates"] > 0
+    assert last["run/observations"] >= 800 and last["run/updates"] > 0
     for rank_dir in (run, os.path.join(run, "rank1")):  # both ranks read their own actor's experience
         assert any(r["actors/live"] == 1 for r in metrics_rows(rank_dir)), rank_dir
     assert "rank 1 of a group of 2 learners" in first_out
@@ -109,7 +109,9 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     # goodbye): torchrun's agent restarts the group, which comes back from the newest turn both
     # ranks hold, and the same actor processes rejoin their ranks
     n_before = len(metrics_rows(run))
-    learner = group(run, base_port, "--run.total_observations", "3000", "--run.checkpoint_interval_s", "1", resume=True)
+    # 1,000 observations more: the group fills its replay again (it has no snapshot) after the
+    # resume and once more after the kill, then needs updates past those seen before the kill
+    learner = group(run, base_port, "--run.total_observations", "1800", "--run.checkpoint_interval_s", "1", resume=True)
     acts = actors(base_port)
     try:
         def going() -> bool:
@@ -137,7 +139,7 @@ def test_two_learners_train_as_one_resume_as_one_and_come_back_from_a_killed_ran
     assert int(resumed[0][0]) == last["run/observations"] and int(resumed[0][1]) == last["run/updates"]
     assert int(resumed[2][1]) == max(held) > last["run/updates"], (resumed, held)
     end = ranks_agree(run)
-    assert end["run/observations"] >= 3000 and end["run/updates"] > most_before
+    assert end["run/observations"] >= 1800 and end["run/updates"] > most_before
     after = metrics_rows(run)[n_before:]
     assert min(r["run/observations"] for r in after) >= last["run/observations"]  # nothing counted again
     assert min(r["run/weights_version"] for r in after) >= last["run/weights_version"]
