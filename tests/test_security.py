@@ -164,11 +164,9 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         wait_until(lambda: "listening on" in read(logs / "learner.log"), 60, "the learner to listen")
         # started once the learner listens, so every attempt of theirs meets it
         listed_health, unlisted_health = base_port + 5, base_port + 6
-        procs = [actor(base_port, logs / "listed.log", f"{keys}/actor1", listed_health),
-                 actor(base_port, logs / "keyless.log"),
+        procs = [actor(base_port, logs / "keyless.log"),
                  actor(base_port, logs / "unlisted.log", unlisted_actor, unlisted_health),
                  actor(base_port, logs / "foreign.log", f"{other}/actor1")]
-        wait_until(lambda: last_row(root).get("run/observations", 0) >= 60, 90, "the listed actor's experience")
         # What shows that nothing else got in is meant: the learner answers handshakes, accepting
         # a listed key and refusing no key, an unlisted one and another deployment's, each with a
         # hello or a chunk queued that would be read (and counted, or register someone) had the
@@ -188,13 +186,17 @@ def test_only_listed_keys_get_in(tmp_path, base_port):
         # is answered with nothing at all: its waiting line asks whether --keys fits this learner)
         wait_until(lambda: "refused this actor's key" in read(logs / "unlisted.log"), 30, "the unlisted actor's error")
         assert "add the actor's public key" in read(logs / "unlisted.log")
+        wait_until(lambda: "does --keys hold this learner's public key" in read(logs / "foreign.log"), 60,
+                   "the foreign actor's hint")
+        # the listed actor joins the three still trying; started only now, its game does not play
+        # through the seconds the foreign actor's hint takes (its sixth unanswered attempt)
+        procs.insert(0, actor(base_port, logs / "listed.log", f"{keys}/actor1", listed_health))
+        wait_until(lambda: last_row(root).get("run/observations", 0) >= 60, 90, "the listed actor's experience")
         # their probes tell them apart: alive both, ready only the one the learner talks to
         assert probe(listed_health, "/healthz")[0] == probe(unlisted_health, "/healthz")[0] == 200
         assert probe(listed_health, "/readyz")[0] == 200, probe(listed_health, "/readyz")
         code, body = probe(unlisted_health, "/readyz")
         assert code == 503 and "no word from the learner" in body and "list this actor's key" in body, (code, body)
-        wait_until(lambda: "does --keys hold this learner's public key" in read(logs / "foreign.log"), 60,
-                   "the foreign actor's hint")
         n = row_count(root)
         wait_until(lambda: row_count(root) >= n + 2, 30, "a metrics row written after all those attempts")
         row = last_row(root)
