@@ -22,10 +22,14 @@ from common.checkpoint import replay_snapshot
 
 pytestmark = pytest.mark.slow
 
+# The learner trains while experience streams in and the kills happen, at a replay ratio of 0.25
+# on one torch thread, not flat out on two beside three actors on a small machine: what is checked
+# is the replay memory and the actors' weights, not how much it trains (it makes more updates so)
 FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "200",
-         "--dqn.batch_size", "16", "--dqn.replay_ratio", "0", "--dqn.replay_capacity", "100000",
+         "--dqn.batch_size", "16", "--dqn.replay_ratio", "0.25", "--dqn.replay_capacity", "100000",
          "--dqn.replay_snapshot", "true", "--run.publish_interval_s", "0.2", "--run.progress_interval_s", "0.5",
-         "--run.checkpoint_interval_s", "3", "--run.total_observations", "100000000", "--service.actor_timeout_s", "3"]
+         "--run.checkpoint_interval_s", "3", "--run.total_observations", "100000000", "--service.actor_timeout_s", "3",
+         "--run.torch_threads", "1"]
 
 
 def rows(run_dir):
