@@ -15,7 +15,9 @@ from procs import actor_workers, memory_kb, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
 
-FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "200",
+# the learner never trains (learning_starts out of reach): it reads, so the only time its actor is
+# held back is the stall's (no replay ratio paces it), without updates flat out beside the actor
+FLAGS = ["--env.scenario", "basic", "--env.max_episode_frames", "0", "--dqn.learning_starts", "100000000",
          "--dqn.batch_size", "16", "--dqn.replay_ratio", "0", "--run.publish_interval_s", "0.2",
          "--run.progress_interval_s", "0.5", "--run.total_observations", "100000000"]
 
