@@ -25,8 +25,9 @@ def read_jsonl(path):
 def test_each_epoch_is_evaluated_apart_from_training_and_recorded(tmp_path, base_port):
     r = run_cmd([sys.executable, "-m", "doomfleet.cli", "train", *BASIC, "--run.epochs", "2",
                  "--run.epoch_observations", "300", "--run.eval_observations", "60", "--dqn.learning_starts", "100",
-                 "--dqn.batch_size", "16", "--workers", "2", "--run.keep_checkpoints", "1",
-                 "--run.run_root", str(tmp_path), "--service.port", str(base_port)], timeout=400)
+                 "--dqn.batch_size", "16", "--dqn.replay_ratio", "0.25", "--workers", "2",
+                 "--run.keep_checkpoints", "1", "--run.run_root", str(tmp_path), "--service.port", str(base_port)],
+                timeout=400)
     assert r.returncode == 0, r.stderr[-3000:]
     (run_dir,) = glob.glob(str(tmp_path / "basic__dqn__*"))
     epochs = read_jsonl(os.path.join(run_dir, "epochs.jsonl"))
