@@ -45,8 +45,9 @@ def test_an_actor_of_three_games_streams_three_clean_episode_streams(tmp_path, b
     run_dir, last = run_to_the_end(str(tmp_path / "runs"), base_port,
                                    # a replay ratio of 0.1: what is checked is the replay's content and its
                                    # priorities' counts; ~130 prioritized updates still show it trains on them
-                                   ["--dqn.learning_starts", "200", "--dqn.batch_size", "16", "--dqn.replay_ratio", "0.1",
-                                    "--dqn.replay_snapshot", "true", "--dqn.epsilon_anneal_frames", "1000",
+                                   ["--dqn.learning_starts", "200", "--dqn.batch_size", "16",
+                                    "--dqn.replay_ratio", "0.1", "--dqn.replay_snapshot", "true",
+                                    "--dqn.epsilon_anneal_frames", "1000",
                                     "--run.total_observations", "1500", "--dqn.replay_compress", "zlib",
                                     "--dqn.prioritized", "true", "--dqn.actor_priorities", "true"],
                                    ["--audit-dir", audit])
