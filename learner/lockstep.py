@@ -76,11 +76,16 @@ def place(cfg: Config, env=os.environ) -> Place | None:
                           "give one per rank, or a template with {rank} and {port}")
     for r in range(size):
         try:
-            parse_address(rank_address(g.addresses, r, cfg.service.port + r * g.port_stride))
+            parse_address(rank_address(g.addresses, r, rank_port(cfg, r)))
         except (KeyError, IndexError, ValueError) as e:
             raise ConfigError(f"--group.addresses {g.addresses!r} gives no tcp://HOST:PORT for rank {r} ({e}): "
                               "a template may name {rank} and {port} only") from None
     return Place(rank, size, where)
+
+
+def rank_port(cfg: Config, rank: int, port: int | None = None) -> int:
+    """The port a rank binds for `port` (default --service.port): rank r's is it plus r * --group.port_stride."""
+    return (cfg.service.port if port is None else port) + rank * cfg.group.port_stride
 
 
 def rank_address(addresses: str, rank: int, port: int) -> str:

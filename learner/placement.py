@@ -37,9 +37,8 @@ class Ports:
 
     @classmethod
     def of(cls, cfg: Config, where: lockstep.Place | None = None) -> "Ports":
-        step = where.rank * cfg.group.port_stride if where is not None else 0
-        metrics = cfg.service.metrics_port
-        return cls(cfg.service.port + step, metrics + step if metrics else 0)
+        rank, metrics = 0 if where is None else where.rank, cfg.service.metrics_port
+        return cls(lockstep.rank_port(cfg, rank), lockstep.rank_port(cfg, rank, metrics) if metrics else 0)
 
 
 @dataclass(frozen=True)

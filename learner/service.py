@@ -38,7 +38,7 @@ from learner.desk import Desk
 from learner.experience import Experience
 from learner.gate import Gate
 from learner.hooks import Hook
-from learner.lockstep import rank_address
+from learner.lockstep import rank_address, rank_port
 from learner.loop import Loop, Parts
 from learner.placement import Placement, place
 from learner.publisher import Exploration, Publisher
@@ -131,8 +131,7 @@ class Learner:
                 "budget": registry.run_budget(self.cfg), "seed": self.cfg.run.seed}
 
     def _rank_address(self, rank: int) -> str:
-        g = self.cfg.group
-        return rank_address(g.addresses, rank, self.cfg.service.port + rank * g.port_stride)
+        return rank_address(self.cfg.group.addresses, rank, rank_port(self.cfg, rank))
 
     def _resume(self, resume: bool) -> None:
         """From the run directory's latest checkpoint (a group: from the newest turn every rank

@@ -46,8 +46,6 @@ def test_every_name_the_code_spells_is_declared():
     """Names written only on some paths (a group's, a run's without a policy service) included:
     every string literal in the code that has a family's prefix is a declared name or, ending in
     the separator of a figure per tag, the start of one."""
-    import glob
-
     cat, families = catalogue(), "|".join(f.prefix for f in FAMILIES)
     heads = {m.head for m in cat if m.tag}
     olds = {o for m in cat for o in m.old}  # (the declarations name them)

@@ -175,16 +175,21 @@ def filled(capacity=50, frame_capacity=None):
     return asm, replay
 
 
-def test_a_snapshot_restores_the_same_memory_and_samples_alike():
-    _, replay = filled()
-    snap = replay.snapshot()
-    _, fresh = make(capacity=50)
-    fresh.restore(snap)
+def same_memory(replay, fresh) -> None:
+    """fresh holds what replay holds: its counters and every transition."""
     assert (len(fresh), fresh.cursor, fresh.added, fresh.next_frame_id) == \
            (len(replay), replay.cursor, replay.added, replay.next_frame_id)
     a, b = all_transitions(replay), all_transitions(fresh)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_a_snapshot_restores_the_same_memory_and_samples_alike():
+    _, replay = filled()
+    snap = replay.snapshot()
+    _, fresh = make(capacity=50)
+    fresh.restore(snap)
+    same_memory(replay, fresh)
     fresh.rng.bit_generator.state = replay.rng.bit_generator.state
     x, y = replay.sample(16), fresh.sample(16)
     for k in x:
@@ -214,11 +219,7 @@ def test_a_snapshot_on_disk_restores_in_either_counters_layout(tmp_path, layout)
            sum(k.startswith("counters/") for k in back) == (0 if layout == "positional" else len(OLD_ORDER))
     _, fresh = make(capacity=50)
     fresh.restore(back)
-    assert (len(fresh), fresh.cursor, fresh.added, fresh.next_frame_id) == \
-           (len(replay), replay.cursor, replay.added, replay.next_frame_id)
-    a, b = all_transitions(replay), all_transitions(fresh)
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k])
+    same_memory(replay, fresh)
     assert fresh.snapshot().keys() == snap.keys()  # written back by name
 
 
