@@ -16,12 +16,13 @@ from typing import Callable
 import zmq
 
 from common.logs import Rejections
-from common.sockets import connected, parse_address, recv_frames
+from common.sockets import connect, parse_address, prepared, recv_frames
 from protos import ProtocolError, decode, encode
 
 log = logging.getLogger("actor")
 
 MOVE_BACK_S = 60.0  # a rank it was redirected to that has not welcomed it by then: back to the address it was given
+REFUSED_RETRY_S = 5.0  # a refused handshake is tried again this long after, on a new socket
 HELLO_BACKOFF_S = 2.0  # at most one hello this often: each welcome re-grants credit
 
 REFUSALS_SEEN = {  # what each failed handshake means, and what to do
@@ -45,6 +46,7 @@ class Channel:
         self.moved_at, self.origin = None, None  # when it moved, before it was welcomed there; (address, host) before
         self.sock, self._handshakes = self._open(address)
         self._refusal_logged = -30.0
+        self._refused_at = None  # when the learner last refused this actor's handshake
         self._last_hello = 0.0
         self.dropped = 0  # messages the learner was away for
 
@@ -52,11 +54,21 @@ class Channel:
         """(the socket, its handshake monitor or None)."""
         # immediate: nothing queues for a learner that is away (heartbeats and hellos would all
         # arrive at once when it came back)
-        sock = connected(self.ctx, zmq.DEALER, address, identity=self.actor_id.encode(), sndhwm=16, rcvhwm=64,
-                         curve=self.keys, immediate=True)
+        sock = prepared(self.ctx, zmq.DEALER, identity=self.actor_id.encode(), sndhwm=16, rcvhwm=64, curve=self.keys,
+                        immediate=True)
         # with keys, the handshake's failures are the one sign of a key the learner does not list
-        # (CURVE answers an unlisted peer with nothing at all)
-        return sock, sock.get_monitor_socket(REFUSALS) if self.keys is not None else None
+        # (CURVE answers an unlisted peer with nothing at all); watched from before the connect,
+        # since the first handshake may be the only one
+        monitor = sock.get_monitor_socket(REFUSALS) if self.keys is not None else None
+        return connect(sock, address, monitor), monitor
+
+    def _reopen(self) -> None:
+        """A socket whose handshake was refused never tries again (libzmq closes its session):
+        a new one, to try the learner afresh."""
+        self._stop_watching_handshakes()
+        self.sock.close(linger=0)
+        self.sock, self._handshakes = self._open(self.address)
+        self._refused_at = None
 
     def send(self, kind: str, meta: dict) -> None:
         try:
@@ -99,6 +111,8 @@ class Channel:
                 self.moved_at = None
                 return msg.meta
             self._check_refusal()
+            if self._refused_at is not None and time.monotonic() - self._refused_at >= REFUSED_RETRY_S:
+                self._reopen()
             if self.moved_at is not None and time.monotonic() - self.moved_at > MOVE_BACK_S:
                 self._move_back()
             waited += 1
@@ -137,10 +151,8 @@ class Channel:
         """A rank it was placed at that never answered (MOVE_BACK_S): back to the address it was
         given, which serves it (it follows no redirect again)."""
         log.warning("the rank at %s never answered in %.0f s; back to %s", self.address, MOVE_BACK_S, self.origin[0])
-        self._stop_watching_handshakes()
-        self.sock.close(linger=0)
         (self.address, self.host), self.moved_at = self.origin, None
-        self.sock, self._handshakes = self._open(self.address)
+        self._reopen()
         self._last_hello = 0.0
 
     def _stop_watching_handshakes(self) -> None:
@@ -152,12 +164,16 @@ class Channel:
 
     def _check_refusal(self) -> None:
         """Log an error, with what to do, when the learner's CURVE handshake refused this actor's
-        key (at most every 30 s). The socket goes on trying: once the learner lists the key and
-        restarts, the actor gets in with nothing else done."""
+        key (at most every 30 s). Every REFUSED_RETRY_S it tries again on a new socket: once the
+        learner lists the key and restarts, the actor gets in with nothing else done."""
         from zmq.utils.monitor import recv_monitor_message
 
         while self._handshakes is not None and self._handshakes.poll(0):
             event = recv_monitor_message(self._handshakes)["event"]
-            if event in REFUSALS_SEEN and time.monotonic() - self._refusal_logged >= 30:
-                self._refusal_logged = time.monotonic()
-                log.error("the learner at %s refused this actor's key (%s)", self.address, REFUSALS_SEEN[event])
+            if event not in REFUSALS_SEEN:
+                continue
+            self._refused_at = time.monotonic()
+            if self._refused_at - self._refusal_logged >= 30:
+                self._refusal_logged = self._refused_at
+                log.error("the learner at %s refused this actor's key (%s); trying again every %.0f s", self.address,
+                          REFUSALS_SEEN[event], REFUSED_RETRY_S)

@@ -39,13 +39,18 @@ def bound(ctx: zmq.Context, kind: int, host: str, port: int, *, max_bytes: int,
     return s
 
 
-def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
-              rcvhwm: int = 1000, identity: bytes | None = None,
-              max_bytes: int | None = None, curve: ClientKeys | None = None, immediate: bool = False) -> zmq.Socket:
-    """A connecting socket: linger 0 (a dying actor must not hang on unsent data), quick
+def connected(ctx: zmq.Context, kind: int, address: str, **options) -> zmq.Socket:
+    """A socket made by prepared(ctx, kind, **options) and connected to `address`."""
+    return connect(prepared(ctx, kind, **options), address)
+
+
+def prepared(ctx: zmq.Context, kind: int, *, sndhwm: int = 1000, rcvhwm: int = 1000, identity: bytes | None = None,
+             max_bytes: int | None = None, curve: ClientKeys | None = None, immediate: bool = False) -> zmq.Socket:
+    """A socket ready to connect: linger 0 (a dying actor must not hang on unsent data), quick
     reconnects with back-off, and bounded queues; with `curve`, a CURVE client; `immediate`:
     messages queue only on a completed connection (ZMQ_IMMEDIATE), so a send while the peer is
-    away fails at once instead of waiting to arrive with everything else on reconnect."""
+    away fails at once instead of waiting to arrive with everything else on reconnect. What
+    must see the first handshake (a socket monitor) is attached before connect()."""
     s = ctx.socket(kind)
     as_client(s, curve)
     s.setsockopt(zmq.LINGER, 0)
@@ -59,10 +64,19 @@ def connected(ctx: zmq.Context, kind: int, address: str, *, sndhwm: int = 1000,
         s.setsockopt(zmq.IDENTITY, identity)
     if immediate:
         s.setsockopt(zmq.IMMEDIATE, 1)
+    return s
+
+
+def connect(s: zmq.Socket, address: str, monitor: zmq.Socket | None = None) -> zmq.Socket:
+    """s, connected to `address`; on an address ZeroMQ refuses (a host it cannot parse) s and
+    its monitor are closed, so no socket is left behind, and the error raised."""
     try:
         s.connect(address)
     except zmq.ZMQError:
-        s.close(linger=0)  # an address ZeroMQ refuses (a host it cannot parse): no socket left behind
+        if monitor is not None:
+            s.disable_monitor()
+            monitor.close(linger=0)
+        s.close(linger=0)
         raise
     return s
 
