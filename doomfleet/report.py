@@ -1,5 +1,11 @@
-"""`doomfleet report RUN_DIR [RUN_DIR ...]`: train and evaluation score per epoch, several runs
-on one figure (DQN beside A3C, as the thesis compares them), and a markdown table."""
+"""`doomfleet report RUN_DIR [RUN_DIR ...]`: training and evaluation score and kills per epoch,
+against decisions and against wall time, several runs on one figure (DQN beside A3C, as the
+thesis compares them), and markdown tables.
+
+Runs of the same settings but each with a seed of its own (`doomfleet train --seeds N`) are one
+agent: its curve is the interquartile mean over the seeds, its band and the tables' brackets a
+95% stratified-bootstrap interval (rliable's method; common/intervals.py), per epoch. One run's
+band is the spread of its evaluation episodes (± one standard deviation), not an interval."""
 from __future__ import annotations
 
 import argparse
@@ -9,46 +15,33 @@ import sys
 
 from common.flags import add_options, read_options
 from common.options import ReportOptions
+from doomfleet import seedgroups
+from doomfleet.report_plot import plot
 from learner.run.epochs import read_rows
 
-PANELS = [("train/score_mean", "training score (episodes during the epoch)"),
-          ("eval/score_mean", "evaluation score (frozen weights)"),
-          ("eval/kills_mean", "kills per evaluation episode"),
-          ("eval/length_mean", "evaluation episode length (observations)")]
+EVAL, KILLS, TRAIN = "eval/score_mean", "eval/kills_mean", "train/score_mean"
 
 
-def label(run_dir: str) -> str:
-    """'algo on scenario (seed s)' from the run's config, else the folder's name."""
+def label(run_dir: str, seeds: list | None = None) -> str:
+    """'algo on scenario (seed s)' from the run's config (with `seeds`: '(seeds 1, 2, 3)'), else
+    the folder's name."""
+    cfg = seedgroups.config(run_dir)
     try:
-        with open(os.path.join(run_dir, "config.json")) as fh:
-            cfg = json.load(fh)
         scenario = os.path.splitext(os.path.basename(str(cfg["env"]["scenario"])))[0]
         extra = " delta" if cfg["env"].get("delta_frames") else ""
-        return f"{cfg['run']['algo']}{extra} on {scenario} (seed {cfg['run']['seed']})"
-    except (OSError, ValueError, KeyError, TypeError):
+        which = f"seeds {', '.join(map(str, seeds))}" if seeds else f"seed {cfg['run']['seed']}"
+        return f"{cfg['run']['algo']}{extra} on {scenario} ({which})"
+    except (KeyError, TypeError):
         return os.path.basename(run_dir.rstrip("/"))
-
-
-PLACES = {"run.run_root", "run.run_dir", "run.run_id", "service.port", "service.host", "service.metrics_port"}
-
-
-def settings(run_dir: str) -> dict:
-    """The run's config as flat 'section.field' -> value (empty if it cannot be read)."""
-    try:
-        with open(os.path.join(run_dir, "config.json")) as fh:
-            cfg = json.load(fh)
-        return {f"{section}.{k}": json.dumps(v) for section, fields in cfg.items() if isinstance(fields, dict)
-                for k, v in fields.items()}
-    except (OSError, ValueError):
-        return {}
 
 
 def differences(run_dirs: list) -> dict:
     """For runs whose labels are alike, what sets each apart: 'field=value' of the settings that
     differ among them (where they run, ports and paths left out), at most four."""
-    flat = {d: settings(d) for d in run_dirs}
-    keys = sorted({k for f in flat.values() for k in f} - PLACES)
+    flat = {d: seedgroups.settings(d) for d in run_dirs}
+    keys = sorted({k for f in flat.values() for k in f} - seedgroups.PLACES)
     differ = [k for k in keys if len({f.get(k) for f in flat.values()}) > 1]
+
     def shown(f: dict, k: str) -> str:
         v = json.loads(f[k]) if k in f else "-"
         return json.dumps(v) if isinstance(v, bool) or v is None else str(v)
@@ -56,54 +49,53 @@ def differences(run_dirs: list) -> dict:
     return {d: ", ".join(f"{k}={shown(f, k)}" for k in differ[:4]) for d, f in flat.items()}
 
 
-def load_runs(run_dirs: list) -> dict:
-    runs, alike = {}, {}
+def _named(entries: list) -> dict:
+    """entries: (label, a run directory that stands for it, what goes under the name). Names
+    alike are told apart by the settings that differ, then by #2, #3."""
+    alike: dict = {}
+    for base, d, what in entries:
+        alike.setdefault(base, []).append((d, what))
+    out = {}
+    for base, items in alike.items():
+        apart = differences([d for d, _ in items]) if len(items) > 1 else {}
+        for d, what in items:
+            name, k = base + (f" [{apart[d]}]" if apart.get(d) else ""), 2
+            while name in out:
+                name, k = f"{base} #{k}", k + 1
+            out[name] = what
+    return out
+
+
+def _rows(run_dir: str) -> list:
+    return sorted(read_rows(os.path.join(run_dir, "epochs.jsonl")), key=lambda r: r["epoch"])
+
+
+def _checked(run_dirs: list) -> None:
     for d in run_dirs:
         if not os.path.isfile(os.path.join(d, "config.json")):
             raise SystemExit(f"{d} is not a doomfleet run directory (no config.json)")
-        alike.setdefault(label(d), []).append(d)
-    for base, dirs in alike.items():
-        apart = differences(dirs) if len(dirs) > 1 else {}
-        for d in dirs:
-            name, k = base + (f" [{apart[d]}]" if apart.get(d) else ""), 2
-            while name in runs:
-                name, k = f"{base} #{k}", k + 1
-            runs[name] = sorted(read_rows(os.path.join(d, "epochs.jsonl")), key=lambda r: r["epoch"])
-    return runs
 
 
-def plot(runs: dict, out: str) -> None:
-    import matplotlib
+def load(run_dirs: list) -> tuple:
+    """(single runs: name -> epoch rows, seed groups: name -> each run's epoch rows). Runs of
+    the same settings, each with a seed of its own, are one group."""
+    _checked(run_dirs)
+    singles, groups = [], []
+    for dirs in seedgroups.by_settings(run_dirs):
+        if seedgroups.is_seed_group(dirs):
+            seeds = sorted((seedgroups.seed_of(d) for d in dirs), key=json.dumps)
+            groups.append((label(dirs[0], seeds), dirs[0], [_rows(d) for d in dirs]))
+        else:
+            singles += [(label(d), d, _rows(d)) for d in dirs]
+    order = {d: i for i, d in enumerate(run_dirs)}
+    singles.sort(key=lambda e: order[e[1]])
+    return _named(singles), _named(groups)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
 
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8), constrained_layout=True)
-    for ax, (key, title) in zip(axes.flat, PANELS):
-        for name, rows in runs.items():
-            pts = [(r["epoch"], r[key]) for r in rows if isinstance(r.get(key), (int, float))]
-            if not pts:
-                continue
-            xs, ys = zip(*pts)
-            (line,) = ax.plot(xs, ys, marker="o", label=name)
-            if key == "eval/score_mean":
-                sd = [r.get("eval/score_std") or 0.0 for r in rows if isinstance(r.get(key), (int, float))]
-                ax.fill_between(xs, [y - s for y, s in zip(ys, sd)], [y + s for y, s in zip(ys, sd)],
-                                color=line.get_color(), alpha=0.15)
-        ax.set_title(title)
-        ax.set_xlabel("epoch")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.grid(alpha=0.3)
-    handles, labels = axes.flat[1].get_legend_handles_labels()
-    if not handles:
-        handles, labels = axes.flat[0].get_legend_handles_labels()
-    if handles:
-        # as many columns as fit the figure's width (long names, runs told apart by their settings: one)
-        ncol = max(1, min(3, len(labels), 150 // max(len(x) for x in labels)))
-        fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
+def load_runs(run_dirs: list) -> dict:
+    """name -> epoch rows of each run, every run on its own."""
+    _checked(run_dirs)
+    return _named([(label(d), d, _rows(d)) for d in run_dirs])
 
 
 def _f(v, digits: int = 2) -> str:
@@ -131,20 +123,60 @@ def table(runs: dict) -> str:
     return "\n".join(lines)
 
 
+def _est(e) -> str:
+    return "–" if e is None else f"{e} (n={e.runs})" if e.runs > 1 else f"{e.point:.2f} (one run)"
+
+
+def group_table(groups: dict) -> str:
+    """Each agent over its seeds: the IQM [95% interval] of the runs' last evaluation, and of
+    the epoch whose IQM is best."""
+    lines = ["| agent | seeds | epochs | decisions | final eval score, IQM [95% CI] | best epoch, IQM [95% CI] | "
+             "final kills, IQM [95% CI] | final train score, IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    for name, runs in groups.items():
+        points = seedgroups.per_epoch(runs, EVAL)
+        best = max(points, key=lambda p: p.estimate.point) if points else None
+        lines.append(" | ".join([
+            f"| {name}", str(len(runs)), str(min(len(rows) for rows in runs)),
+            f"{points[-1].decisions:,.0f}" if points else "–", _est(seedgroups.final(runs, EVAL)),
+            f"{_est(best.estimate)}, epoch {best.epoch}" if best else "–", _est(seedgroups.final(runs, KILLS)),
+            _est(seedgroups.final(runs, TRAIN))]) + " |")
+    return "\n".join(lines)
+
+
+def epoch_table(groups: dict) -> str:
+    """Each agent's evaluations epoch by epoch: the IQM [95% interval] over the seeds that got there."""
+    lines = ["| agent | epoch | decisions (median) | wall time (median) | eval score, IQM [95% CI] | "
+             "kills, IQM [95% CI] | seeds |", "|---|---|---|---|---|---|---|"]
+    for name, runs in groups.items():
+        kills = {p.epoch: p.estimate for p in seedgroups.per_epoch(runs, KILLS)}
+        for p in seedgroups.per_epoch(runs, EVAL):
+            wall = "–" if p.elapsed_s is None else f"{p.elapsed_s / 60:.1f} min"
+            lines.append(f"| {name} | {p.epoch} | {p.decisions:,.0f} | {wall} | {p.estimate} | "
+                         f"{kills[p.epoch] if p.epoch in kills else '–'} | {p.estimate.runs} |")
+    return "\n".join(lines)
+
+
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (runs/...), one line each")
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                   help="run directories (runs/...): one line each, or one agent for runs that differ only in seed")
     add_options(p, ReportOptions)
 
 
 def run(args) -> int:
     o = read_options(args, ReportOptions)
-    runs = load_runs(args.run_dirs)
-    if not any(runs.values()):
+    singles, groups = load(args.run_dirs)
+    if not any(singles.values()) and not any(any(runs) for runs in groups.values()):
         print("no finished epochs in these runs yet (epochs.jsonl is written after each epoch's evaluation)",
               file=sys.stderr)
         return 1
-    plot(runs, o.out)
-    md = table(runs)
+    plot(singles, groups, o.out)
+    parts = []
+    if groups:
+        parts += ["Over seeds: the interquartile mean and its 95% stratified-bootstrap interval.", "",
+                  group_table(groups), "", epoch_table(groups)]
+    if singles:
+        parts += ([""] if parts else []) + [table(singles)]
+    md = "\n".join(parts)
     table_path = o.table or os.path.splitext(o.out)[0] + ".md"
     with open(table_path, "w") as fh:
         fh.write(md + "\n")

@@ -56,3 +56,44 @@ def test_runs_alike_but_for_their_settings_are_named_by_what_sets_them_apart(tmp
                      "a3c on deathmatch (seed 1)"]  # the port differs too, but says nothing of the run
     twins = [make_run(tmp_path / "twin1", "a3c", [1.0]), make_run(tmp_path / "twin2", "a3c", [1.0])]
     assert list(load_runs(twins)) == ["a3c on deathmatch (seed 1)", "a3c on deathmatch (seed 1) #2"]
+
+
+def test_runs_that_differ_only_in_seed_are_one_agent_with_rliables_iqm_and_interval(tmp_path):
+    """Three seeds of one setting and one run of another: the three are one agent, its figure per
+    epoch the IQM over the seeds with a 95% stratified-bootstrap interval, rliable's own on the
+    same numbers (its 50,000 resamples, numpy's global stream seeded as the report seeds its own)."""
+    import re
+
+    import numpy as np
+    from rliable import library, metrics
+
+    from common.intervals import REPS, SEED
+
+    scores = {1: [1.0, 4.0, 6.5], 2: [2.0, 3.0, 9.0], 3: [0.5, 5.5, 7.0]}
+    seeds = []
+    for seed, s in scores.items():
+        d = make_run(tmp_path / f"seed{seed}", "dqn", s, port=5555 + seed)
+        cfg = json.loads((tmp_path / f"seed{seed}" / "config.json").read_text())
+        cfg["run"]["seed"] = seed
+        (tmp_path / f"seed{seed}" / "config.json").write_text(json.dumps(cfg))
+        seeds.append(d)
+    other = make_run(tmp_path / "other", "dqn", [3.0, 3.0], {"lr": 0.01})
+    out = tmp_path / "seeds.png"
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "report", *seeds, other, "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (tmp_path / "seeds.md").read_text()
+    agent = "dqn on deathmatch (seeds 1, 2, 3)"
+    rows = {int(m[1]): (float(m[2]), float(m[3]), float(m[4]), int(m[5])) for m in re.finditer(
+        rf"^\| {re.escape(agent)} \| (\d+) \| [^|]+ \| [^|]+ \| (-?[\d.]+) \[(-?[\d.]+), (-?[\d.]+)\] \| [^|]+ \| (\d) \|$",
+        table, re.M)}
+    assert sorted(rows) == [1, 2, 3], table
+    for epoch in (3,):  # rliable at its default 50,000 resamples takes seconds: one epoch of the three
+        x = np.array([[scores[s][epoch - 1]] for s in scores])
+        np.random.seed(SEED)
+        point, ci = library.get_interval_estimates({"a": x}, lambda v: np.array([metrics.aggregate_iqm(v)]), reps=REPS)
+        want = tuple(round(float(v), 2) for v in (point["a"][0], ci["a"][0, 0], ci["a"][1, 0]))
+        assert rows[epoch] == (*want, 3), (epoch, rows[epoch], want)
+    assert f"| {agent} | 3 | 3 |" in table  # the agent's summary: 3 seeds, 3 epochs
+    assert "| dqn on deathmatch (seed 1) | 2 | 2,000 |" in table  # the other setting: a run on its own
