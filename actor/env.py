@@ -31,8 +31,18 @@ class StepResult:
     truncated: bool
 
 
+EVAL_SEEDS = 2**30  # the engine's seeds: a training game's below, an evaluation's at or above (ViZDoom's are < 2**31)
+
+
+def engine_seed(seed: int, evaluation: bool = False) -> int:
+    """The seed ViZDoom is given for a game of seed `seed`: an evaluation never replays a game
+    some actor trained on, whatever the two seeds (tune on some seeds, report on others)."""
+    return (EVAL_SEEDS if evaluation else 0) + seed % EVAL_SEEDS
+
+
 class DoomEnv:
-    def __init__(self, cfg: EnvConfig, seed: int = 0):
+    def __init__(self, cfg: EnvConfig, seed: int = 0, evaluation: bool = False):
+        """evaluation: an evaluation's game (its engine seeds apart from every training game's)."""
         self.cfg = cfg
         self.spec = obs_spec(cfg)  # checks the screen, buttons and downsampling first
         game = vzd.DoomGame()
@@ -49,7 +59,7 @@ class DoomEnv:
         own_timeout = game.get_episode_timeout()
         game.set_episode_timeout(0)
         self.limit_tics = cfg.max_episode_frames * cfg.frame_skip if cfg.max_episode_frames else own_timeout
-        game.set_seed(seed % (2**31))
+        game.set_seed(engine_seed(seed, evaluation))
         game.init()
         self.game = game
         self.action_names = [str(b).split(".")[-1] for b in game.get_available_buttons()]

@@ -152,7 +152,7 @@ def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int 
     """Mean and spread of the score over `episodes` (or over `observations` agent steps), with
     the behaviour statistics; weights None plays uniformly at random."""
     torch.set_num_threads(1)
-    env = DoomEnv(env_cfg, seed)
+    env = DoomEnv(env_cfg, seed, evaluation=True)
     policy = make_eval_policy(net, weights, epsilon, seed)
     try:
         eps, played = play(env, policy, episodes, observations)

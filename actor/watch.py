@@ -104,7 +104,7 @@ def watch(checkpoint: str, out: str, episodes: int = 1, config: str | None = Non
     cfg = Config.from_dict(load_json(config or run_config_of(checkpoint)), only_known=True)
     fps = 35.0 / cfg.env.frame_skip  # Doom runs 35 tics per second
     sink = VideoSink(out, fps)
-    env = DoomEnv(cfg.env, seed)
+    env = DoomEnv(cfg.env, seed, evaluation=True)
     env.keep_screens = True
     try:
         exploration = rule_of(net).eval_epsilon(cfg) if epsilon is None else epsilon  # the run's, as its head reads it

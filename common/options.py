@@ -48,6 +48,11 @@ class TrainOptions:
                       "none: never pin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
                           "updates, so the learner goes first when both want a core; 0 = the same priority", min=0, max=19)
+    seeds: int = opt(1, "train the same settings under this many seeds, one run after another: --run.seed, "
+                     "--run.seed + 1, ...; each a run directory RUN/seed{s} under --run-dir RUN (default: a new one "
+                     "under --run.run_root), then `doomfleet report` over them (RUN/report.md: the IQM over the seeds "
+                     "with its 95%% interval, per epoch). The same command with --run-dir RUN carries on after a stop",
+                     min=1, max=1000)
 
 
 @dataclass

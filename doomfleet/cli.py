@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     args = build_parser(_command_of(argv)).parse_args(argv)
     setup_logging(args.log_level)
     if args.command == "train":
-        return _train(args)
+        return _train(args, argv[1:])
     if args.command == "keys":
         return _keys(args)
     return importlib.import_module(COMMANDS[args.command][1]).run(args)
@@ -138,8 +138,9 @@ def actor_processes(cfg, workers: int = 0, cuda: bool = False) -> int:
     return available_cores()
 
 
-def _train(args) -> int:
-    """The learner here, and `python -m actor` pointed at it."""
+def _train(args, argv: list) -> int:
+    """The learner here, and `python -m actor` pointed at it (with --seeds N, one such run per
+    seed, one after another: doomfleet/seeds.py). argv: the command line after `train`."""
     from common.config import ConfigError
 
     try:
@@ -147,6 +148,10 @@ def _train(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if o.seeds > 1:
+        from doomfleet import seeds
+
+        return seeds.run(args, argv, o.seeds)
 
     def workers(cfg, placement) -> int:
         return actor_processes(cfg, o.workers, cuda=placement.device.cuda)

@@ -26,7 +26,7 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILO
     try:
         info = client.info()
         env_cfg, _ = from_known_fields(EnvConfig, info["env"], "the server's env.")  # its preprocessing, checked
-        env = DoomEnv(env_cfg, seed)
+        env = DoomEnv(env_cfg, seed, evaluation=True)
         env.keep_screens = True
         out = []
         try:

@@ -164,12 +164,18 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     o = read_options(args, ReportOptions)
-    singles, groups = load(args.run_dirs)
+    return write(args.run_dirs, o.out, o.table)
+
+
+def write(run_dirs: list, out: str, table_path: str = "") -> int:
+    """The figure at `out` and the tables at `table_path` (empty: beside the figure, .md) of
+    these runs; the tables printed too. 1 when no run has finished an epoch yet."""
+    singles, groups = load(run_dirs)
     if not any(singles.values()) and not any(any(runs) for runs in groups.values()):
         print("no finished epochs in these runs yet (epochs.jsonl is written after each epoch's evaluation)",
               file=sys.stderr)
         return 1
-    plot(singles, groups, o.out)
+    plot(singles, groups, out)
     parts = []
     if groups:
         parts += ["Over seeds: the interquartile mean and its 95% stratified-bootstrap interval.", "",
@@ -177,9 +183,9 @@ def run(args) -> int:
     if singles:
         parts += ([""] if parts else []) + [table(singles)]
     md = "\n".join(parts)
-    table_path = o.table or os.path.splitext(o.out)[0] + ".md"
+    table_path = table_path or os.path.splitext(out)[0] + ".md"
     with open(table_path, "w") as fh:
         fh.write(md + "\n")
     print(md)
-    print(f"\nwrote {o.out} and {table_path}", file=sys.stderr)
+    print(f"\nwrote {out} and {table_path}", file=sys.stderr)
     return 0

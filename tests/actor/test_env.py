@@ -166,3 +166,21 @@ def test_ammo_cost_charges_each_round_spent_and_leaves_the_raw_score_alone():
             assert r.reward == pytest.approx(r.raw_reward)
     finally:
         env.close()
+
+
+def test_evaluation_games_never_share_an_engine_seed_with_training_games():
+    """Whatever the seeds given, a training game's engine seed and an evaluation's never meet:
+    the evaluations report on games no actor trained on."""
+    from actor.env import EVAL_SEEDS, engine_seed
+
+    seeds = [0, 1, 12346, EVAL_SEEDS - 1, EVAL_SEEDS, EVAL_SEEDS + 12346, 2**31 + 7, 2**61 + 3]
+    training, evaluation = {engine_seed(s) for s in seeds}, {engine_seed(s, evaluation=True) for s in seeds}
+    assert not training & evaluation
+    assert all(0 <= s < EVAL_SEEDS for s in training) and all(EVAL_SEEDS <= s < 2**31 for s in evaluation)
+    cfg = EnvConfig(scenario="basic")
+    for evaluation, seed in ((False, EVAL_SEEDS + 12346), (True, 12346)):
+        env = DoomEnv(cfg, seed, evaluation=evaluation)
+        try:  # the engine is given the seed of its kind
+            assert env.game.get_seed() == engine_seed(seed, evaluation)
+        finally:
+            env.close()
