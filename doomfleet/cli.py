@@ -22,6 +22,7 @@ COMMANDS = {
     "learner": ("the learner service alone; actors join it over the network", "learner.cli"),
     "actor": ("N actor worker processes that join a learner", "actor.cli"),
     "report": ("plots (PNG) and a markdown table of runs' epochs", "doomfleet.report"),
+    "study": ("tune a preset: Optuna's trials, each a run, on any number of workers", "doomfleet.study.cli"),
     "watch": ("play episodes with a checkpoint and record a video", "actor.watch"),
     "evaluate": ("play a checkpoint (or the random policy) and write its scores", "actor.evaluate"),
     "serve": ("the policy service from a checkpoint, without a learner", "doomfleet.serve"),
@@ -61,7 +62,7 @@ def _describe(name: str, p: argparse.ArgumentParser, module) -> None:
     else:  # report, watch, evaluate, audit: their module's docstring and flags
         p.description, p.formatter_class = module.__doc__, RAW
         module.add_args(p)
-    if name in ("report", "watch", "serve", "play", "keys", "audit"):  # (evaluate has its own)
+    if name in ("report", "watch", "serve", "play", "keys", "audit"):  # (evaluate and study have their own)
         p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
 
 

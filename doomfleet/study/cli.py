@@ -1,0 +1,122 @@
+"""Tune a preset: Optuna draws each trial's settings from the study file's [search], each trial
+is an ordinary `doomfleet train` run (resumable, reportable, auditable) in the study's folder,
+trials behind the others at an epoch are pruned, and the best settings are written out as a
+preset (FOLDER/best.toml), with a table of every trial (FOLDER/results.md).
+
+  doomfleet study studies/NAME.toml                # run it, or carry it on, in studies/NAME
+  doomfleet study STUDY.toml --storage postgresql://USER:PASSWORD@HOST/DB
+  doomfleet study --join NAME --storage postgresql://USER:PASSWORD@HOST/DB   # more workers, any host
+  doomfleet study --show studies/NAME              # the table so far (--show NAME --storage URL)
+
+The study file's format: doomfleet/study/spec.py, and studies/*.toml for examples. By default
+the workers meet in a journal file in the study's folder (nothing to start; several workers on
+one machine or a shared file system). Killed, or stopped with Ctrl-C, the same command carries
+the study on: a trial cut short is marked failed and its settings run again, resumed from its
+run's checkpoint; no trial is counted twice. Tune on the study's seed, then report the best
+over others: `doomfleet train --config studies/NAME/best.toml --seeds 3 --run.seed 101`.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from common.config import ConfigError
+
+DESCRIPTION = __doc__
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("study_file", nargs="?", metavar="STUDY.toml", help="the study file: [study], [set] and [search]")
+    p.add_argument("--join", metavar="NAME", help="work on the study NAME that --storage holds (its study file is kept there)")
+    p.add_argument("--show", metavar="FOLDER_OR_NAME", help="print the study's trials so far: its folder (a journal "
+                   "study), or its name with --storage; runs nothing")
+    p.add_argument("--dir", help="the study's folder: its journal, trials' run directories and logs, results.md, "
+                   "best.toml (default: NAME beside the study file; with --join, studies/NAME here)")
+    p.add_argument("--storage", default="", help="a database where the workers meet, e.g. "
+                   "postgresql://USER:PASSWORD@HOST/DB (default: the journal file FOLDER/journal.log)")
+    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help=argparse.SUPPRESS)
+
+
+def _show(args) -> int:
+    import optuna
+
+    from doomfleet.study import results, spec as specs
+    from doomfleet.study.storage import open_storage
+
+    folder = args.dir or (args.show if not args.storage else os.path.join("studies", args.show))
+    if not args.storage and not os.path.isfile(os.path.join(folder, "journal.log")):
+        raise ConfigError(f"{folder} holds no study journal (journal.log): give the study's folder, or its name "
+                          "with --storage URL")
+    storage = open_storage(args.storage, folder)
+    names = optuna.get_all_study_names(storage)
+    name = args.show if args.storage else (names[0] if len(names) == 1 else os.path.basename(folder.rstrip("/")))
+    if name not in names:
+        raise ConfigError(f"no study {name!r} there; it holds {', '.join(names) or 'none'}")
+    study = optuna.load_study(study_name=name, storage=storage)
+    spec = specs.parse(study.user_attrs["spec"], name, preset=study.user_attrs.get("preset_path", ""))
+    print(results.table(spec, study))
+    return 0
+
+
+def _joined(args):
+    """(spec, storage, folder) of the study named by --join, from what its storage keeps."""
+    import optuna
+
+    from doomfleet.study import spec as specs
+    from doomfleet.study.storage import open_storage
+
+    folder = args.dir or os.path.join("studies", args.join)
+    storage = open_storage(args.storage, folder)
+    try:
+        study = optuna.load_study(study_name=args.join, storage=storage)
+    except KeyError:
+        raise ConfigError(f"no study {args.join!r} in that storage: start it with `doomfleet study STUDY.toml "
+                          f"--storage ...` first") from None
+    os.makedirs(folder, exist_ok=True)
+    preset = ""
+    if study.user_attrs.get("preset"):
+        preset = os.path.join(folder, "preset.toml")  # this host's copy of the settings every trial starts from
+        with open(preset, "w") as fh:
+            fh.write(study.user_attrs["preset"])
+    return specs.parse(study.user_attrs["spec"], args.join, folder, preset=preset), storage, folder
+
+
+def _started(args):
+    """(spec, storage, folder) of the study file given; its text and its preset's kept in the storage."""
+    from doomfleet.study import spec as specs
+    from doomfleet.study.storage import open_storage
+    from doomfleet.study.worker import load
+
+    spec = specs.read(args.study_file)
+    folder = args.dir or os.path.join(os.path.dirname(os.path.abspath(args.study_file)), spec.name)
+    storage = open_storage(args.storage, folder)
+    study = load(spec, storage)
+    had = study.user_attrs.get("spec")
+    if had is None:
+        study.set_user_attr("spec", spec.text)
+        study.set_user_attr("preset_path", spec.preset)
+        if spec.preset:
+            with open(spec.preset) as fh:
+                study.set_user_attr("preset", fh.read())
+    elif had != spec.text:
+        raise ConfigError(f"the study {spec.name!r} there was made from another study file: carry it on with that "
+                          f"file, or give this one another [study] name (or --dir)")
+    return spec, storage, folder
+
+
+def run(args) -> int:
+    try:
+        if args.show:
+            return _show(args)
+        if bool(args.join) == bool(args.study_file):
+            raise ConfigError("give a study file (STUDY.toml), or --join NAME with --storage, or --show")
+        spec, storage, folder = _joined(args) if args.join else _started(args)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from doomfleet.study.worker import work
+
+    print(f"study {spec.name}: {spec.trials} trials, in {folder}{' (storage ' + args.storage.split('@')[-1] + ')' if args.storage else ''}",
+          file=sys.stderr)
+    return work(spec, storage, folder)
