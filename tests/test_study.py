@@ -194,7 +194,10 @@ def test_two_workers_on_postgresql_one_killed_share_the_trials(tmp_path, base_po
         first = worker([spec, "--storage", url, "--dir", str(tmp_path / "a")], tmp_path / "a.log")
         wait_until(lambda: started_a_trial(tmp_path / "a.log", first), 120, "the first worker's first trial")
         # another worker, on its own folder (as on another machine): the study file from the database
-        second = worker(["--join", "pg", "--storage", url, "--dir", str(tmp_path / "b")], tmp_path / "b.log")
+        # (its URL from a file, as a Kubernetes Secret gives it: deploy/k8s/study)
+        (tmp_path / "url").write_text(url + "\n")
+        second = worker(["--join", "pg", "--storage-file", str(tmp_path / "url"), "--dir", str(tmp_path / "b")],
+                        tmp_path / "b.log")
         procs = [first, second]
         try:
             wait_until(lambda: started_a_trial(tmp_path / "b.log", second), 120, "the joined worker's first trial")
@@ -213,3 +216,14 @@ def test_two_workers_on_postgresql_one_killed_share_the_trials(tmp_path, base_po
         assert shown.returncode == 0 and "Study `pg`: " in shown.stdout, shown.stderr
     finally:
         stop()
+
+
+def test_a_worker_whose_trials_all_fail_stops_and_says_where_to_look(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text(STUDY.format(name="broken", preset=os.path.join(ROOT, "configs", "basic.toml"), trials=8)
+                    .replace('run.algo = "random"', 'run.algo = "random"\nenv.scenario = "no_such_scenario"'))
+    r = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", str(path)], capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert "3 trials' runs failed in a row" in r.stderr and "broken/trials/0002.log" in r.stderr
+    assert "no_such_scenario" in read(tmp_path / "broken" / "trials" / "0002.log")

@@ -33,8 +33,12 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    "study), or its name with --storage; runs nothing")
     p.add_argument("--dir", help="the study's folder: its journal, trials' run directories and logs, results.md, "
                    "best.toml (default: NAME beside the study file; with --join, studies/NAME here)")
-    p.add_argument("--storage", default="", help="a database where the workers meet, e.g. "
-                   "postgresql://USER:PASSWORD@HOST/DB (default: the journal file FOLDER/journal.log)")
+    p.add_argument("--storage", default=os.environ.get("DOOMFLEET_STUDY_STORAGE", ""),
+                   help="a database where the workers meet, e.g. postgresql://USER:PASSWORD@HOST/DB (default: "
+                   "$DOOMFLEET_STUDY_STORAGE, which keeps a password off the command line; else the journal file "
+                   "FOLDER/journal.log)")
+    p.add_argument("--storage-file", metavar="FILE", help="read --storage's URL from FILE (a mounted Secret): the "
+                   "password stays out of the command line and the environment")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help=argparse.SUPPRESS)
 
 
@@ -105,8 +109,18 @@ def _started(args):
     return spec, storage, folder
 
 
+def _storage_from_file(args) -> None:
+    if args.storage_file:
+        try:
+            with open(args.storage_file) as fh:
+                args.storage = fh.read().strip()
+        except OSError as e:
+            raise ConfigError(f"--storage-file {args.storage_file}: {e.strerror}") from None
+
+
 def run(args) -> int:
     try:
+        _storage_from_file(args)
         if args.show:
             return _show(args)
         if bool(args.join) == bool(args.study_file):

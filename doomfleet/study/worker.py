@@ -22,7 +22,8 @@ from doomfleet.study.trial import LEASE_S, Lost, Running, me
 log = logging.getLogger("doomfleet")
 DONE = ("COMPLETE", "PRUNED")
 WAIT_S = 5.0  # between looks while other workers finish the last trials
-GONE_WAIT_S = 120.0  # how long a reclaimed trial's old process may take to stop before its run is resumed
+GONE_WAIT_S = 120.0
+FAILS_IN_A_ROW = 3  # a worker whose trials' runs fail this many times in a row stops: something is wrong with them all  # how long a reclaimed trial's old process may take to stop before its run is resumed
 
 
 def load(spec: Spec, storage):
@@ -105,6 +106,7 @@ def work(spec: Spec, storage, folder: str) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda signum, frame: stopped.append(signum))
     os.makedirs(os.path.join(folder, "trials"), exist_ok=True)
+    failed_in_a_row = 0
     while not stopped:
         reclaim(study)
         done, going = _counts(study)
@@ -140,6 +142,12 @@ def work(spec: Spec, storage, folder: str) -> int:
             study.tell(trial, value)
         else:
             study.tell(trial, state=TrialState.PRUNED if state == "pruned" else TrialState.FAIL)
+        failed_in_a_row = failed_in_a_row + 1 if state == "failed" else 0
+        if failed_in_a_row >= FAILS_IN_A_ROW:
+            log.error("%d trials' runs failed in a row (the last's log: %s): this worker stops; mend what they "
+                      "say and start it again", failed_in_a_row, os.path.join(folder, "trials", f"{trial.number:04d}.log"))
+            results.write(spec, study, folder)
+            return 1
         best = results.best(study)
         log.info("trial %d: %s%s in %.1f min; best so far %s", trial.number, state,
                  "" if value is None else f" at {value:.2f}" if state == "complete" else f" after epoch {value}",

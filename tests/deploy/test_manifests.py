@@ -304,3 +304,45 @@ def test_the_systemd_units_commands_parse_and_a_finished_run_stays_stopped(unit)
     assert lines["Restart"] == "on-failure"  # exit 0 (the run is over) is not restarted
     if unit == "doomfleet-actor.service":  # the stop reaches the supervisor, which stops its workers
         assert lines["KillMode"] == "mixed"
+
+
+def test_the_study_runs_indexed_workers_against_its_database_validated_like_the_overlays(tmp_path):
+    """deploy/k8s/study: N `doomfleet study` workers as an Indexed Job against a PostgreSQL
+    StatefulSet, schema-valid, checkov-clean, its command and study file doomfleet's own (the
+    study file the one in studies/, with the preset where the image keeps it)."""
+    from doomfleet.study.spec import parse, read
+
+    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", "study"))
+    assert r.returncode == 0, r.stderr
+    path = tmp_path / "all.yaml"
+    path.write_text(r.stdout)
+    v = run(tool("kubernetes-validate"), "--strict", str(path))
+    assert v.returncode == 0 and "ERROR" not in v.stdout + v.stderr, v.stdout + v.stderr
+    no_failed_check_and_every_skip_says_why(checkov(str(path), "kubernetes"))
+    docs = [d for d in yaml.safe_load_all(r.stdout) if d]
+    job, db = of_kind(docs, "Job", "doomfleet-study-worker"), of_kind(docs, "StatefulSet", "doomfleet-study-db")
+    assert job["spec"]["completionMode"] == "Indexed" and job["spec"]["parallelism"] == job["spec"]["completions"] > 1
+    c = job["spec"]["template"]["spec"]["containers"][0]
+    parses(c["args"])
+    service = of_kind(docs, "Service", "doomfleet-study-db")
+    port = service["spec"]["ports"][0]["port"]
+    # the URL (and its password) a Secret's file, read by --storage-file; the database's password the same Secret's
+    mounts = {m["name"]: m["mountPath"] for m in c["volumeMounts"]}
+    secret = next(v for v in job["spec"]["template"]["spec"]["volumes"] if v["name"] == "secret")["secret"]
+    assert f"--storage-file={mounts['secret']}/{secret['items'][0]['path']}" in c["args"]
+    assert secret["secretName"] == "doomfleet-study-db" and secret["items"][0]["key"] == "url" and "env" not in c
+    db_pod = db["spec"]["template"]["spec"]
+    pg = {e["name"]: e.get("value") for e in db_pod["containers"][0]["env"]}
+    assert (pg["POSTGRES_USER"], pg["POSTGRES_DB"]) == ("doomfleet", "studies")
+    db_secret = next(v for v in db_pod["volumes"] if v["name"] == "secret")["secret"]
+    assert db_secret["secretName"] == "doomfleet-study-db" and pg["POSTGRES_PASSWORD_FILE"].endswith("/password")
+    assert db["spec"]["volumeClaimTemplates"][0]["metadata"]["name"] == "data"
+    # the worker reaches the database, and nothing else but DNS
+    worker_policy = of_kind(docs, "NetworkPolicy", "doomfleet-study-worker")
+    assert worker_policy["spec"]["egress"][0]["ports"] == [{"port": port, "protocol": "TCP"}]
+    study = of_kind(docs, "ConfigMap")[0]["data"]["study.toml"]
+    assert c["args"][1] == f"{mounts['study']}/study.toml"
+    spec = parse(study.replace("/opt/doomfleet/configs/", os.path.join(ROOT, "configs") + "/"), "basic_dqn")
+    shipped = read(os.path.join(ROOT, "studies", "basic_dqn.toml"))
+    assert spec.space == shipped.space and spec.trials == shipped.trials and spec.objective == shipped.objective
+    assert os.path.samefile(spec.preset, shipped.preset)
