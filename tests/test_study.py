@@ -150,6 +150,9 @@ def test_a_journal_study_of_two_workers_survives_a_killed_worker_and_a_killed_st
             kill_tree(p)
     trials = trials_of(storage, "journal")
     check_no_trial_counted_twice(trials, 8, 2)
+    # the preset itself is trial 0, once, though two workers started the study together
+    assert [t.number for t in trials if t.user_attrs.get("the_preset")] == [0]
+    assert trials[0].params == {"env.frame_skip": 4, "env.max_episode_frames": 0}
     check_outputs(folder, trials)
     assert "is gone; marked failed, its settings queued again" in read(tmp_path / "w1.log") + read(tmp_path / "w3.log")
     shown = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", "--show", folder], capture_output=True,

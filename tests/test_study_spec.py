@@ -6,7 +6,7 @@ import os
 import pytest
 
 from common.config import ConfigError
-from doomfleet.study.spec import objective, parse
+from doomfleet.study.spec import objective, parse, preset_values
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HEAD = '[study]\npreset = "configs/basic.toml"\n'
@@ -27,6 +27,8 @@ def test_a_study_file_reads_its_preset_set_and_nested_search_keys():
     rows = [{"epoch": e, "eval/score_mean": v} for e, v in ((1, 1.0), (2, 3.0), (3, 5.0), (4, 9.0))]
     assert objective(s, rows) == 7.0  # the last two epochs' mean
     assert objective(s, rows[:3]) is None  # the run's last epoch not in yet
+    assert preset_values(s) == {"dqn.lr": 2e-4, "env.action_repeat": 1, "a3c.lr": 3e-4, "a3c.rollout_steps": 16}
+    assert preset_values(spec('[search]\ndqn.lr = {log = [1e-3, 1e-2]}\n')) is None  # the preset's 2e-4 is outside
     auc = spec('over = "auc"\n[set]\nrun.epochs = 4\n[search]\ndqn.lr = {log = [1e-4, 1e-3]}\n')
     assert objective(auc, rows) == 4.5
 

@@ -77,6 +77,8 @@ def _joined(args):
     except KeyError:
         raise ConfigError(f"no study {args.join!r} in that storage: start it with `doomfleet study STUDY.toml "
                           f"--storage ...` first") from None
+    if "spec" not in study.user_attrs:
+        raise ConfigError(f"the study {args.join!r} is being made (its study file not stored yet): join it again in a moment")
     os.makedirs(folder, exist_ok=True)
     preset = ""
     if study.user_attrs.get("preset"):
@@ -90,12 +92,18 @@ def _started(args):
     """(spec, storage, folder) of the study file given; its text and its preset's kept in the storage."""
     from doomfleet.study import spec as specs
     from doomfleet.study.storage import open_storage
-    from doomfleet.study.worker import load
+    from doomfleet.study.worker import created
 
     spec = specs.read(args.study_file)
     folder = args.dir or os.path.join(os.path.dirname(os.path.abspath(args.study_file)), spec.name)
     storage = open_storage(args.storage, folder)
-    study = load(spec, storage)
+    study, made_here = created(spec, storage)
+    if made_here and spec.preset_first:
+        first = specs.preset_values(spec)
+        if first is not None:  # the preset itself: what the search has to beat
+            study.enqueue_trial(first, user_attrs={"the_preset": True})
+        else:
+            print("[study] preset_first: the preset's values lie outside the search; it is not a trial", file=sys.stderr)
     had = study.user_attrs.get("spec")
     if had is None:
         study.set_user_attr("spec", spec.text)

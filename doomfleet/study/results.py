@@ -43,7 +43,8 @@ def table(spec: Spec, study) -> str:
         minutes = ((t.datetime_complete - t.datetime_start).total_seconds() / 60
                    if t.datetime_complete and t.datetime_start else None)
         epochs = max(t.intermediate_values) if t.intermediate_values else 0
-        note = f" (again: trial {t.user_attrs['retry_of']})" if "retry_of" in t.user_attrs else ""
+        note = f" (again: trial {t.user_attrs['retry_of']})" if "retry_of" in t.user_attrs else \
+            " (the preset)" if t.user_attrs.get("the_preset") else ""
         lines.append(f"| {t.number}{note} | {t.state.name.lower()} | {'' if t.value is None else f'{t.value:.3f}'} | "
                      f"{epochs} | " + " | ".join(_v(t.params.get(k, '')) for k in keys) +
                      f" | {'' if minutes is None else f'{minutes:.1f}'} | {t.user_attrs.get('run_dir', '')} |")

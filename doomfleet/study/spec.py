@@ -14,6 +14,7 @@
     sampler = "tpe"                 # or "random"
     sampler_seed = 0                # each worker's sampler: this seed and the worker's identity
     workers = 0                     # `doomfleet train --workers` of each trial (0: its default)
+    preset_first = true             # trial 0 is the preset itself (its values of the searched settings)
 
     [set]                           # the same for every trial, over the preset (a screening budget)
     run.epochs = 3
@@ -37,7 +38,7 @@ from common.config import Config, ConfigError, load_toml, merge
 
 KINDS = ("log", "float", "int", "choices")
 STUDY_KEYS = {"name", "preset", "trials", "objective", "over", "last_epochs", "direction", "seed", "pruner",
-              "startup_trials", "sampler", "sampler_seed", "workers"}
+              "startup_trials", "sampler", "sampler_seed", "workers", "preset_first"}
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class Spec:
     sampler: str
     sampler_seed: int
     workers: int
+    preset_first: bool = True
     fixed: dict = field(default_factory=dict)  # section.field -> value, every trial
     space: tuple = ()  # Dimensions
     text: str = ""  # the study file as written (kept in the storage, for workers that join)
@@ -84,6 +86,19 @@ class Spec:
             merge(cfg, load_toml(self.preset), f"{self.preset}: ")
         merge(cfg, nest(self.fixed), "[set] ")
         return cfg
+
+
+def preset_values(spec: Spec) -> dict | None:
+    """The preset's own values (with [set]) of the searched settings, or None where one lies
+    outside its dimension (the search cannot draw it)."""
+    cfg, out = spec.settings(), {}
+    for d in spec.space:
+        section, _, name = d.key.partition(".")
+        v = getattr(getattr(cfg, section), name)
+        if (d.choices and v not in d.choices) or (not d.choices and not d.low <= v <= d.high):
+            return None
+        out[d.key] = v
+    return out
 
 
 def flatten(table: dict, prefix: str = "") -> dict:
@@ -162,7 +177,7 @@ def parse(text: str, name: str = "study", folder: str = ".", preset: str | None 
                 direction=str(s.get("direction", "maximize")), seed=int(s.get("seed", 1)),
                 pruner=str(s.get("pruner", "median")), startup_trials=int(s.get("startup_trials", 3)),
                 sampler=str(s.get("sampler", "tpe")), sampler_seed=int(s.get("sampler_seed", 0)),
-                workers=int(s.get("workers", 0)), fixed=flatten(data.get("set", {})), space=space, text=text,
+                workers=int(s.get("workers", 0)), preset_first=bool(s.get("preset_first", True)), fixed=flatten(data.get("set", {})), space=space, text=text,
                 folder=folder)
     for what, value, allowed in (("over", spec.over, ("last", "auc")), ("direction", spec.direction, ("maximize", "minimize")),
                                  ("pruner", spec.pruner, ("median", "none")), ("sampler", spec.sampler, ("tpe", "random"))):

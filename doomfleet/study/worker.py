@@ -36,8 +36,27 @@ def load(spec: Spec, storage):
                else optuna.samplers.RandomSampler(seed=seed))
     pruner = (optuna.pruners.MedianPruner(n_startup_trials=spec.startup_trials, n_warmup_steps=0)
               if spec.pruner == "median" else optuna.pruners.NopPruner())
-    return optuna.create_study(study_name=spec.name, storage=storage, direction=spec.direction, sampler=sampler,
-                               pruner=pruner, load_if_exists=True)
+    try:
+        return optuna.create_study(study_name=spec.name, storage=storage, direction=spec.direction, sampler=sampler,
+                                   pruner=pruner)
+    except optuna.exceptions.DuplicatedStudyError:
+        return optuna.load_study(study_name=spec.name, storage=storage, sampler=sampler, pruner=pruner)
+
+
+def created(spec: Spec, storage) -> tuple:
+    """(the study, whether this call made it): of workers that start together, one makes it."""
+    import optuna
+
+    try:
+        optuna.load_study(study_name=spec.name, storage=storage)
+        return load(spec, storage), False
+    except KeyError:
+        pass
+    try:
+        optuna.create_study(study_name=spec.name, storage=storage, direction=spec.direction)
+    except optuna.exceptions.DuplicatedStudyError:
+        return load(spec, storage), False
+    return load(spec, storage), True
 
 
 def _alive(pid) -> bool:
