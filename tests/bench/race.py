@@ -16,7 +16,15 @@ Systems:
   workers x `--sf-envs` envs, CPU) from a Python that has it installed (a venv of its own:
   `pip install torch==2.13.0`, then `pip install vizdoom sample-factory`). Its score is its
   "Avg episode reward" line (the last 100 episodes) rescaled to raw ViZDoom reward (its
-  doom_basic reports rewards x 0.01).
+  doom_basic reports rewards x 0.01). On `deathmatch` it runs tests/bench/sf_deathmatch.py: an
+  environment spec of its own for the thesis's deathmatch.cfg with its 7 buttons (and Sample
+  Factory's no-op) and the game's reward; its final weights are then played --episodes episodes
+  by Sample Factory's own `enjoy`, each episode's kills counted from the game as doomfleet's
+  evaluation counts them.
+
+On `deathmatch` the game's reward pays by monster, not one a kill: the race compares the kills
+per episode of each side's final weights, played --episodes episodes, beside each side's
+training reward.
 
 Both sides decide every 4 tics (frame skip 4; the presets repeat each action once) and are
 timed from the launch of their command to the moment this script reads the score, so start-up
@@ -47,7 +55,10 @@ SCENARIOS = {
     "basic": {"thresholds": (50.0, 80.0), "sf_env": "doom_basic", "sf_to_raw": 100.0},
     # +1 a kill, -1 at death: a raw 10 is at least 10 kills
     "defend_the_center": {"thresholds": (5.0, 10.0), "sf_env": "doom_defend_the_center", "sf_to_raw": 1.0},
+    # the thesis's: the game's reward by monster (thresholds in it); the goal compares evaluation kills
+    "deathmatch": {"thresholds": (10.0, 20.0), "sf_env": "doom_thesis_deathmatch", "sf_to_raw": 1.0},
 }
+SF_DEATHMATCH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "sf_deathmatch.py")
 FRAME_SKIP = 4  # the presets' and Sample Factory's
 COLLECT = ("collect", "collect-a3c")  # collection alone: DQN's actors, A3C's
 
@@ -69,9 +80,11 @@ def stop(proc: subprocess.Popen, grace_s: float = 90.0) -> None:
 
 def run_doomfleet(system: str, args, out: str) -> dict:
     root = tempfile.mkdtemp(prefix=f"race-{system}-", dir=out)
-    preset = os.path.join(ROOT, "configs", f"{args.scenario}.toml")
     # DQN keeps the preset's budget (its learning rate decays over it); the race stops at --seconds
     algo = {"collect": "dqn", "collect-a3c": "a3c"}.get(system, system)
+    preset = os.path.join(ROOT, "configs", f"{args.scenario}_{algo}.toml")  # configs/deathmatch_a3c.toml
+    if not os.path.isfile(preset):
+        preset = os.path.join(ROOT, "configs", f"{args.scenario}.toml")
     flags = ["--config", preset, "--run.algo", algo, "--run.run_root", root,
              "--service.port", str(args.port), "--workers", str(args.workers), "--run.evaluate", "false",
              "--run.progress_interval_s", "1",
@@ -133,9 +146,13 @@ SF_FRAMES = re.compile(r"Total num frames: (\d+)")
 def run_sf(args, out: str) -> dict:
     spec = SCENARIOS[args.scenario]
     train_dir = tempfile.mkdtemp(prefix="race-sf-", dir=out)
-    cmd = [args.sf_python, "-m", "sf_examples.vizdoom.train_vizdoom", "--env", spec["sf_env"], "--experiment", "race",
-           "--train_dir", train_dir, "--device", "cpu", "--num_workers", str(args.workers),
-           "--num_envs_per_worker", str(args.sf_envs), "--train_for_seconds", str(int(args.seconds)), "--seed", "1"]
+    common = ["--experiment", "race", "--train_dir", train_dir, "--device", "cpu"]
+    if args.scenario == "deathmatch":  # an environment spec of its own (sf_deathmatch.py)
+        cmd = [args.sf_python, SF_DEATHMATCH, "train", "--kills-log", os.path.join(train_dir, "train_kills.jsonl")]
+    else:
+        cmd = [args.sf_python, "-m", "sf_examples.vizdoom.train_vizdoom", "--env", spec["sf_env"]]
+    cmd += [*common, "--num_workers", str(args.workers), "--num_envs_per_worker", str(args.sf_envs),
+            "--train_for_seconds", str(int(args.seconds)), "--seed", "1"]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     curve, tics = [], 0
@@ -154,7 +171,27 @@ def run_sf(args, out: str) -> dict:
         stop(proc)
     if not curve:
         raise RuntimeError(f"Sample Factory reported no score; see {log.name}")
-    return {"row": summary("sf", curve, args), "curve": curve}
+    row = summary("sf", curve, args)
+    if args.scenario == "deathmatch" and args.episodes:
+        row.update(sf_evaluate(args, common, train_dir))
+    return {"row": row, "curve": curve}
+
+
+def sf_evaluate(args, common: list, train_dir: str) -> dict:
+    """Sample Factory's final weights played --episodes episodes by its own enjoy (its policy
+    sampled, as doomfleet's A3C evaluation samples), each episode's kills from the game."""
+    kills_log = os.path.join(train_dir, "eval_kills.jsonl")
+    r = subprocess.run([args.sf_python, SF_DEATHMATCH, "enjoy", "--kills-log", kills_log, *common, "--no_render",
+                        "--max_num_episodes", str(args.episodes)], capture_output=True, text=True,
+                       timeout=3600 + 30 * args.episodes)
+    with open(os.path.join(train_dir, "enjoy.log"), "w") as fh:
+        fh.write(r.stdout + r.stderr)
+    episodes = [json.loads(line) for line in open(kills_log)] if os.path.isfile(kills_log) else []
+    if not episodes:
+        raise RuntimeError(f"Sample Factory's enjoy played no episode; see {train_dir}/enjoy.log")
+    kills = [e["kills"] for e in episodes[:args.episodes]]
+    return {"eval_kills": sum(kills) / len(kills), "eval_raw": sum(e["reward"] for e in episodes) / len(episodes),
+            "eval_episodes": len(kills)}
 
 
 def summary(system: str, curve: list, args) -> dict:
@@ -199,7 +236,7 @@ def goals(rows: dict, args) -> dict:
     """The issue's goals, as 1 (met) or 0 (missed); only those this race measured."""
     out, sf = {}, rows.get("sf")
     top = SCENARIOS[args.scenario]["thresholds"][-1]
-    limit = {"basic": 150.0, "defend_the_center": 1800.0}[args.scenario]
+    limit = {"basic": 150.0, "defend_the_center": 1800.0, "deathmatch": 3600.0}[args.scenario]
     for name in ("dqn", "a3c"):
         r = rows.get(name)
         if r is None:
@@ -210,6 +247,10 @@ def goals(rows: dict, args) -> dict:
             t_sf = sf[f"s_to_{top:g}"]
             ahead = t is not None and (t_sf is None or t <= (0.5 if args.scenario == "basic" else 1.0) * t_sf)
             out[f"goal {name}: {'under half of' if args.scenario == 'basic' else 'ahead of'} sf's time"] = float(ahead)
+        if args.scenario == "deathmatch" and sf is not None and r.get("eval_kills") is not None \
+                and sf.get("eval_kills") is not None:  # the game pays by monster: kills, played alike
+            out[f"{name} evaluation kills / sf's"] = r["eval_kills"] / max(sf["eval_kills"], 1e-9)
+            out[f"goal {name}: more evaluation kills than sf"] = float(r["eval_kills"] > sf["eval_kills"])
         if args.scenario == "defend_the_center" and r.get("eval_kills") is not None:  # the goal counts kills
             out[f"goal {name}: evaluation kills >= {top:g}"] = float(r["eval_kills"] >= top)
         elif r.get("eval_raw") is not None:
