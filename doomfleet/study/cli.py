@@ -59,7 +59,10 @@ def _show(args) -> int:
         raise ConfigError(f"no study {name!r} there; it holds {', '.join(names) or 'none'}")
     study = optuna.load_study(study_name=name, storage=storage)
     spec = specs.parse(study.user_attrs["spec"], name, preset=study.user_attrs.get("preset_path", ""))
-    print(results.table(spec, study))
+    try:
+        print(results.table(spec, study))
+    except BrokenPipeError:  # `| head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
@@ -71,6 +74,9 @@ def _joined(args):
     from doomfleet.study.storage import open_storage
 
     folder = args.dir or os.path.join("studies", args.join)
+    if not args.storage and not os.path.isfile(os.path.join(folder, "journal.log")):
+        raise ConfigError(f"--join {args.join}: no --storage given, and {folder} holds no study journal (journal.log); "
+                          "give the database's URL, or --dir the study's folder")
     storage = open_storage(args.storage, folder)
     try:
         study = optuna.load_study(study_name=args.join, storage=storage)
