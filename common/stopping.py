@@ -33,3 +33,26 @@ def stop_on_signals(on_stop: Callable[[], None] | None = None) -> StopFlag:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda signum, frame: flag.set(signum))
     return flag
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _prctl():
+    """libc's prctl, looked up here, in the parent: a child between fork and exec must not load
+    libraries (another thread may hold the loader's lock)."""
+    import ctypes
+    import sys
+
+    return ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+
+
+_PRCTL = _prctl()
+
+
+def die_with_parent(signum: int = signal.SIGTERM) -> None:
+    """For a child's preexec_fn (Linux): `signum` reaches it when the process that started it
+    dies, even killed outright, so a child never runs on alone (actors waiting for a learner
+    that is gone, a trial training beside its successor). Elsewhere it does nothing."""
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, signum)

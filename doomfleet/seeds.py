@@ -21,6 +21,7 @@ import time
 from common.config import Config, ConfigError, load_toml, merge
 from common.files import write_json
 from common.flags import flags_to_dict
+from common.stopping import die_with_parent
 
 log = logging.getLogger("doomfleet")
 MANIFEST = "seeds.json"
@@ -119,7 +120,7 @@ def run(args, argv: list, count: int) -> int:
             continue
         log.info("seed %d (%d of %d): %s", seed, i, count, run_dir)
         child[0] = subprocess.Popen([sys.executable, "-m", "doomfleet.cli", "train", *shared, "--run.seed", str(seed),
-                                     "--run-dir", run_dir])
+                                     "--run-dir", run_dir], preexec_fn=die_with_parent)  # no run goes on alone
         rc = child[0].wait()
         if stopped:
             log.warning("stopped at seed %d; to carry on: %s", seed, again)

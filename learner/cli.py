@@ -13,7 +13,7 @@ from common.config import Config, ConfigError, load_toml, merge
 from common.flags import flags_to_dict
 from common.logs import setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
-from common.stopping import stop_on_signals
+from common.stopping import die_with_parent, stop_on_signals
 from learner import lockstep
 from learner.algos import registry
 from learner.algos.group import Group
@@ -151,7 +151,9 @@ def run(args, children=None, beside=None) -> int:
         rundir.save_config(run_dir, cfg)
     log.info("run directory %s", run_dir)
     stop_on_signals(lambda: setattr(learner, "stopping", True))
-    procs = [subprocess.Popen(c, start_new_session=True) for c in (children(cfg, placement) if children else [])]
+    # the actors stop with the learner, even one killed outright (they would wait for it, and join the next run here)
+    procs = [subprocess.Popen(c, start_new_session=True, preexec_fn=die_with_parent)
+             for c in (children(cfg, placement) if children else [])]
     try:
         learner.run()
     finally:

@@ -108,6 +108,24 @@ def test_sigint_stops_every_process_after_a_final_checkpoint(tmp_path, base_port
     wait_until(lambda: not any(alive(c) for c in below), 10, "every process below doomfleet train gone", every=0.2)
 
 
+def test_doomfleet_train_killed_outright_leaves_no_actor_behind(tmp_path, base_port, doomfleet_cmd):
+    """Its actors are in sessions of their own (a Ctrl-C is the learner's to pass on), and would
+    wait for a learner that is gone, then join the next run on the port: they die with it."""
+    root = str(tmp_path)
+    p = subprocess.Popen([*doomfleet_cmd, "train", *SMALL, "--run.run_root", root, "--service.port", str(base_port),
+                          "--workers", "1", "--dqn.learning_starts", "1000000"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        wait_until(lambda: the_run_once(root, lambda d: any(r["run/observations"] > 50 for r in rows(d))), 120,
+                   "the actor to play (50 observations)", every=0.5)
+        below = descendants(p.pid)
+        assert len(below) >= 1 + 1 + 1 + 1, below
+    finally:
+        p.kill()
+        p.wait(30)
+    wait_until(lambda: not any(alive(c) for c in below), 30, "every process below the killed doomfleet train gone")
+
+
 def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
     root = str(tmp_path)
     addr = ["--service.port", str(base_port)]

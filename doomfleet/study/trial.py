@@ -7,7 +7,6 @@ worker renews the trial's lease; a trial whose lease lapses is another worker's 
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import logging
 import os
@@ -17,6 +16,7 @@ import subprocess
 import sys
 import time
 
+from common.stopping import die_with_parent
 from doomfleet.study.spec import Spec, objective
 from learner.run.epochs import read_rows
 
@@ -24,17 +24,10 @@ log = logging.getLogger("doomfleet")
 LEASE_S = 60.0  # a trial's worker not heard of for this long is gone: its trial may be reclaimed
 RENEW_S = 10.0
 POLL_S = 1.0
-PR_SET_PDEATHSIG = 1
 
 
 def me() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def _die_with_the_worker() -> None:
-    """In the trial's process: SIGTERM when the worker dies (killed outright), so the run stops
-    with a checkpoint instead of training on beside the trial's next owner."""
-    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def flag_value(v) -> str:
@@ -96,7 +89,9 @@ class Running:
         with open(log_path, "a") as out:
             out.write(f"# {' '.join(cmd)}\n")
             out.flush()
-            child = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_the_worker)
+            # killed outright, the worker takes its run with it: the run ends with a checkpoint
+            # instead of training on beside the trial's next owner
+            child = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
         self.storage.set_trial_user_attr(self.trial._trial_id, "pid", child.pid)
         try:
             while child.poll() is None:
