@@ -80,7 +80,9 @@ def best_preset(spec: Spec, study) -> str | None:
 
 
 def write(spec: Spec, study, folder: str) -> None:
-    atomic_write(os.path.join(folder, "results.md"), table(spec, study) + "\n")
-    preset = best_preset(spec, study)
-    if preset is not None:
-        atomic_write(os.path.join(folder, "best.toml"), preset)
+    """results.md and best.toml, each written whole (readable by all, as a preset file is)."""
+    outputs = {"results.md": table(spec, study) + "\n", "best.toml": best_preset(spec, study)}
+    for name, text in outputs.items():
+        if text is not None:
+            atomic_write(os.path.join(folder, name), text)
+            os.chmod(os.path.join(folder, name), 0o644)
