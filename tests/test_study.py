@@ -158,6 +158,18 @@ def test_a_journal_study_of_two_workers_survives_a_killed_worker_and_a_killed_st
     shown = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", "--show", folder], capture_output=True,
                            text=True, timeout=60)
     assert shown.returncode == 0 and shown.stdout == read(os.path.join(folder, "results.md")), shown.stderr
+    # carried on with more trials, the same study; with another search, refused
+    more = read(spec).replace("trials = 8", "trials = 9")
+    with open(spec, "w") as fh:
+        fh.write(more)
+    again = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", *args], capture_output=True, text=True,
+                           timeout=180)
+    assert again.returncode == 0 and finished(trials_of(storage, "journal")) >= 9, again.stderr[-2000:]
+    with open(spec, "w") as fh:
+        fh.write(more.replace("{int = [1, 8]}", "{int = [2, 8]}"))
+    other = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", *args], capture_output=True, text=True,
+                           timeout=60)
+    assert other.returncode == 2 and "only [study] trials may change" in other.stderr
 
 
 def postgres(tmp_path, port: int):

@@ -117,9 +117,13 @@ def _started(args):
         if spec.preset:
             with open(spec.preset) as fh:
                 study.set_user_attr("preset", fh.read())
-    elif had != spec.text:
-        raise ConfigError(f"the study {spec.name!r} there was made from another study file: carry it on with that "
-                          f"file, or give this one another [study] name (or --dir)")
+    elif had != spec.text:  # the same study with another number of trials is carried on; another is refused
+        before = specs.parse(had, spec.name, preset=study.user_attrs.get("preset_path", ""))
+        if before.identity(study.user_attrs.get("preset", "")) != spec.identity():
+            raise ConfigError(f"the study {spec.name!r} there was made from another study file (only [study] trials "
+                              f"may change): carry it on with that file, or give this one another [study] name "
+                              f"(or --dir)")
+        study.set_user_attr("spec", spec.text)  # workers that join from now on read the new number of trials
     return spec, storage, folder
 
 

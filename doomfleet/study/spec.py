@@ -30,6 +30,7 @@ and their ranges before anything runs.
 """
 from __future__ import annotations
 
+import json
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -78,6 +79,18 @@ class Spec:
     space: tuple = ()  # Dimensions
     text: str = ""  # the study file as written (kept in the storage, for workers that join)
     folder: str = ""  # where the study file was: its preset path is from there
+
+    def identity(self, preset_text: str | None = None) -> str:
+        """What makes two study files the same study: everything but the name and the number of
+        trials (a study carried on with more trials is the same study), the preset by its text
+        (`preset_text`: the one kept in the storage, else the file's now)."""
+        preset = preset_text or ""
+        if preset_text is None and self.preset:
+            with open(self.preset) as fh:
+                preset = fh.read()
+        fields = {k: v for k, v in self.__dict__.items() if k not in ("name", "trials", "text", "folder", "preset")}
+        return json.dumps({**fields, "space": [d.__dict__ for d in self.space], "preset": preset}, sort_keys=True,
+                          default=list)
 
     def settings(self) -> Config:
         """The preset with [set] laid over it: every trial's starting point."""
