@@ -52,3 +52,14 @@ def test_mistakes_in_a_study_file_are_named(text, said):
     with pytest.raises(ConfigError) as e:
         spec(text)
     assert said in str(e.value)
+
+
+def test_a_study_is_the_same_with_more_trials_or_its_presets_comments_edited_and_not_otherwise():
+    s = spec("trials = 8\n[search]\ndqn.lr = {log = [1e-4, 1e-3]}\n")
+    with open(s.preset) as fh:
+        text = fh.read()
+    assert spec("trials = 20\n[search]\ndqn.lr = {log = [1e-4, 1e-3]}\n").identity() == s.identity()
+    assert s.identity("# a new header\n" + text) == s.identity()
+    assert s.identity(text.replace("lr = 2e-4", "lr = 3e-4")) != s.identity()
+    assert spec("trials = 8\n[search]\ndqn.lr = {log = [1e-4, 2e-3]}\n").identity() != s.identity()
+    assert spec("trials = 8\nseed = 2\n[search]\ndqn.lr = {log = [1e-4, 1e-3]}\n").identity() != s.identity()

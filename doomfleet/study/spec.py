@@ -82,14 +82,15 @@ class Spec:
 
     def identity(self, preset_text: str | None = None) -> str:
         """What makes two study files the same study: everything but the name and the number of
-        trials (a study carried on with more trials is the same study), the preset by its text
-        (`preset_text`: the one kept in the storage, else the file's now)."""
+        trials (a study carried on with more trials is the same study), the preset by its
+        settings (`preset_text`: the one kept in the storage, else the file's now)."""
         preset = preset_text or ""
         if preset_text is None and self.preset:
             with open(self.preset) as fh:
                 preset = fh.read()
         fields = {k: v for k, v in self.__dict__.items() if k not in ("name", "trials", "text", "folder", "preset")}
-        return json.dumps({**fields, "space": [d.__dict__ for d in self.space], "preset": preset}, sort_keys=True,
+        settings = tomllib.loads(preset) if preset else {}  # its settings: a comment edited changes nothing
+        return json.dumps({**fields, "space": [d.__dict__ for d in self.space], "preset": settings}, sort_keys=True,
                           default=list)
 
     def settings(self) -> Config:
