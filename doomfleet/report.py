@@ -19,7 +19,7 @@ from doomfleet import seedgroups
 from doomfleet.report_plot import plot
 from learner.run.epochs import read_rows
 
-EVAL, KILLS, TRAIN = "eval/score_mean", "eval/kills_mean", "train/score_mean"
+EVAL, RAW, KILLS, TRAIN = "eval/score_mean", "eval/raw_score_mean", "eval/kills_mean", "train/score_mean"
 
 
 def label(run_dir: str, seeds: list | None = None) -> str:
@@ -129,30 +129,32 @@ def _est(e) -> str:
 
 def group_table(groups: dict) -> str:
     """Each agent over its seeds: the IQM [95% interval] of the runs' last evaluation, and of
-    the epoch whose IQM is best."""
-    lines = ["| agent | seeds | epochs | decisions | final eval score, IQM [95% CI] | best epoch, IQM [95% CI] | "
-             "final kills, IQM [95% CI] | final train score, IQM [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    the epoch whose IQM is best (the score as trained on, and the game's own reward)."""
+    lines = ["| agent | seeds | epochs | decisions | final eval score, IQM [95% CI] | final raw score, IQM [95% CI] | "
+             "best epoch, IQM [95% CI] | final kills, IQM [95% CI] | final train score, IQM [95% CI] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, runs in groups.items():
         points = seedgroups.per_epoch(runs, EVAL)
         best = max(points, key=lambda p: p.estimate.point) if points else None
         lines.append(" | ".join([
             f"| {name}", str(len(runs)), str(min(len(rows) for rows in runs)),
             f"{points[-1].decisions:,.0f}" if points else "–", _est(seedgroups.final(runs, EVAL)),
-            f"{_est(best.estimate)}, epoch {best.epoch}" if best else "–", _est(seedgroups.final(runs, KILLS)),
-            _est(seedgroups.final(runs, TRAIN))]) + " |")
+            _est(seedgroups.final(runs, RAW)), f"{_est(best.estimate)}, epoch {best.epoch}" if best else "–",
+            _est(seedgroups.final(runs, KILLS)), _est(seedgroups.final(runs, TRAIN))]) + " |")
     return "\n".join(lines)
 
 
 def epoch_table(groups: dict) -> str:
     """Each agent's evaluations epoch by epoch: the IQM [95% interval] over the seeds that got there."""
     lines = ["| agent | epoch | decisions (median) | wall time (median) | eval score, IQM [95% CI] | "
-             "kills, IQM [95% CI] | seeds |", "|---|---|---|---|---|---|---|"]
+             "raw score, IQM [95% CI] | kills, IQM [95% CI] | seeds |", "|---|---|---|---|---|---|---|---|"]
     for name, runs in groups.items():
+        raw = {p.epoch: p.estimate for p in seedgroups.per_epoch(runs, RAW)}
         kills = {p.epoch: p.estimate for p in seedgroups.per_epoch(runs, KILLS)}
         for p in seedgroups.per_epoch(runs, EVAL):
             wall = "–" if p.elapsed_s is None else f"{p.elapsed_s / 60:.1f} min"
             lines.append(f"| {name} | {p.epoch} | {p.decisions:,.0f} | {wall} | {p.estimate} | "
-                         f"{kills[p.epoch] if p.epoch in kills else '–'} | {p.estimate.runs} |")
+                         f"{raw.get(p.epoch, '–')} | {kills.get(p.epoch, '–')} | {p.estimate.runs} |")
     return "\n".join(lines)
 
 

@@ -86,7 +86,7 @@ def test_runs_that_differ_only_in_seed_are_one_agent_with_rliables_iqm_and_inter
     table = (tmp_path / "seeds.md").read_text()
     agent = "dqn on deathmatch (seeds 1, 2, 3)"
     rows = {int(m[1]): (float(m[2]), float(m[3]), float(m[4]), int(m[5])) for m in re.finditer(
-        rf"^\| {re.escape(agent)} \| (\d+) \| [^|]+ \| [^|]+ \| (-?[\d.]+) \[(-?[\d.]+), (-?[\d.]+)\] \| [^|]+ \| (\d) \|$",
+        rf"^\| {re.escape(agent)} \| (\d+) \| [^|]+ \| [^|]+ \| (-?[\d.]+) \[(-?[\d.]+), (-?[\d.]+)\] \| [^|]+ \| [^|]+ \| (\d) \|$",
         table, re.M)}
     assert sorted(rows) == [1, 2, 3], table
     for epoch in (3,):  # rliable at its default 50,000 resamples takes seconds: one epoch of the three
