@@ -36,6 +36,10 @@ def load(spec: Spec, storage):
                else optuna.samplers.RandomSampler(seed=seed))
     pruner = (optuna.pruners.MedianPruner(n_startup_trials=spec.startup_trials, n_warmup_steps=0)
               if spec.pruner == "median" else optuna.pruners.NopPruner())
+    try:  # loaded first: a journal keeps every attempt to create, even one refused
+        return optuna.load_study(study_name=spec.name, storage=storage, sampler=sampler, pruner=pruner)
+    except KeyError:
+        pass
     try:
         return optuna.create_study(study_name=spec.name, storage=storage, direction=spec.direction, sampler=sampler,
                                    pruner=pruner)
