@@ -73,3 +73,14 @@ def flags_to_dict(ns) -> dict:
             section, name = key.split(".", 1)
             out.setdefault(section, {})[name] = value
     return out
+
+
+def layered(cfg, args):
+    """cfg with args.config's TOML (if any) laid over it, then the flags parsed into args: the
+    one order of config sources (defaults or a resumed run's < --config FILE.toml < flags)."""
+    from common.config import load_toml, merge
+
+    if getattr(args, "config", None):
+        merge(cfg, load_toml(args.config), f"{args.config}: ")
+    merge(cfg, flags_to_dict(args), "flag ")
+    return cfg

@@ -18,9 +18,9 @@ import subprocess
 import sys
 import time
 
-from common.config import Config, ConfigError, load_toml, merge
+from common.config import Config, ConfigError
 from common.files import write_json
-from common.flags import flags_to_dict
+from common.flags import layered
 from common.stopping import die_with_parent
 
 log = logging.getLogger("doomfleet")
@@ -44,11 +44,12 @@ def finished(run_dir: str) -> bool:
     """The run's last epoch is in its epochs.jsonl, evaluated (or evaluations are off)."""
     from learner.run.epochs import read_rows
 
+    from doomfleet.seedgroups import config
+
     try:
-        with open(os.path.join(run_dir, "config.json")) as fh:
-            run = json.load(fh)["run"]
+        run = config(run_dir)["run"]
         epochs, evaluated = int(run["epochs"]), bool(run.get("evaluate", True))
-    except (OSError, ValueError, KeyError, TypeError):
+    except (KeyError, TypeError, ValueError):
         return False
     last = [r for r in read_rows(os.path.join(run_dir, "epochs.jsonl")) if r.get("epoch") == epochs]
     return bool(last) and (not evaluated or any(isinstance(r.get("eval/score_mean"), (int, float)) for r in last))
@@ -56,11 +57,7 @@ def finished(run_dir: str) -> bool:
 
 def _settings(args) -> Config:
     """The settings the runs share (defaults < --config < flags), read without torch."""
-    cfg = Config()
-    if args.config:
-        merge(cfg, load_toml(args.config), f"{args.config}: ")
-    merge(cfg, flags_to_dict(args), "flag ")
-    return cfg
+    return layered(Config(), args)
 
 
 def _parent(args, cfg: Config, seeds: list) -> str:
@@ -94,7 +91,9 @@ def run(args, argv: list, count: int) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     seeds = [cfg.run.seed + i for i in range(count)]
-    shared = _without(_without(_without(_without(argv, "--seeds"), "--run-dir"), "--resume"), "--run.seed")
+    shared = argv
+    for flag in ("--seeds", "--run-dir", "--resume", "--run.seed"):  # each run is given its own
+        shared = _without(shared, flag)
     parent = _parent(args, cfg, seeds)
     try:
         _manifest(parent, seeds, shared)

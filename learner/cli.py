@@ -9,8 +9,8 @@ import subprocess
 import sys
 
 from common.checkpoint import CheckpointError
-from common.config import Config, ConfigError, load_toml, merge
-from common.flags import flags_to_dict
+from common.config import Config, ConfigError
+from common.flags import layered
 from common.logs import setup_logging
 from common.scenario import ScenarioError, button_names, obs_spec
 from common.stopping import die_with_parent, stop_on_signals
@@ -37,11 +37,7 @@ def resumed_run(args) -> str | None:
 def resolve_config(args) -> Config:
     """Defaults < TOML < flags; resuming, the run's saved config < TOML < flags."""
     resume = resumed_run(args)
-    cfg = rundir.load_config(resume) if resume else Config()
-    if args.config:
-        merge(cfg, load_toml(args.config), f"{args.config}: ")
-    merge(cfg, flags_to_dict(args), "flag ")
-    return cfg
+    return layered(rundir.load_config(resume) if resume else Config(), args)
 
 
 def compose(cfg: Config, run_dir: str, spec, action_names: list, resume: bool = False, beside: int = 0,

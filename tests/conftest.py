@@ -83,6 +83,15 @@ def run_cmd(cmd, timeout, **kw):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, **kw)
 
 
+def text_of(path) -> str:
+    """A file's text, or "" while it does not exist yet (a log a process has not begun)."""
+    try:
+        with open(path) as fh:
+            return fh.read()
+    except OSError:
+        return ""
+
+
 def wait_until(cond, timeout, what, every=0.3):
     """Poll cond() until it holds and return what it returned, or fail the test naming what never
     happened. The one way the tests wait for something; a fixed sleep is only for letting a

@@ -9,17 +9,9 @@ import subprocess
 import sys
 
 import pytest
-from conftest import run_cmd, wait_until
+from conftest import run_cmd, text_of, wait_until
 
 pytestmark = pytest.mark.slow
-
-
-def read(path) -> str:
-    try:
-        with open(path) as fh:
-            return fh.read()
-    except OSError:
-        return ""
 
 
 def test_seeds_run_one_after_another_carry_on_after_a_kill_and_are_reported_as_one_agent(tmp_path):
@@ -32,7 +24,7 @@ def test_seeds_run_one_after_another_carry_on_after_a_kill_and_are_reported_as_o
         first = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
                                  env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:  # killed outright, it and its run, once seed 5 finished and seed 6 began
-        wait_until(lambda: "seed 6 (2 of 2)" in read(log), 120, "the second seed's run to begin")
+        wait_until(lambda: "seed 6 (2 of 2)" in text_of(log), 120, "the second seed's run to begin")
     finally:
         os.killpg(first.pid, signal.SIGKILL)
         first.wait(30)

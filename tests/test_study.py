@@ -12,7 +12,7 @@ import sys
 import tomllib
 
 import pytest
-from conftest import wait_until
+from conftest import text_of, wait_until
 
 pytestmark = pytest.mark.slow
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -47,16 +47,8 @@ def study_file(tmp_path, name: str, trials: int) -> str:
 def started_a_trial(log, proc) -> bool:
     """The worker logged its first trial (a worker that exited instead fails the wait at once)."""
     if proc.poll() is not None:
-        pytest.fail(f"the worker exited ({proc.returncode}): {read(log)[-2000:]}")
-    return "trial " in read(log)
-
-
-def read(path) -> str:
-    try:
-        with open(path) as fh:
-            return fh.read()
-    except OSError:
-        return ""
+        pytest.fail(f"the worker exited ({proc.returncode}): {text_of(log)[-2000:]}")
+    return "trial " in text_of(log)
 
 
 def worker(args: list, log) -> subprocess.Popen:
@@ -82,7 +74,7 @@ def alive(pid) -> bool:
         os.kill(int(pid), 0)
     except (OSError, TypeError, ValueError):
         return False
-    return not read(f"/proc/{pid}/stat").split(") ")[-1].startswith("Z")
+    return not text_of(f"/proc/{pid}/stat").split(") ")[-1].startswith("Z")
 
 
 def kill_tree(p: subprocess.Popen) -> None:
@@ -111,14 +103,14 @@ def check_no_trial_counted_twice(trials, want: int, workers: int) -> None:
 
 
 def check_outputs(folder, trials) -> None:
-    best = tomllib.loads(read(os.path.join(folder, "best.toml")))
+    best = tomllib.loads(text_of(os.path.join(folder, "best.toml")))
     top = max((t for t in trials if t.state.name == "COMPLETE"), key=lambda t: t.value)
     assert best["env"]["frame_skip"] == top.params["env.frame_skip"] and best["run"]["algo"] == "random"
     assert best["env"]["scenario"] == "basic"  # the preset's, under the study's draws
-    assert f"Best: trial {top.number}, {top.value:.3f}" in read(os.path.join(folder, "results.md"))
+    assert f"Best: trial {top.number}, {top.value:.3f}" in text_of(os.path.join(folder, "results.md"))
     for t in trials:  # each trial an ordinary run directory, of the settings it was given
         if t.state.name == "COMPLETE":
-            cfg = json.loads(read(os.path.join(t.user_attrs["run_dir"], "config.json")))
+            cfg = json.loads(text_of(os.path.join(t.user_attrs["run_dir"], "config.json")))
             assert cfg["env"]["frame_skip"] == t.params["env.frame_skip"]
             assert cfg["env"]["max_episode_frames"] == t.params["env.max_episode_frames"]
 
@@ -144,7 +136,7 @@ def test_a_journal_study_of_two_workers_survives_a_killed_worker_and_a_killed_st
             kill_tree(p)
         again = worker(args, tmp_path / "w3.log")
         procs.append(again)
-        assert again.wait(300) == 0, read(tmp_path / "w3.log")[-3000:]
+        assert again.wait(300) == 0, text_of(tmp_path / "w3.log")[-3000:]
     finally:
         for p in procs:
             kill_tree(p)
@@ -154,12 +146,12 @@ def test_a_journal_study_of_two_workers_survives_a_killed_worker_and_a_killed_st
     assert [t.number for t in trials if t.user_attrs.get("the_preset")] == [0]
     assert trials[0].params == {"env.frame_skip": 4, "env.max_episode_frames": 0}
     check_outputs(folder, trials)
-    assert "is gone; marked failed, its settings queued again" in read(tmp_path / "w1.log") + read(tmp_path / "w3.log")
+    assert "is gone; marked failed, its settings queued again" in text_of(tmp_path / "w1.log") + text_of(tmp_path / "w3.log")
     shown = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", "--show", folder], capture_output=True,
                            text=True, timeout=60)
-    assert shown.returncode == 0 and shown.stdout == read(os.path.join(folder, "results.md")), shown.stderr
+    assert shown.returncode == 0 and shown.stdout == text_of(os.path.join(folder, "results.md")), shown.stderr
     # carried on with more trials, the same study; with another search, refused
-    more = read(spec).replace("trials = 8", "trials = 9")
+    more = text_of(spec).replace("trials = 8", "trials = 9")
     with open(spec, "w") as fh:
         fh.write(more)
     again = subprocess.run([sys.executable, "-m", "doomfleet.cli", "study", *args], capture_output=True, text=True,
@@ -195,7 +187,7 @@ def postgres(tmp_path, port: int):
     assert r.returncode == 0, r.stderr
     r = run(f"{bindir}/pg_ctl", "-D", str(data), "-l", str(data / "log"), "-w", "-o",
             f"-p {port} -k {data} -c listen_addresses=127.0.0.1", "start")
-    assert r.returncode == 0, r.stderr + read(data / "log")
+    assert r.returncode == 0, r.stderr + text_of(data / "log")
     r = run(f"{bindir}/createdb", "-h", "127.0.0.1", "-p", str(port), "-U", "doomfleet", "studies")
     assert r.returncode == 0, r.stderr
     return (lambda: run(f"{bindir}/pg_ctl", "-D", str(data), "-m", "immediate", "stop")), \
@@ -241,4 +233,4 @@ def test_a_worker_whose_trials_all_fail_stops_and_says_where_to_look(tmp_path):
                        timeout=180)
     assert r.returncode == 1, r.stderr[-2000:]
     assert "3 trials' runs failed in a row" in r.stderr and "broken/trials/0002.log" in r.stderr
-    assert "no_such_scenario" in read(tmp_path / "broken" / "trials" / "0002.log")
+    assert "no_such_scenario" in text_of(tmp_path / "broken" / "trials" / "0002.log")
