@@ -19,7 +19,7 @@ pytestmark = pytest.mark.slow
 BARS = {"dqn": 40, "a3c": 60}
 STEPS = {"dqn": 0.3, "a3c": 0.2}  # and its episodes under this share of random play's length (a kill, soon)
 # The decisions each run trains on: DQN 20,000 of the preset's 30,000; A3C 70,000 of its 4-game actors
-BUDGETS = {"dqn": 20000, "a3c": 70000}
+BUDGETS = {"dqn": 30000, "a3c": 70000}  # dqn at 20,000 evaluated 6.4 raw once (a clean clone, 2026-12-25): the preset's whole 30,000
 
 
 def flags_of(algo: str, root: str, port: int, observations: int = 0) -> list:
