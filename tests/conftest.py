@@ -95,7 +95,8 @@ def text_of(path) -> str:
 def wait_until(cond, timeout, what, every=0.3):
     """Poll cond() until it holds and return what it returned, or fail the test naming what never
     happened. The one way the tests wait for something; a fixed sleep is only for letting a
-    timeout under test elapse."""
+    timeout under test elapse. `what` may be a function, called at the failure, to say what was
+    seen instead."""
     import time
 
     end = time.monotonic() + timeout
@@ -104,7 +105,7 @@ def wait_until(cond, timeout, what, every=0.3):
         if got:
             return got
         if time.monotonic() >= end:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+            pytest.fail(f"timed out after {timeout} s waiting for {what() if callable(what) else what}")
         time.sleep(every)
 
 

@@ -10,7 +10,7 @@ import urllib.error
 import urllib.request
 
 import pytest
-from conftest import run_cmd, wait_until
+from conftest import run_cmd, text_of, wait_until
 from procs import actor_workers, alive, descendants, engines_of, learner_and_actors_to_the_end, metrics_rows, stop
 
 pytestmark = pytest.mark.slow
@@ -133,9 +133,12 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
                                 "--run.total_observations", "1000000", "--run.checkpoint_interval_s", "1"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     health = f"http://127.0.0.1:{base_port + 5}/readyz"
-    actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                               "--workers", "2", "--health-port", str(base_port + 5)],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    actor_log = tmp_path / "actors.log"
+    with open(actor_log, "w") as out:
+        actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
+                                   "--workers", "2", "--health-port", str(base_port + 5)], stdout=out, stderr=out)
+
+    said = {"readyz": ""}  # what /readyz last said, for a failure's message
 
     def without_the_learner() -> list:
         """How long each worker has heard nothing from its learner, as the supervisor's /readyz says."""
@@ -143,8 +146,10 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
             body = urllib.request.urlopen(health, timeout=5).read().decode()
         except urllib.error.HTTPError as e:  # 503: not ready (a worker stale, or none heard yet)
             body = e.read().decode()
-        except OSError:  # not answering (yet)
+        except OSError as e:  # not answering (yet)
+            said["readyz"] = repr(e)
             return []
+        said["readyz"] = body
         return [float(s) for s in re.findall(r"heard from the learner ([\d.]+) s ago", body)]
 
     def gone_or_2_s_without_the_learner() -> bool:
@@ -154,9 +159,12 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
         return len(quiet) == 2 and min(quiet) >= 2
 
     try:
-        run_dir = wait_until(lambda: the_run_once(root, lambda d: os.path.exists(os.path.join(
-            d, "checkpoints", "latest.json")) and any(r["run/updates"] > 20 for r in rows(d))), 120,
-            "training to get going (a checkpoint, 20 updates)", every=0.5)
+        # both workers joined (one alone can train this far, and a worker the learner never
+        # welcomed has nothing to carry on from), a checkpoint written, 20 updates
+        run_dir = wait_until(lambda: len(without_the_learner()) == 2 and the_run_once(root, lambda d: os.path.exists(
+            os.path.join(d, "checkpoints", "latest.json")) and any(r["run/updates"] > 20 for r in rows(d))), 120,
+            lambda: f"both workers joined and training going (a checkpoint, 20 updates); /readyz said last:\n"
+                    f"{said['readyz']}", every=0.5)
         learner.kill()  # SIGKILL: no final checkpoint, no goodbye
         learner.wait()
         n_before = len(rows(run_dir))
@@ -164,18 +172,20 @@ def test_actors_carry_on_with_a_learner_killed_and_resumed(tmp_path, base_port):
             _, ckpt_obs, ckpt_updates, _ = json.load(fh)["file"].split("_")  # ckpt_<obs>_<updates>_<ms>.pt
         # both workers 2 s without word from the learner, by their supervisor's own count (not a
         # sleep of ours): they have had their chance to give up on it
-        wait_until(gone_or_2_s_without_the_learner, 60, "both workers 2 s without the learner, as their supervisor "
-                   "reports", every=0.5)
+        wait_until(gone_or_2_s_without_the_learner, 60, lambda: "both workers 2 s without the learner, as their "
+                   f"supervisor reports; /readyz said last:\n{said['readyz']}\nthe actors' log ends:\n"
+                   f"{text_of(actor_log)[-3000:]}", every=0.5)
         assert actors.poll() is None, "actors must outlive the learner"
         resumed = subprocess.run([sys.executable, "-m", "learner", "--resume", run_dir, *addr,
                                   "--run.total_observations", str(rows(run_dir)[-1]["run/observations"] + 600)],
                                  capture_output=True, text=True, timeout=180)
         assert resumed.returncode == 0, resumed.stderr[-3000:]
-        actor_out, _ = actors.communicate(timeout=30)
+        actors.wait(timeout=30)
     finally:
         for p in (learner, actors):
             if p.poll() is None:
                 p.kill()
+    actor_out = text_of(actor_log)
     assert actors.returncode == 0, actor_out[-3000:]
     assert "restarting" not in actor_out  # the same actor processes carried on
     before, after = rows(run_dir)[:n_before], rows(run_dir)[n_before:]
