@@ -26,8 +26,8 @@ from actor.env import DoomEnv
 from actor.policy import Policy
 from common.acting import rule_of
 from common.config import EVAL_SEED, Config, ConfigError, EnvConfig, load_json
-from common.flags import add_options, read_options
 from common.files import write_json
+from common.flags import add_options, read_options
 from common.networks import build_network, to_arrays
 from common.options import EvaluateOptions
 
@@ -165,6 +165,39 @@ def evaluate(env_cfg: EnvConfig, net: dict, weights: dict | None, episodes: int 
             "kills_mean": s["eval/kills_mean"], "summary": s, "per_episode": eps, "action_names": names}
 
 
+class ExportedPolicy:
+    """play()'s policy over an exported agent (doomfleet_client.LocalPolicy): a session per
+    episode, so a recurrent state begins each episode fresh, as on an actor."""
+
+    def __init__(self, local, epsilon: float):
+        self.local, self.epsilon, self.session = local, epsilon, None
+
+    def begin_episode(self) -> None:
+        self.session = self.local.session()
+
+    def act(self, stack: np.ndarray) -> tuple:
+        return self.session.act(stack, epsilon=self.epsilon)["action"], None
+
+
+def evaluate_model(folder: str, episodes: int | None, epsilon: float | None, seed: int = EVAL_SEED,
+                   observations: int | None = None) -> dict:
+    """evaluate()'s figures for an exported agent's folder (`doomfleet export`), played by
+    LocalPolicy with onnxruntime; epsilon None: the export's evaluation epsilon."""
+    from doomfleet_client.local import LocalPolicy
+
+    local = LocalPolicy(folder, seed=seed)
+    eps = local.config["eval_epsilon"] if epsilon is None else epsilon
+    env = DoomEnv(local.env, seed, evaluation=True)
+    try:
+        played, steps = play(env, ExportedPolicy(local, eps), episodes, observations)
+        names = env.action_names
+    finally:
+        env.close()
+    s = summarize(played, names, steps)
+    return {"algo": local.config.get("algo"), "epsilon": eps, "episodes": len(played), "summary": s,
+            "per_episode": played, "action_names": names}
+
+
 def add_args(p: argparse.ArgumentParser) -> None:
     add_options(p, EvaluateOptions)
     p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
@@ -186,6 +219,19 @@ def run(args) -> int:
     except OSError:
         pass
     t0 = time.time()
+    if o.model:
+        from doomfleet_client.local import ModelFolderError
+
+        try:
+            r = evaluate_model(o.model, o.episodes or None, None if o.epsilon < 0 else o.epsilon, o.seed,
+                               o.observations or None)
+        except (ModelFolderError, ConfigError, OSError, ValueError) as e:
+            print(f"evaluation failed: {e}", file=sys.stderr)
+            return 2
+        return _written(o, r["algo"], o.model, r["epsilon"], r, t0)
+    if not o.config:
+        print("evaluation failed: give --config (the run's config.json), or --model (an exported agent)", file=sys.stderr)
+        return 2
     try:
         cfg = Config.from_dict(load_json(o.config), only_known=True)
         algo, weights, net = "random", None, None
@@ -200,7 +246,12 @@ def run(args) -> int:
     except (ConfigError, CheckpointError, OSError, ValueError) as e:
         print(f"evaluation failed: {e}", file=sys.stderr)
         return 2
-    write_json(o.out, {"algo": algo, "checkpoint": o.checkpoint or None, "seed": o.seed, "epsilon": eps,
+    return _written(o, algo, o.checkpoint or None, eps, r, t0)
+
+
+def _written(o, algo: str, source, eps: float, r: dict, t0: float) -> int:
+    """Write an evaluation's JSON (--out) and print its line."""
+    write_json(o.out, {"algo": algo, ("model" if o.model else "checkpoint"): source, "seed": o.seed, "epsilon": eps,
                        "seconds": time.time() - t0, "action_names": r["action_names"],
                        "summary": r["summary"], "episodes": r["per_episode"]})
     s = r["summary"]

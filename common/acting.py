@@ -19,7 +19,11 @@ An acting rule is built as rule(model, seed) and has:
   state before a chunk's first step);
 - `sends`: what it sends a learner whose welcome lists no arrays (protocol 3's first actors);
 - `eval_epsilon(cfg)`: its exploration while evaluated when none is given (`doomfleet
-  evaluate` and `watch` without --epsilon), read from the run's config.
+  evaluate` and `watch` without --epsilon), read from the run's config;
+- `export` (optional): how `doomfleet export` writes its network to ONNX and LocalPolicy acts
+  with it: {"acting": "epsilon_greedy" or "softmax", "outputs": the network's outputs by name,
+  "state": the recurrent state's parts by name (a recurrent head)}; a head without it is not
+  exported.
 
 `uniform`, every action equally likely and no network to compute, is the one rule here: what
 an evaluator plays without weights, and the random baseline's (learner/algos/baseline.py).

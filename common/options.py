@@ -76,7 +76,8 @@ class ServeOptions:
 class PlayOptions:
     """`doomfleet play`: a game here, driven by a policy service through the client."""
 
-    server: str = opt("", "tcp://HOST:PORT of a learner's policy port (P+3) or `doomfleet serve`", required=True)
+    server: str = opt("", "tcp://HOST:PORT of a learner's policy port (P+3) or `doomfleet serve`")
+    model: str = opt("", "or an exported agent's folder (`doomfleet export`), played here by LocalPolicy, no server")
     episodes: int = opt(3, "episodes to play", min=1)
     seed: int = opt(7, "seed of the game here")
     epsilon: float = opt(EVAL_EPSILON, "exploration of an epsilon-greedy policy (thesis 5.4); a sampling policy "
@@ -105,15 +106,31 @@ class EvaluateOptions:
     """`doomfleet evaluate`: play a checkpoint's frozen weights, or the random policy, and write
     the scores and behaviour statistics (what the learner runs after each epoch)."""
 
-    config: str = opt("", "the run's config.json (its env settings are used)", required=True)
+    config: str = opt("", "the run's config.json (its env settings are used); not with --model")
     out: str = opt("", "JSON file to write (atomically)", required=True)
     checkpoint: str = opt("", "a learner checkpoint; without it, or with --random, play uniformly at random")
+    model: str = opt("", "or an exported agent's folder (`doomfleet export`), played by LocalPolicy (its "
+                     "config.json gives the game's settings)")
     random: bool = opt(False, "the random-policy baseline")
     observations: int = opt(0, "agent steps to evaluate on (thesis 5.4: 10^4 for DQN); 0 = give --episodes", min=0)
     episodes: int = opt(0, "or a number of episodes", min=0)
     epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy; -1 = the config's evaluation epsilon (DQN's --dqn.eval_epsilon)",
                          min=-1.0, max=1.0)
     seed: int = opt(EVAL_SEED, "seed of the evaluation games")
+
+
+@dataclass
+class ExportOptions:
+    """`doomfleet export CHECKPOINT OUT`: what goes into the folder besides the model."""
+
+    config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
+    episodes: int = opt(10, "evaluation episodes of the exported model, for results.json and the model card", min=1)
+    seed: int = opt(EVAL_SEED, "seed of the evaluation games (and of the stacks the export is checked on)")
+    epsilon: float = opt(-1.0, "exploration of an epsilon-greedy policy in the evaluation; -1 = the run's "
+                         "(DQN's --dqn.eval_epsilon)", min=-1.0, max=1.0)
+    video: bool = opt(True, "record one more episode as replay.mp4")
+    push: str = opt("", "a Hugging Face Hub repository (USER/NAME) to upload the folder to; needs a token "
+                    "(HF_TOKEN, or `hf auth login`)")
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """The `doomfleet` command: train (learner + actors here), learner, actor, evaluate, report,
-watch, serve, play, audit, keys. A command's module is imported only when that command runs (or
+watch, export, serve, play, audit, keys. A command's module is imported only when that command runs (or
 asks for its --help): `doomfleet keys` or `doomfleet actor` never waits for torch to load."""
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ COMMANDS = {
     "study": ("tune a preset: Optuna's trials, each a run, on any number of workers", "doomfleet.study.cli"),
     "watch": ("play episodes with a checkpoint and record a video", "actor.watch"),
     "evaluate": ("play a checkpoint (or the random policy) and write its scores", "actor.evaluate"),
+    "export": ("a trained agent as a folder: ONNX, safetensors, a model card; it runs without torch", "doomfleet.export"),
     "serve": ("the policy service from a checkpoint, without a learner", "doomfleet.serve"),
     "play": ("play ViZDoom here, driven by a policy service through the client", "doomfleet.play"),
     "audit": ("check a replay snapshot against the actors' --audit-dir records", "doomfleet.audit"),

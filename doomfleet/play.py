@@ -1,6 +1,7 @@
 """`doomfleet play --server tcp://HOST:PORT`: a ViZDoom game on this machine, driven through
 the policy client. Each step's raw screens go to the server, which preprocesses and stacks
-them per session as an actor would and answers with the action."""
+them per session as an actor would and answers with the action. `--model FOLDER` plays an
+exported agent (`doomfleet export`) here instead, with LocalPolicy: the same calls, no server."""
 from __future__ import annotations
 
 import sys
@@ -16,16 +17,23 @@ def add_args(p) -> None:
 
 
 def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILON, timeout_s: float = 5.0,
-         keys: str | None = None, server_key: str = "learner.key") -> list:
-    """Play `episodes` here through the policy service; `epsilon` is an epsilon-greedy policy's
-    exploration (a sampling policy ignores it)."""
+         keys: str | None = None, server_key: str = "learner.key", model: str = "") -> list:
+    """Play `episodes` here through the policy service, or with the exported agent in `model`
+    (doomfleet_client.LocalPolicy: the same calls, no server); `epsilon` is an epsilon-greedy
+    policy's exploration (a sampling policy ignores it)."""
     from actor.env import DoomEnv
     from common.config import EnvConfig, from_known_fields
 
-    client = PolicyClient(server, timeout_s=timeout_s, keys=keys, server_key=server_key)
+    if model:
+        from doomfleet_client import LocalPolicy
+
+        client = LocalPolicy(model, seed=seed)
+    else:
+        client = PolicyClient(server, timeout_s=timeout_s, keys=keys, server_key=server_key)
     try:
         info = client.info()
-        env_cfg, _ = from_known_fields(EnvConfig, info["env"], "the server's env.")  # its preprocessing, checked
+        where = f"{model}/config.json" if model else "the server's"
+        env_cfg, _ = from_known_fields(EnvConfig, info["env"], f"{where} env.")  # its preprocessing, checked
         env = DoomEnv(env_cfg, seed, evaluation=True)
         env.keep_screens = True
         out = []
@@ -56,8 +64,10 @@ def play(server: str, episodes: int, seed: int = 7, epsilon: float = EVAL_EPSILO
 def run(args) -> int:
     try:
         o = read_options(args, PlayOptions)
-        eps = play(o.server, o.episodes, o.seed, o.epsilon, o.timeout_s, o.keys or None, o.server_key)
-    except (PolicyServerError, ConfigError) as e:
+        if bool(o.server) == bool(o.model):
+            raise ConfigError("give --server tcp://HOST:PORT (a policy service) or --model FOLDER (an export), one of them")
+        eps = play(o.server, o.episodes, o.seed, o.epsilon, o.timeout_s, o.keys or None, o.server_key, o.model)
+    except (PolicyServerError, ConfigError, ValueError) as e:
         print(f"cannot play: {e}", file=sys.stderr)
         return 2
     for i, e in enumerate(eps, 1):

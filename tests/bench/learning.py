@@ -35,4 +35,5 @@ def train_then_evaluate(flags: list, root: str, episodes: int) -> dict:
             "random_raw": random_["raw_score_mean"], "learned_raw": learned["raw_score_mean"],
             "learned_steps": learned["steps_mean"], "random_steps": random_["steps_mean"],
             "learned_kills": learned["kills_mean"], "random_kills": random_["kills_mean"],
-            "lag_p90": last.get("offpolicy/lag_p90"), "run_dir": run_dir}
+            "lag_p90": last.get("offpolicy/lag_p90"), "run_dir": run_dir,
+            "learned_episodes": [e["raw_score"] for e in learned["per_episode"]]}

@@ -18,6 +18,9 @@ class LSTMActing(Acting):
     # step (the learner recomputes the rollout from it); all three for a learner that names none
     gives = {"behaviour_logp": "logp", "lstm_h": "state", "lstm_c": "state"}
     sends = ("behaviour_logp", "lstm_h", "lstm_c")
+    # how `doomfleet export` writes the network (doomfleet/onnx_model.py) and LocalPolicy acts with
+    # it: the logits, the value and the LSTM state after the step, from the state before it
+    export = {"acting": "softmax", "outputs": ("logits", "value"), "state": ("h", "c")}
 
     def __init__(self, model: torch.nn.Module, seed: int):
         self.model = model

@@ -42,6 +42,8 @@ METRICS = (
            "actors computed and the weights have not moved since; 1 for an action the actor thought e times less "
            "likely)"),
     Metric("offpolicy/log_ratio_max", "the largest of the same"),
+    Metric("losses/clip_fraction", "with --a3c.clip, the share of the newest update's steps whose ratio of the "
+           "learner's policy to the actors' was outside the clip (its last pass): how much the clip held back"),
     Metric("experience/rollouts_dropped_for_lag", "rollouts dropped for being more than --a3c.max_policy_lag versions "
            "old", "counter", old=("charts/rollouts_dropped_for_lag",)),
     Metric("experience/rollouts_before_learning", "rollouts counted and dropped before --a3c.learning_starts",

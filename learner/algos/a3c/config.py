@@ -34,4 +34,9 @@ class A3CConfig(Section):
     correction: str = opt("none", "off-policy correction of lagged rollouts: none (thesis A3C) or vtrace (IMPALA)", ["none", "vtrace"])
     vtrace_rho_bar: float = opt(1.0, "V-trace truncation of the importance weights rho", min=0.0)
     vtrace_c_bar: float = opt(1.0, "V-trace truncation of the trace coefficients c", min=0.0)
+    clip: float = opt(0.0, "PPO's clipped surrogate objective (Schulman et al. 2017; Sample Factory's APPO): the "
+                      "ratio of the learner's policy to the actor's, clipped to [1 - clip, 1 + clip], bounds how far "
+                      "one batch moves the policy; 0 = off, A3C's policy gradient (the thesis)", min=0.0, max=1.0)
+    passes: int = opt(1, "gradient steps over each batch of rollouts, each recomputing the policy and the targets; "
+                      "1 = the thesis (more needs --a3c.clip to stay near the actors' policy)", min=1, max=32)
 

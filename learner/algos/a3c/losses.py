@@ -37,16 +37,26 @@ def n_step_returns_batch(rewards: torch.Tensor, bootstrap: torch.Tensor, lengths
 
 
 def a3c_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor,
-             entropy_beta: float = 0.01, value_coef: float = 0.5, pg_advantages: torch.Tensor | None = None) -> dict:
+             entropy_beta: float = 0.01, value_coef: float = 0.5, pg_advantages: torch.Tensor | None = None,
+             clip: float = 0.0, behaviour_logp: torch.Tensor | None = None) -> dict:
     """Policy gradient with the advantage R - V (no gradient through the baseline; or the
     given pg_advantages, e.g. V-trace's), the critic's squared error to the returns scaled by
-    value_coef, minus entropy_beta times the policy entropy."""
+    value_coef, minus entropy_beta times the policy entropy. With clip > 0 the policy term is
+    PPO's clipped surrogate instead, -min(r A, clip(r, 1 - clip, 1 + clip) A) with r the ratio
+    of the policy to the behaviour policy (behaviour_logp, the actors'); its gradient at r = 1
+    is the plain term's. `clipped`: the share of steps whose ratio was outside the bounds."""
     log_probs = torch.log_softmax(logits, dim=-1)
     chosen = log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
     advantages = returns - values
-    pg = advantages if pg_advantages is None else pg_advantages
-    policy_loss = -(chosen * pg.detach()).sum()
+    pg = (advantages if pg_advantages is None else pg_advantages).detach()
+    out = {}
+    if clip > 0:
+        ratio = torch.exp(chosen - behaviour_logp.detach())
+        policy_loss = -torch.minimum(ratio * pg, ratio.clamp(1.0 - clip, 1.0 + clip) * pg).sum()
+        out["clipped"] = ((ratio - 1.0).abs() > clip).float().mean().detach()
+    else:
+        policy_loss = -(chosen * pg).sum()
     value_loss = 0.5 * (advantages ** 2).sum()
     entropy = -(log_probs.exp() * log_probs).sum(-1).sum()
     total = policy_loss + value_coef * value_loss - entropy_beta * entropy
-    return {"loss": total, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy}
+    return {"loss": total, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy, **out}

@@ -105,13 +105,14 @@ class A3C:
                 logits, values, _ = self.model(self.to_device({"states": states})["states"], state)
         return logits.float(), values.float()
 
-    def losses(self, rollouts: list) -> dict:
+    def losses(self, rollouts: list, b: dict | None = None, observe: bool = True) -> dict:
         """The A3C loss terms of rollouts, summed over all their steps (a3c_loss). The whole
         batch is one copy to the device, one trunk pass, one LSTM call over the padded
         sequences and one backward sweep for the targets; the steps are then taken rollout
-        after rollout, as they were sent."""
-        b = self.to_device(host_batch(rollouts))
-        if self.cfg.normalize_input:  # the rollouts' own frames, not the batch's padding
+        after rollout, as they were sent. b: the batch on the device already (a later pass);
+        observe: fold its frames into the input statistics (the first pass only)."""
+        b = self.to_device(host_batch(rollouts)) if b is None else b
+        if self.cfg.normalize_input and observe:  # the rollouts' own frames, not the batch's padding
             self.model.trunk.observe(b["states"], None if self.group is None else self.group.reduce)
         logits, values = self._forward(rollouts, b)
         steps = b["rewards"].shape[0]
@@ -139,10 +140,12 @@ class A3C:
             if pg_adv is None:
                 pg_adv = (returns - values).detach()
             pg_adv = normalized(pg_adv, self.group)
-        out = a3c_loss(logits, values, actions, returns, self.cfg.entropy_beta, self.cfg.value_coef, pg_adv)
+        behaviour = taken(b["behaviour_logp"])
+        out = a3c_loss(logits, values, actions, returns, self.cfg.entropy_beta, self.cfg.value_coef, pg_adv,
+                       self.cfg.clip, behaviour)
         with torch.no_grad():  # log pi/mu of each action taken: how far the learner's policy is from the actor's
             target = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1)
-            out["log_ratio"] = target - taken(b["behaviour_logp"])
+            out["log_ratio"] = target - behaviour
         return out
 
     def update(self, rollouts, observations: int) -> dict:
@@ -155,29 +158,39 @@ class A3C:
         observations (the learning rate is one); the losses are sums, so the group's gradient is
         the sum of the ranks'."""
         rollouts = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
-        out = self.losses(rollouts)
         lr = self.learning_rate(observations)
         n = float(sum(len(r.actions) for r in rollouts))
-        if optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip, self.group, n, mean=False):
-            self.updates += 1
-        log_ratio = out["log_ratio"]
-        return {"losses/policy_loss": out["policy_loss"].detach() / n,
-                "losses/value_loss": out["value_loss"].detach() / n,
-                "losses/entropy": out["entropy"].detach() / n, "charts/learning_rate": lr,
-                # the actors' policy against the learner's, over the batch's actions: about 0 when
-                # the learner recomputes what the actors computed and the weights have not moved since
-                "offpolicy/log_ratio_abs": log_ratio.abs().mean(), "offpolicy/log_ratio_max": log_ratio.abs().max()}
+        b = self.to_device(host_batch(rollouts))
+        first = None
+        for i in range(self.cfg.passes):  # --a3c.passes: each recomputes the policy, the values and the targets
+            out = self.losses(rollouts, b, observe=i == 0)
+            first = out if first is None else first
+            if optim.step(self.optimizer, out["loss"], lr, self.cfg.grad_clip, self.group, n, mean=False):
+                self.updates += 1
+        log_ratio = first["log_ratio"]  # before this batch's first step: the actors' lag alone
+        figures = {"losses/policy_loss": out["policy_loss"].detach() / n,
+                   "losses/value_loss": out["value_loss"].detach() / n,
+                   "losses/entropy": out["entropy"].detach() / n, "charts/learning_rate": lr,
+                   # the actors' policy against the learner's, over the batch's actions: about 0 when
+                   # the learner recomputes what the actors computed and the weights have not moved since
+                   "offpolicy/log_ratio_abs": log_ratio.abs().mean(), "offpolicy/log_ratio_max": log_ratio.abs().max()}
+        if "clipped" in out:  # the last pass's: how much of the batch the clip held back
+            figures["losses/clip_fraction"] = out["clipped"]
+        return figures
 
     def idle_step(self, observations: int) -> bool:
         """A rank of a group with no rollouts takes its part in the group's update (the same
         collectives as step's, contributing nothing); returns whether the group stepped."""
         if self.cfg.normalize_input:
             self.model.trunk.observe(None, self.group.reduce)
-        if self.cfg.normalize_advantages:
-            normalized(None, self.group)
-        stepped = optim.step(self.optimizer, None, self.learning_rate(observations), self.cfg.grad_clip,
-                             self.group, mean=False)
-        self.updates += int(stepped)
+        stepped = False
+        for _ in range(self.cfg.passes):  # as many rounds of collectives as a rank with a batch takes
+            if self.cfg.normalize_advantages:
+                normalized(None, self.group)
+            if optim.step(self.optimizer, None, self.learning_rate(observations), self.cfg.grad_clip, self.group,
+                          mean=False):
+                self.updates += 1
+                stepped = True
         return stepped
 
     def tensors(self) -> list:

@@ -17,6 +17,8 @@ class QActing(Acting):
     # epsilon-greedy rule (a learner of its own that corrects for them), and Ape-X's first
     # priorities, made from the Q-values of each step (actor/game.py)
     gives = {"behaviour_logp": "logp", "priorities": "outputs"}
+    # how `doomfleet export` writes the network (doomfleet/onnx_model.py) and LocalPolicy acts with it
+    export = {"acting": "epsilon_greedy", "outputs": ("q",)}
 
     @staticmethod
     def eval_epsilon(cfg) -> float:

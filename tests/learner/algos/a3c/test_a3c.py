@@ -324,3 +324,23 @@ def test_input_statistics_see_each_rollouts_frames_and_not_the_padding():
     assert float(norm.count) == len(states) == 6 + 2 + 4  # T + 1 states, T after a terminal
     np.testing.assert_allclose(norm.mean.numpy(), states.mean(0), atol=1e-5)
     np.testing.assert_allclose(norm.var.numpy(), states.var(0), atol=1e-5)
+
+
+def test_passes_take_that_many_steps_over_one_batch_and_the_clip_reports_what_it_held_back():
+    """--a3c.passes 3 --a3c.clip 0.1: three optimizer steps from one batch, each recomputing the
+    policy, which moves away from the actors' until the clip holds part of the batch back."""
+    rng = np.random.default_rng(6)
+    rollouts = random_rollouts(Fed(RolloutAssembler(learner_spec()), learner_spec(), RECURRENT), rng,
+                               [(5, False), (4, True)])
+    torch.manual_seed(0)
+    a3c = A3C(A3CConfig(lstm_size=32, lr=3e-2, optimizer="adam", clip=0.1, passes=3, correction="vtrace"), NET,
+              budget=10**9)
+    with torch.no_grad():
+        before = [a3c.recompute(r)[0].clone() for r in rollouts]
+    out = a3c.update(rollouts, 0)
+    assert a3c.updates == 3
+    assert 0.0 < out["losses/clip_fraction"] <= 1.0  # a learning rate this large moves past the clip by the third pass
+    with torch.no_grad():
+        assert any(not torch.allclose(a3c.recompute(r)[0], b) for r, b in zip(rollouts, before))
+    one = A3C(A3CConfig(lstm_size=32), NET, budget=100)
+    assert "losses/clip_fraction" not in one.update(rollouts, 0) and one.updates == 1

@@ -106,3 +106,30 @@ def test_the_batched_sweeps_give_each_rollouts_own_returns_and_vtrace():
         for key in ("vs", "advantages", "rhos"):
             assert torch.equal(vt[key][:n, b], one[key]), (b, key)
             assert torch.equal(vt[key][n:, b], torch.zeros(T - n)), (b, key)
+
+
+def test_the_clipped_surrogate_by_hand_and_its_gradient_at_ratio_one_is_the_policy_gradients():
+    """--a3c.clip: -min(r A, clip(r) A), r = pi / mu. At r = 1 (the learner's policy is the
+    actor's) its gradient is the plain policy gradient's; past the clip, on the side the
+    advantage pushes, the term is constant: no gradient pushes the ratio further."""
+    logits = torch.tensor([[0.2, -0.1, 0.5], [1.0, 0.0, -1.0], [0.3, 0.3, 0.3]], requires_grad=True)
+    actions = torch.tensor([2, 0, 1])
+    values, returns = torch.zeros(3), torch.zeros(3)
+    adv = torch.tensor([1.0, -2.0, 0.5])
+    logp = torch.log_softmax(logits, -1).gather(1, actions[:, None]).squeeze(1).detach()
+
+    def grad(**kw):
+        logits.grad = None
+        a3c_loss(logits, values, actions, returns, 0.0, 0.0, adv, **kw)["policy_loss"].backward()
+        return logits.grad.clone()
+
+    torch.testing.assert_close(grad(clip=0.2, behaviour_logp=logp), grad())  # r = 1 everywhere
+    # the actors thought action 2 of step 0 far less likely (r = e): clipped at 1.2, no gradient there
+    behaviour = logp - torch.tensor([1.0, 0.0, 0.0])
+    out = a3c_loss(logits, values, actions, returns, 0.0, 0.0, adv, clip=0.2, behaviour_logp=behaviour)
+    r = torch.exp(logp - behaviour)
+    by_hand = -(torch.minimum(r * adv, r.clamp(0.8, 1.2) * adv)).sum()
+    torch.testing.assert_close(out["policy_loss"], by_hand)
+    assert float(out["clipped"]) == pytest.approx(1 / 3)
+    g = grad(clip=0.2, behaviour_logp=behaviour)
+    assert torch.all(g[0] == 0) and torch.any(g[1] != 0)
