@@ -22,10 +22,11 @@ from learner.catalogue import catalogue, markdown
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 PAGE = os.path.join(ROOT, "docs", "metrics.md")
 # every conditional figure on: prioritized replay with the actors' priorities (replay/priority*),
-# decoder threads (wire/intake_failures), the policy service (policy_service/); no evaluations
+# decoder threads (wire/intake_failures), the policy service (policy_service/), A3C's clip
+# (losses/clip_fraction); no evaluations
 RUNS = {"dqn": ["--dqn.prioritized", "true", "--dqn.actor_priorities", "true", "--dqn.learning_starts", "200",
                 "--dqn.replay_ratio", "0", "--service.decode_threads", "1"],
-        "a3c": ["--run.algo", "a3c"]}
+        "a3c": ["--run.algo", "a3c", "--a3c.clip", "0.2", "--a3c.passes", "2"]}
 SERVED_HERE = [f.prefix for f in FAMILIES if f.rows == "progress" and f.prefix != "group"]
 
 
