@@ -110,7 +110,9 @@ def check_outputs(folder, trials) -> None:
     assert f"Best: trial {top.number}, {top.value:.3f}" in text_of(os.path.join(folder, "results.md"))
     for t in trials:  # each trial an ordinary run directory, of the settings it was given
         if t.state.name == "COMPLETE":
-            cfg = json.loads(text_of(os.path.join(t.user_attrs["run_dir"], "config.json")))
+            run_dir = t.user_attrs["run_dir"]  # kept from the study's folder: the journal names no machine's paths
+            assert not os.path.isabs(run_dir), run_dir
+            cfg = json.loads(text_of(os.path.join(folder, run_dir, "config.json")))
             assert cfg["env"]["frame_skip"] == t.params["env.frame_skip"]
             assert cfg["env"]["max_episode_frames"] == t.params["env.max_episode_frames"]
 
@@ -143,7 +145,7 @@ def test_a_journal_study_of_two_workers_survives_a_killed_worker_and_a_killed_st
     trials = trials_of(storage, "journal")
     check_no_trial_counted_twice(trials, 8, 2)
     # the preset itself is trial 0, once, though two workers started the study together
-    assert [t.number for t in trials if t.user_attrs.get("the_preset")] == [0]
+    assert [t.number for t in trials if t.user_attrs.get("the_preset")] == [0], [(t.number, t.state.name, t.user_attrs) for t in trials][:3]
     assert trials[0].params == {"env.frame_skip": 4, "env.max_episode_frames": 0}
     check_outputs(folder, trials)
     assert "is gone; marked failed, its settings queued again" in text_of(tmp_path / "w1.log") + text_of(tmp_path / "w3.log")

@@ -58,7 +58,9 @@ def _show(args) -> int:
     if name not in names:
         raise ConfigError(f"no study {name!r} there; it holds {', '.join(names) or 'none'}")
     study = optuna.load_study(study_name=name, storage=storage)
-    spec = specs.parse(study.user_attrs["spec"], name, preset=study.user_attrs.get("preset_path", ""))
+    from doomfleet.study.storage import stored_path
+
+    spec = specs.parse(study.user_attrs["spec"], name, preset=stored_path(folder, study.user_attrs.get("preset_path")))
     try:
         print(results.table(spec, study))
     except BrokenPipeError:  # `| head`
@@ -97,7 +99,7 @@ def _joined(args):
 def _started(args):
     """(spec, storage, folder) of the study file given; its text and its preset's kept in the storage."""
     from doomfleet.study import spec as specs
-    from doomfleet.study.storage import open_storage
+    from doomfleet.study.storage import kept_path, open_storage, stored_path
     from doomfleet.study.worker import created
 
     spec = specs.read(args.study_file)
@@ -113,18 +115,35 @@ def _started(args):
     had = study.user_attrs.get("spec")
     if had is None:
         study.set_user_attr("spec", spec.text)
-        study.set_user_attr("preset_path", spec.preset)
+        study.set_user_attr("preset_path", kept_path(folder, spec.preset))
         if spec.preset:
             with open(spec.preset) as fh:
                 study.set_user_attr("preset", fh.read())
     elif had != spec.text:  # the same study with another number of trials is carried on; another is refused
-        before = specs.parse(had, spec.name, preset=study.user_attrs.get("preset_path", ""))
+        before = specs.parse(had, spec.name, preset=stored_path(folder, study.user_attrs.get("preset_path")))
         if before.identity(study.user_attrs.get("preset", "")) != spec.identity():
             raise ConfigError(f"the study {spec.name!r} there was made from another study file (only [study] trials "
                               f"may change): carry it on with that file, or give this one another [study] name "
                               f"(or --dir)")
         study.set_user_attr("spec", spec.text)  # workers that join from now on read the new number of trials
+    if made_here:
+        study.set_user_attr("ready", True)  # its preset trial is queued: joiners may ask for trials now
+    else:
+        _wait_until_ready(study)
     return spec, storage, folder
+
+
+def _wait_until_ready(study, timeout_s: float = 60.0) -> None:
+    """A worker that joined a study as it was being made waits for its maker to queue the preset
+    trial (it would otherwise draw trial 0 itself); a study that has trials (one made before
+    this mark existed) is ready."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if study.user_attrs.get("ready") or study.get_trials(deepcopy=False):
+            return
+        time.sleep(0.2)
 
 
 def _storage_from_file(args) -> None:

@@ -41,3 +41,18 @@ def open_storage(url: str, folder: str):
                               f"user, password and database right?)") from None
     os.makedirs(folder, exist_ok=True)
     return JournalStorage(JournalFileBackend(os.path.join(folder, JOURNAL)))
+
+
+def kept_path(folder: str, path: str) -> str:
+    """A path as the storage keeps it: from the study's folder where it lies inside the folder's
+    parent (a study's trials, its preset beside it), so that a journal committed with the study
+    names no machine's paths; otherwise as it is."""
+    if not path:
+        return ""
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(folder))
+    return path if rel.startswith(os.pardir + os.sep + os.pardir + os.sep + os.pardir) else rel
+
+
+def stored_path(folder: str, kept: str | None) -> str:
+    """kept_path's inverse (an absolute path, as older journals kept them, stays as it is)."""
+    return os.path.normpath(os.path.join(folder, kept)) if kept else ""

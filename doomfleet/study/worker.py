@@ -17,6 +17,7 @@ import zlib
 
 from doomfleet.study import results
 from doomfleet.study.spec import Spec
+from doomfleet.study.storage import kept_path, stored_path
 from doomfleet.study.trial import LEASE_S, Lost, Running, me
 
 log = logging.getLogger("doomfleet")
@@ -110,7 +111,7 @@ def _run_dir(trial, folder: str) -> str:
     """The trial's run directory: the one it resumes (a reclaimed trial's, if on this host),
     else a new one named by its number."""
     resume = trial.user_attrs.get("resume_from") or {}
-    old = resume.get("run_dir")
+    old = stored_path(folder, resume.get("run_dir"))
     if old and os.path.isdir(old) and str(resume.get("worker", "")).rpartition(":")[0] == socket.gethostname():
         end = time.monotonic() + GONE_WAIT_S
         while _alive(resume.get("pid")) and time.monotonic() < end:  # the old run ends with a checkpoint
@@ -142,7 +143,7 @@ def work(spec: Spec, storage, folder: str) -> int:
         trial = study.ask()
         params = {d.key: d.draw(trial) for d in spec.space}
         run_dir = _run_dir(trial, folder)
-        for k, v in (("run_dir", run_dir), ("worker", me()), ("lease_until", time.time() + LEASE_S)):
+        for k, v in (("run_dir", kept_path(folder, run_dir)), ("worker", me()), ("lease_until", time.time() + LEASE_S)):
             study._storage.set_trial_user_attr(trial._trial_id, k, v)
         shown = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
         log.info("trial %d (%d of %d finished): %s%s", trial.number, done, spec.trials, shown,
@@ -157,7 +158,7 @@ def work(spec: Spec, storage, folder: str) -> int:
             continue
         if stopped:  # the run was stopped with us: queue it again, to be resumed
             study.tell(trial, state=TrialState.FAIL)
-            study.enqueue_trial(params, user_attrs={"resume_from": {"run_dir": run_dir, "worker": me()},
+            study.enqueue_trial(params, user_attrs={"resume_from": {"run_dir": kept_path(folder, run_dir), "worker": me()},
                                                     "retry_of": trial.number})
             log.warning("stopped during trial %d; it is queued again and resumes from %s", trial.number, run_dir)
             break
