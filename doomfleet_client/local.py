@@ -109,6 +109,8 @@ class LocalPolicy:
         self.state_sizes = [s["size"] for s in cfg.get("state") or []]
         self._ort = _session(os.path.join(folder, "model.onnx"), threads)
         self._check_graph()
+        self._out_names = [o.name for o in self._ort.get_outputs()]  # read once: each act uses them
+        self._state_names = [s["name"] for s in cfg.get("state") or []]
         self._rng = np.random.default_rng(seed)
         self.answered = 0
 
@@ -178,9 +180,8 @@ class LocalPolicy:
         feed = {"obs": obs}
         if self.state_sizes:
             state = state or [np.zeros((len(obs), k), np.float32) for k in self.state_sizes]
-            feed.update({s["name"]: np.asarray(v, np.float32) for s, v in zip(self.config["state"], state)})
-        names = [o.name for o in self._ort.get_outputs()]
-        return dict(zip(names, self._ort.run(None, feed)))
+            feed.update({name: np.asarray(v, np.float32) for name, v in zip(self._state_names, state)})
+        return dict(zip(self._out_names, self._ort.run(None, feed)))
 
     def _step(self, obs: np.ndarray, state, epsilon: float, greedy: bool) -> tuple[list, list | None]:
         out = self.outputs(obs, state)
@@ -207,7 +208,7 @@ class LocalPolicy:
                      for i in range(n)]
         self.answered += n
         version = self.config.get("weights_version", 0)
-        new_state = [out[s["name"] + "_next"] for s in self.config.get("state") or []] or None
+        new_state = [out[name + "_next"] for name in self._state_names] or None
         return [{"action": int(actions[i]), "version": version, "batch": n, **extra[i]} for i in range(n)], new_state
 
 
