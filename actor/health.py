@@ -8,6 +8,9 @@
   list, or that was given the wrong learner, never hears anything, and a learner that went away
   leaves every slot stale. The body says, worker by worker, which and for how long.
 
+- `/metrics`: Prometheus text of each worker's own counters and the supervisor's
+  (common/actor_metrics.py; docs/metrics.md, `actor/`).
+
 Readiness is what an operator looks at (`kubectl get pods`, compose's `healthy`); it never
 restarts an actor: waiting for a learner that is away is what an actor should do.
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import time
 
+from common import actor_metrics
 from common.health import TEXT, Endpoint
 
 LOOP_STALL_S = 30.0  # the supervisor's loop turns every 0.2 s; this long without a turn is a hang
@@ -43,11 +47,15 @@ class SupervisorHealth:
     """The supervisor sets `turned` each turn of its loop and `running` to the workers it runs;
     the workers write `heard` (a shared array) themselves."""
 
-    def __init__(self, host: str, port: int, heard, started: dict, stale_s: float):
+    def __init__(self, host: str, port: int, heard, started: dict, stale_s: float, stats=None, restarts=None):
+        """stats: the workers' shared counters (common/actor_metrics.py); restarts: {worker: its
+        starts after the first}."""
         self.heard, self.started, self.stale_s = heard, started, stale_s
+        self.stats, self.restarts = stats, restarts if restarts is not None else {}
         self.running: list = []
         self.turned = time.monotonic()
-        self._endpoint = Endpoint(host, port, {"/healthz": self._live, "/readyz": self._ready}, "--health-port")
+        self._endpoint = Endpoint(host, port, {"/healthz": self._live, "/readyz": self._ready,
+                                               "/metrics": self._metrics}, "--health-port")
 
     def _live(self):
         if time.monotonic() - self.turned < LOOP_STALL_S:
@@ -57,6 +65,22 @@ class SupervisorHealth:
     def _ready(self):
         ok, body = readiness(time.monotonic(), list(self.heard), dict(self.started), list(self.running), self.stale_s)
         return 200 if ok else 503, body.encode(), TEXT
+
+    def _metrics(self):
+        from prometheus_client import CollectorRegistry, generate_latest
+        from prometheus_client.exposition import CONTENT_TYPE_LATEST
+
+        supervisor = self
+
+        class Collector:
+            def collect(self):
+                stats = supervisor.stats if supervisor.stats is not None else []
+                return actor_metrics.families(stats, list(supervisor.running) if stats else [],
+                                              dict(supervisor.restarts), list(supervisor.heard), time.monotonic())
+
+        registry = CollectorRegistry(auto_describe=False)
+        registry.register(Collector())
+        return 200, generate_latest(registry), CONTENT_TYPE_LATEST
 
     def start(self) -> None:
         self._endpoint.start()

@@ -65,6 +65,7 @@ class Link:
         self._last_beat = 0.0
         self.counters = lambda: {}  # frames, episodes, restarts: the actor's own, for heartbeats
         self.on_word = lambda: None  # called on each message from the learner that decodes
+        self.on_beat = lambda beat: None  # called with each heartbeat's figures (the supervisor's /metrics)
 
     control = property(lambda self: self.channel.sock)  # the control socket (it changes when a redirect is followed)
     credit_upto = property(lambda self: self.outbox.credit_upto)
@@ -149,9 +150,11 @@ class Link:
         self.subscription.check_stale(now)
         if now - self._last_beat > HEARTBEAT_S:
             self._last_beat = now
-            self.channel.send("heartbeat", {
-                "actor_id": self.actor_id, **self.counters(), "version": max(self.policy.version, 0),
-                "dropped": self.dropped, "blocked_s": round(self.outbox.blocked_s, 3), "rejected": self.rejected.total})
+            beat = {"actor_id": self.actor_id, **self.counters(), "version": max(self.policy.version, 0),
+                    "dropped": self.dropped, "blocked_s": round(self.outbox.blocked_s, 3),
+                    "rejected": self.rejected.total}
+            self.channel.send("heartbeat", beat)
+            self.on_beat(beat)  # the same figures for the supervisor's /metrics
 
     def request_weights(self) -> None:
         self.subscription.request()

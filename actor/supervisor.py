@@ -16,6 +16,7 @@ import time
 
 from actor.exits import CONFIG_EXIT, NEW_RUN_EXIT, WEDGED_EXIT
 from actor.health import SupervisorHealth
+from common import actor_metrics
 from common.cores import own_cores
 from common.stopping import stop_on_signals
 
@@ -109,12 +110,14 @@ def workers_context():
     return ctx
 
 
-def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup") -> list:
+def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup", container: bool | None = None,
+             online: list | None = None) -> list:
     """Core for each worker: round-robin over the cores that are this process's own, or None
-    for each (--pin-cpus none, or cores shared under a CPU quota: common/cores.own_cores)."""
+    for each (--pin-cpus none, or cores shared with other containers: common/cores.own_cores,
+    which takes `container` and `online`)."""
     if pin == "none":
         return [None] * workers
-    cores, why = own_cores(cgroup_root)
+    cores, why = own_cores(cgroup_root, container, online)
     if cores is None:
         log.info("not pinning the actors to cores: %s", why)
         return [None] * workers
@@ -130,26 +133,31 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
     cpus = cpu_plan(workers, pin)
     stopping = stop_on_signals()
     heard = ctx.Array("d", workers, lock=False)  # when each worker last heard from the learner
+    stats = ctx.Array("d", workers * actor_metrics.SLOT, lock=False)  # each worker's heartbeat counters (/metrics)
 
     def start(i: int):
         s = None if seed is None else seed + 1000 * (i + 1)
         heard[i] = 0.0
+        actor_metrics.write_slot(stats, i, {})  # a new process counts from 0
+        if i in started:
+            again[i] += 1
         p = ctx.Process(target=worker_process, name=f"actor{i}", daemon=False,
-                        args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice, heard))
+                        args=(address, i, s, cpus[i], log_level, keys_dir, audit_dir, nice, heard, stats))
         p.start()
         started[i] = time.monotonic()
         return p
 
     started: dict = {}
+    again = {i: 0 for i in range(workers)}  # every start after a worker's first (/metrics)
     procs = {i: start(i) for i in range(workers)}
-    restarts = {i: 0 for i in range(workers)}
+    restarts = {i: 0 for i in range(workers)}  # in a row (max_restarts)
     done: set = set()
     gave_up: set = set()  # workers not restarted for a reason of their own: the supervisor exits 1
     probes = None
     if health is not None:
-        probes = SupervisorHealth(*health, heard, started, stale_s)
+        probes = SupervisorHealth(*health, heard, started, stale_s, stats, again)
         probes.start()
-        log.info("actor health on http://%s:%d/healthz and /readyz", *health)
+        log.info("actor health on http://%s:%d/healthz, /readyz and /metrics", *health)
     log.info("started %d actor processes for %s (cores %s)", workers, address, cpus)
     while not stopping and len(done) < workers:
         time.sleep(0.2)

@@ -35,6 +35,7 @@ from actor.games import Games
 from actor.link import Link, read_welcome
 from actor.policy import Policy
 from actor.process import lower_priority, stop_when_orphaned
+from common.actor_metrics import write_slot
 from common.config import ConfigError
 from common.sockets import parse_address
 from common.stopping import stop_on_signals
@@ -58,6 +59,7 @@ class Actor:
         self.link = self.policy = self.experience = None  # once the learner has welcomed us
         self.games = Games()
         self.on_word = lambda: None  # called on each message from the learner (actor/health.py)
+        self.on_beat = lambda counters: None  # called with each heartbeat's counters (its /metrics)
         self._stop_early = False
 
     @property
@@ -133,6 +135,7 @@ class Actor:
         link.stopping = self._stop_early
         link.counters = self._counters
         link.on_word = self.on_word
+        link.on_beat = self.on_beat
         welcome = link.handshake()
         try:
             env_cfg, settings, net, ports = read_welcome(welcome)
@@ -181,9 +184,11 @@ class Actor:
 
 
 def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None, log_level: str = "INFO",
-                keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0, heard=None) -> int:
+                keys_dir: str | None = None, audit_dir: str | None = None, nice: int = 0, heard=None,
+                stats=None) -> int:
     """Entry point of one actor process. heard: the supervisor's shared array, where slot `index`
-    gets the time (time.monotonic()) of each message from the learner (actor/health.py)."""
+    gets the time (time.monotonic()) of each message from the learner (actor/health.py); stats:
+    its shared array of the workers' heartbeat counters (common/actor_metrics.py)."""
     from common.logs import setup_logging
 
     setup_logging(log_level, f"actor{index}")
@@ -213,6 +218,8 @@ def worker_main(address: str, index: int, seed: int | None, pin_cpu: int | None,
     actor = Actor(address, index, seed, keys, audit_dir)
     if heard is not None:
         actor.on_word = lambda: heard.__setitem__(index, time.monotonic())
+    if stats is not None:
+        actor.on_beat = lambda counters: write_slot(stats, index, counters)
     stop_on_signals(lambda: setattr(actor, "stopping", True))
     stop_when_orphaned()
     return actor.run()

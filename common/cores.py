@@ -40,16 +40,47 @@ def available_cores(cgroup_root: str = "/sys/fs/cgroup") -> int:
     return max(1, cores)
 
 
-def own_cores(cgroup_root: str = "/sys/fs/cgroup") -> tuple:
+def in_container() -> bool:
+    """Whether this process runs in a container: Docker's and Podman's marker files, the
+    `container` variable (Podman, systemd-nspawn), a Kubernetes pod's service variables."""
+    return (os.path.exists("/.dockerenv") or os.path.exists("/run/.containerenv") or bool(os.environ.get("container"))
+            or "KUBERNETES_SERVICE_HOST" in os.environ)
+
+
+def online_cores(path: str = "/sys/devices/system/cpu/online") -> list | None:
+    """The machine's online CPUs ("0-3,6" -> [0, 1, 2, 3, 6]); None where it cannot say."""
+    try:
+        out = []
+        for part in open(path).read().strip().split(","):
+            lo, _, hi = part.partition("-")
+            out += range(int(lo), int(hi or lo) + 1)
+        return out
+    except (OSError, ValueError):
+        return None
+
+
+def own_cores(cgroup_root: str = "/sys/fs/cgroup", container: bool | None = None, online: list | None = None) -> tuple:
     """(cores, why): the cores this process may pin its workers to, as its own, or None and why
-    not. Under a CPU quota smaller than its affinity mask (a container given `--cpus 1`, or a
-    Kubernetes CPU limit, over the node's every core) the mask is shared with the node's other
-    containers: pinning round-robin from its first core would put every such container's
-    workers on that same core, so the scheduler places them instead."""
+    not. Two cases share the cores with other containers, where pinning round-robin from the
+    mask's first core would put every container's workers on that same core (so the scheduler
+    places them instead):
+    - a CPU quota smaller than the affinity mask (a container given `--cpus 1`, or a
+      Kubernetes CPU limit, over the node's every core);
+    - a container whose mask is the machine's every online core (compose's default: no cpuset,
+      no quota). A container given a cpuset (`--cpuset-cpus`, Kubernetes' static CPU manager)
+      has a narrower mask, its own, and is pinned within it.
+    container: whether this is a container (None: in_container()); online: the machine's
+    online cores (None: online_cores())."""
     cores = _affinity()
     if cores is None:
         return None, "this platform has no CPU affinity"
     quota = _quota(cgroup_root)
     if quota is not None and quota < len(cores):
         return None, f"a CPU quota of {quota:g} over {len(cores)} cores: the cores are shared, not this process's own"
+    if container is None:
+        container = in_container()
+    online = online_cores() if online is None else online
+    if container and online is not None and set(online) <= set(cores):
+        return None, (f"a container whose CPU mask is the machine's every core ({len(cores)}, no cpuset): they are "
+                      "shared with its sibling containers, not this process's own (give it --cpuset-cpus to pin)")
     return cores, ""

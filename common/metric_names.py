@@ -22,7 +22,8 @@ class Family:
     prefix: str
     title: str
     meaning: str
-    rows: str = "progress"  # progress: the learner's metrics rows (and Prometheus); epoch: epochs.jsonl only
+    rows: str = "progress"  # progress: the learner's metrics rows (and Prometheus); epoch: epochs.jsonl only;
+    # actor: an actor supervisor's own /metrics
 
 
 FAMILIES = (
@@ -43,6 +44,9 @@ FAMILIES = (
     Family("group", "Learner group", "a learner group's rank (--group.learners above 1): its own figures"),
     Family("train", "Epoch training", "the training episodes that ended during an epoch", rows="epoch"),
     Family("eval", "Epoch evaluation", "the evaluation of an epoch's frozen weights", rows="epoch"),
+    Family("actor", "An actor's own endpoint", "what one actor supervisor serves at `/metrics` on its "
+           "`--health-port`, per worker (the label `worker`: its index), for a dashboard or an autoscaler; "
+           "a worker's counters start again at 0 when it is restarted", rows="actor"),
 )
 BY_PREFIX = {f.prefix: f for f in FAMILIES}
 _TAG = re.compile(r"^(.*?)([/_])<([a-z_]+)>$")

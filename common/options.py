@@ -20,8 +20,9 @@ class ActorOptions:
     workers: int = opt(1, "actor processes to start", min=1, max=4096)
     seed: int = opt(-1, "base seed; worker i uses seed + 1000*(i+1); -1 = the seed the learner gives each worker (one of its own)")
     pin_cpus: str = opt("auto", "auto: pin each worker and its game engine to one core, round-robin over the cores "
-                        "this process may use, unless a CPU quota smaller than them says they are shared (a "
-                        "container's --cpus, a Kubernetes CPU limit): then none; none: never pin", PIN)
+                        "this process may use, unless they are shared with other containers (a CPU quota smaller "
+                        "than them: --cpus, a Kubernetes CPU limit; or a container over the machine's every core, "
+                        "compose's default): then none; none: never pin", PIN)
     keys: str = opt("", "this actor's CURVE key folder (OUT/actor1 from `doomfleet keys OUT`), for a learner "
                     "started with --service.keys")
     audit_dir: str = opt("", "append a digest of every transition sent to DIR/<actor id>.audit, to check a replay "
@@ -43,9 +44,9 @@ class TrainOptions:
     workers: int = opt(0, "actor processes to start; 0 = the algorithm's: one per core for dqn; for a3c 16 games, "
                        "the thesis's 16 learning threads (5.4), in 16 / --run.games_per_actor processes; with the "
                        "learner on a GPU, one per core but one for either", min=0, max=4096)
-    pin_cpus: str = opt("auto", "auto: pin each actor (and its game engine) to one core, round-robin, unless a CPU "
-                      "quota smaller than the cores this process may use says they are shared: then none; "
-                      "none: never pin", PIN)
+    pin_cpus: str = opt("auto", "auto: pin each actor (and its game engine) to one core, round-robin, unless the "
+                      "cores are shared with other containers (a CPU quota smaller than them, or a container over "
+                      "the machine's every core): then none; none: never pin", PIN)
     actor_nice: int = opt(10, "niceness of those actors and their game engines: every actor waits on the learner's "
                           "updates, so the learner goes first when both want a core; 0 = the same priority", min=0, max=19)
     seeds: int = opt(1, "train the same settings under this many seeds, one run after another: --run.seed, "
@@ -60,7 +61,8 @@ class ServeOptions:
     """`doomfleet serve`: where the policy service listens and what it serves (batching and
     sessions: the [policy] flags below)."""
 
-    checkpoint: str = opt("", "a checkpoint file (RUN/checkpoints/*.pt), or a run directory (its latest checkpoint); or give it as the first argument")
+    checkpoint: str = opt("", "a checkpoint file (RUN/checkpoints/*.pt), served as it is; or a run directory: its first checkpoint is waited for, then the newest served as the learner writes them (--follow-s); or give it as the first argument")
+    follow_s: float = opt(10.0, "with a run directory: look for a newer checkpoint this often, in seconds (0: serve the first one only)", min=0.0)
     config: str = opt("", "the run's config.json; empty = the one beside the checkpoints folder")
     host: str = opt("127.0.0.1", "interface to bind (loopback by default)")
     port: int = opt(5558, "port to bind", min=1, max=65535)

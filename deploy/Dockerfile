@@ -1,6 +1,6 @@
 # One image for every role: `doomfleet learner`, `doomfleet actor`, `doomfleet serve`, ...
 #
-#   podman build -f deploy/Dockerfile -t doomfleet:0.1.0 .  (or docker build; from the checkout's root)
+#   podman build -f deploy/Dockerfile -t localhost/doomfleet:0.1.0 .  (or docker build; from the checkout's root)
 #
 # RUN --mount needs BuildKit: podman and buildah have it, docker 23 and later use it by default,
 # an older docker (and docker-compose 1.29's builds) needs DOCKER_BUILDKIT=1.

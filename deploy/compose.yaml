@@ -3,16 +3,19 @@
 #   docker compose -p doomfleet -f deploy/compose.yaml run --rm keys      # once: CURVE keys into the keys volume
 #   docker compose -p doomfleet -f deploy/compose.yaml up -d --scale actor=4
 #
-# (docker-compose 1.29 and podman-compose take the same arguments; no top-level `name:` here,
-# which 1.29 rejects: -p names the project.) The learner keeps its run in the runs volume
+# Build the image first (deploy/README.md, "The image": localhost/doomfleet:0.1.0): compose runs
+# it by that name and builds only where it is missing, and docker-compose 1.29 builds without
+# BuildKit, which the Dockerfile needs. (docker-compose 1.29 and podman-compose take the same
+# arguments; no top-level `name:` here, which 1.29 rejects: -p names the project.) The learner keeps its run in the runs volume
 # (/runs/main): restarted after a failure, it carries the run on, replay memory included. A
 # finished run stays finished: learner and actors exit 0 at the budget and restart only on
 # failure. The policy service answers PolicyClient requests on port 5558 with the learner's
 # latest weights; `serve` answers on 5560 from the newest checkpoint on the volume, after the
-# run too.
+# run too: started before the learner's first checkpoint, it waits for it, then follows each
+# newer one.
 
 x-image: &image
-  image: ${DOOMFLEET_IMAGE:-doomfleet:latest}
+  image: ${DOOMFLEET_IMAGE:-localhost/doomfleet:0.1.0}  # the image deploy/README.md builds; DOOMFLEET_IMAGE names another
   build:
     context: ..
     dockerfile: deploy/Dockerfile

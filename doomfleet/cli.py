@@ -64,7 +64,8 @@ def _describe(name: str, p: argparse.ArgumentParser, module) -> None:
         p.description, p.formatter_class = module.__doc__, RAW
         module.add_args(p)
     if name in ("report", "watch", "serve", "play", "keys", "audit"):  # (evaluate and study have their own)
-        p.add_argument("--log-level", default="warning", help=argparse.SUPPRESS)
+        # serve says which checkpoint it follows (info); the others speak only of trouble
+        p.add_argument("--log-level", default="info" if name == "serve" else "warning", help=argparse.SUPPRESS)
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -1,5 +1,7 @@
-"""`doomfleet serve CHECKPOINT`: the policy service (serving/) from a checkpoint, without a
-learner. Its options are common.options.ServeOptions and the config's [policy] section."""
+"""`doomfleet serve CHECKPOINT|RUN`: the policy service (serving/) from a checkpoint, without a
+learner. Given a run directory it waits for the run's first checkpoint and then serves the
+newest one as the learner writes them (serving/follow.py). Its options are
+common.options.ServeOptions and the config's [policy] section."""
 from __future__ import annotations
 
 import sys
@@ -20,6 +22,7 @@ def run(args) -> int:
     from common.sockets import bound
     from common.stopping import stop_on_signals
     from serving import from_checkpoint
+    from serving.follow import Follower, first_checkpoint, is_run_path
 
     try:
         o = read_options(args, ServeOptions, checkpoint=args.checkpoint)
@@ -36,6 +39,12 @@ def run(args) -> int:
         print(f"refusing to serve on {o.host} without --keys (see `doomfleet keys`), or pass --insecure",
               file=sys.stderr)
         return 2
+    stop = stop_on_signals()
+    follow = is_run_path(o.checkpoint)
+    if follow:  # a run: its first checkpoint may be minutes away (the learner writes it)
+        print(f"waiting for the first checkpoint of {o.checkpoint}", file=sys.stderr, flush=True)
+        if first_checkpoint(o.checkpoint, stop) is None:
+            return 0
     try:
         ckpt = latest_file(o.checkpoint)  # a run directory or checkpoints folder: its latest checkpoint
         server = from_checkpoint(ckpt, o.config or run_config_of(ckpt), policy, seed=o.seed, device=device.device)
@@ -49,12 +58,13 @@ def run(args) -> int:
     except zmq.ZMQError as e:
         print(f"cannot listen on {o.host}:{o.port} ({e}); pick another --port", file=sys.stderr)
         return 2
-    stop = stop_on_signals()
     torch.set_num_threads(o.torch_threads)
+    following = f"; following its newest checkpoint every {o.follow_s:g} s" if follow and o.follow_s > 0 else ""
     print(f"serving {server.algo} policy v{server.version} of {o.checkpoint} on tcp://{o.host}:{o.port} "
-          f"({device.why})",
+          f"({device.why}{following})",
           file=sys.stderr, flush=True)
-    server.serve(sock, stop)
+    follower = Follower(o.checkpoint, server, ckpt, o.follow_s) if follow else None
+    server.serve(sock, stop, tick=follower.poll if follower else None)
     sock.close(linger=0)
     if auth is not None:
         auth.stop()

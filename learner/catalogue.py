@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 
+from common import actor_metrics
 from common.metric_names import FAMILIES, Catalogue
 from learner import actors, rank, wire
 from learner.algos import registry
@@ -15,10 +16,10 @@ from serving import hook
 
 def catalogue() -> Catalogue:
     """The declarations of the learner's parts, of every registered algorithm, of the policy
-    service and of the epochs' rows."""
+    service, of the epochs' rows and of an actor supervisor's own endpoint."""
     algos = [m for a in registry.ALGORITHMS.values() for m in a.metrics]
     return Catalogue([*metrics.METRICS, *actors.METRICS, *wire.METRICS, *checkpoints.METRICS, *rank.METRICS,
-                      *hook.METRICS, *epochs.METRICS, *algos])
+                      *hook.METRICS, *epochs.METRICS, *algos, *actor_metrics.METRICS])
 
 
 INTRO = """# Metrics
@@ -62,6 +63,15 @@ writes the same `eval/` figures (its `summary`) and every episode's.
 """
 
 
+ACTOR_ENDPOINT = """## An actor's own endpoint (`doomfleet actor --health-port P`: `/metrics`)
+
+Beside `/healthz` and `/readyz`, an actor supervisor serves its workers' own figures, the ones
+each sends the learner in its heartbeat, so that a dashboard or an autoscaler can read an actor
+without the learner: actors that wait on credit (`credit_wait`) are more than the learner takes
+in.
+"""
+
+
 def markdown(cat: Catalogue | None = None) -> str:
     cat = cat or catalogue()
     out = [INTRO, "## Progress rows (`metrics.jsonl`, TensorBoard, Prometheus)\n"]
@@ -73,6 +83,10 @@ def markdown(cat: Catalogue | None = None) -> str:
     for family in FAMILIES:
         if family.rows == "epoch":
             out.append(_section(family, cat, prometheus=False))
+    out.append(ACTOR_ENDPOINT)
+    for family in FAMILIES:
+        if family.rows == "actor":
+            out.append(_section(family, cat, prometheus=True))
     return "\n".join(out)
 
 

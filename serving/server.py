@@ -107,7 +107,9 @@ class PolicyServer:
         return replies
 
     # -- the loop -------------------------------------------------------------------------
-    def serve(self, sock: zmq.Socket, should_stop=lambda: False) -> None:
+    def serve(self, sock: zmq.Socket, should_stop=lambda: False, tick=None) -> None:
+        """Answer requests until should_stop(); tick(now), if given, is called about once a
+        second between requests (`doomfleet serve` looks for a newer checkpoint there)."""
         batcher = Batcher(self.max_batch, self.max_wait, self.dynamic_batching, self.rejected)
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
@@ -116,6 +118,8 @@ class PolicyServer:
             now = time.monotonic()
             if now - last_expiry > 1.0:
                 self.sessions.expire(now)
+                if tick is not None:
+                    tick(now)
                 last_expiry = now
             if not poller.poll(100):
                 continue

@@ -12,6 +12,9 @@ import urllib.request
 import pytest
 from conftest import run_cmd, text_of, wait_until
 from procs import actor_workers, alive, descendants, engines_of, learner_and_actors_to_the_end, metrics_rows, stop
+from prometheus_client.parser import text_string_to_metric_families
+
+from learner.catalogue import catalogue
 
 pytestmark = pytest.mark.slow
 
@@ -235,7 +238,9 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
                                 "--run.run_root", str(tmp_path), "--run.total_observations", "1000000"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     actors = subprocess.Popen([sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}",
-                               "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                               "--workers", "1", "--health-port", str(base_port + 5)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    metrics_url = f"http://127.0.0.1:{base_port + 5}/metrics"
 
     try:
         def worker_and_engine():
@@ -257,6 +262,23 @@ def test_a_worker_killed_outright_is_restarted_and_leaves_no_game_engine_behind(
 
         wait_until(lambda: len(seeds()) == 2, 30, "both workers in the learner's table")
         assert None not in seeds() and seeds()[0] != seeds()[1], seeds()
+        # the supervisor's /metrics: the restart counted, the new worker's own counters going,
+        # and the names docs/metrics.md lists for `actor/`, no other
+        said = {}
+
+        def served() -> dict:
+            said["text"] = urllib.request.urlopen(metrics_url, timeout=5).read().decode()
+            got = {(s.name, tuple(sorted(s.labels.items()))): s.value
+                   for f in text_string_to_metric_families(said["text"]) for s in f.samples}
+            return got if got.get(("doomfleet_actor_frames_by_worker_total", (("worker", "0"),)), 0) > 0 else {}
+
+        got = wait_until(served, 30, lambda: f"the new worker's frames on /metrics:\n{said.get('text')}")
+        assert got[("doomfleet_actor_worker_restarts_by_worker_total", (("worker", "0"),))] == 1
+        assert got[("doomfleet_actor_workers_running", ())] == 1
+        assert got[("doomfleet_actor_game_restarts_by_worker_total", (("worker", "0"),))] == 0
+        assert 0 <= got[("doomfleet_actor_heard_ago_seconds_by_worker", (("worker", "0"),))] < 10
+        families = {f.name for f in text_string_to_metric_families(said["text"]) if f.name.startswith("doomfleet_")}
+        assert families == {m.prometheus for m in catalogue().family("actor")}
     finally:
         for p in (actors, learner):
             p.send_signal(signal.SIGTERM)

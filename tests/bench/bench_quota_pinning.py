@@ -1,9 +1,12 @@
-"""Actor containers under a CPU quota: frames/s of two actor containers given `--cpus 1` each
-over the host's every core, against one learner on the host (training off, so the actors set
-the pace), for each image and --pin-cpus given. With the quota ignored, `auto` pinned every
-container's worker to the mask's first core; now it pins only cores that are the process's own.
+"""Actor containers under a CPU quota, or none: frames/s of two actor containers given `--cpus
+1` each over the host's every core (or no limit at all, as compose runs them), against one
+learner on the host (training off, so the actors set the pace), for each image, limit and
+--pin-cpus given. With the quota ignored, `auto` pinned every container's worker to the mask's
+first core; with no quota and no cpuset it did too (compose's scaled actors); now it pins only
+cores that are the process's own.
 
     python tests/bench/bench_quota_pinning.py IMAGE[=LABEL] ... [--seconds 40]
+    python tests/bench/bench_quota_pinning.py IMAGE --cpus 1 none --pins auto   # compose beside --cpus 1
 
 IMAGE: podman images (built by tests/deploy/test_image.py, whose storage this uses: set
 CONTAINERS_STORAGE_CONF and CONTAINERS_CONF as that test does, or let this script do it).
@@ -47,7 +50,7 @@ def podman(*args, check=True):
     return r
 
 
-def one(image: str, pin: str, seconds: float) -> float:
+def one(image: str, pin: str, seconds: float, cpus: str = "1") -> float:
     """Frames/s the learner counted from the two containers over `seconds`, after a warm-up."""
     port = free_port()
     root = tempfile.mkdtemp(prefix="dfl-quota-")
@@ -58,7 +61,8 @@ def one(image: str, pin: str, seconds: float) -> float:
     try:
         for name in NAMES:
             podman("rm", "-f", name, check=False)
-            podman("run", "-d", "--name", name, "--network", "host", "--cpus", "1", image, "actor", "--learner",
+            limit = [] if cpus == "none" else ["--cpus", cpus]
+            podman("run", "-d", "--name", name, "--network", "host", *limit, image, "actor", "--learner",
                    f"tcp://127.0.0.1:{port}", "--workers", "1", "--pin-cpus", pin)
 
         def frames():
@@ -83,14 +87,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("images", nargs="+", help="IMAGE or IMAGE=LABEL")
     ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--cpus", nargs="+", default=["1"], help="each container's --cpus, one run per value; none: no "
+                    "limit (compose's default) (default: 1)")
+    ap.add_argument("--pins", nargs="+", default=["auto", "none"], choices=["auto", "none"],
+                    help="--pin-cpus values, one run each (default: auto none)")
     a = ap.parse_args()
     results = []
     for spec in a.images:
         image, _, label = spec.partition("=")
-        for pin in ("auto", "none"):
-            fps = one(image, pin, a.seconds)
-            results.append({"image": label or image, "pin": pin, "frames_per_s": round(fps, 1)})
-            print(f"{label or image:>20}  --pin-cpus {pin:<5} {fps:8.1f} frames/s", flush=True)
+        for cpus in a.cpus:
+            for pin in a.pins:
+                fps = one(image, pin, a.seconds, cpus)
+                results.append({"image": label or image, "cpus": cpus, "pin": pin, "frames_per_s": round(fps, 1)})
+                print(f"{label or image:>20}  --cpus {cpus:<5} --pin-cpus {pin:<5} {fps:8.1f} frames/s", flush=True)
     print(json.dumps({"bench": "quota_pinning", "cores": os.cpu_count(), "results": results}))
 
 

@@ -35,7 +35,7 @@ spec:
           args:
             - actor
             - --learner=tcp://doomfleet-learner:5555
-            - --workers=1  # one game per pod and per core; add pods, not workers
+            - --workers=1  # one worker per pod and per core (its games: the preset's run.games_per_actor); add pods, not workers
             - --keys=/keys/actor
             - --health-port=9101
             - --health-host=0.0.0.0

@@ -1,6 +1,7 @@
 # Actors reach the learner's control, experience and weights ports; clients (pods labelled
 # doomfleet/client: "true") its control and policy ports; the metrics port is open to the
-# monitoring namespace (Prometheus). Actors listen on nothing: nothing reaches them.
+# monitoring namespace (Prometheus). Actors serve only their probes (--health-port 9101, for the
+# kubelet, which NetworkPolicies do not filter): no policy here opens anything else to them.
 apiVersion: networking.k8s.io/v1
 kind: NetworkPolicy
 metadata:

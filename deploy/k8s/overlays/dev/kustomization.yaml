@@ -6,9 +6,9 @@ namespace: doomfleet-dev
 resources:
   - namespace.yaml
   - ../../base
-images:  # the image you built: loaded into the cluster's nodes (kind load docker-image ...) or pushed
+images:  # the image you built (deploy/README.md: localhost/doomfleet:0.1.0, podman's and docker's one name for it), loaded onto the nodes
   - name: doomfleet
-    newName: doomfleet
+    newName: localhost/doomfleet
     newTag: "0.1.0"
 patches:
   - target: {kind: StatefulSet, name: doomfleet-learner}
