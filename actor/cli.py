@@ -39,7 +39,8 @@ def run(args) -> int:
             return 2
     return supervise(o.learner, o.workers, None if o.seed < 0 else o.seed, o.pin_cpus, args.log_level,
                      keys_dir=o.keys or None, audit_dir=o.audit_dir or None, nice=o.nice,
-                     health=(o.health_host, o.health_port) if o.health_port else None, stale_s=o.stale_s)
+                     health=(o.health_host, o.health_port) if o.health_port else None, stale_s=o.stale_s,
+                     when_done=o.when_done)
 
 
 def main(argv=None) -> int:

@@ -53,6 +53,7 @@ class SupervisorHealth:
         self.heard, self.started, self.stale_s = heard, started, stale_s
         self.stats, self.restarts = stats, restarts if restarts is not None else {}
         self.running: list = []
+        self.over = False  # the run is over and the supervisor waits to be stopped (--when-done wait)
         self.turned = time.monotonic()
         self._endpoint = Endpoint(host, port, {"/healthz": self._live, "/readyz": self._ready,
                                                "/metrics": self._metrics}, "--health-port")
@@ -63,6 +64,8 @@ class SupervisorHealth:
         return 503, b"the actor supervisor's loop has stalled\n", TEXT
 
     def _ready(self):
+        if self.over:
+            return 503, b"the run is over: this actor waits to be stopped (--when-done wait)\n", TEXT
         ok, body = readiness(time.monotonic(), list(self.heard), dict(self.started), list(self.running), self.stale_s)
         return 200 if ok else 503, body.encode(), TEXT
 

@@ -127,8 +127,10 @@ def cpu_plan(workers: int, pin: str, cgroup_root: str = "/sys/fs/cgroup", contai
 def supervise(address: str, workers: int, seed: int | None = None, pin: str = "auto",
               log_level: str = "INFO", max_restarts: int = 1000, keys_dir: str | None = None,
               audit_dir: str | None = None, nice: int = 0, health: tuple | None = None,
-              stale_s: float = 30.0) -> int:
-    """health: (host, port) to serve /healthz and /readyz on (actor/health.py), or None."""
+              stale_s: float = 30.0, when_done: str = "exit") -> int:
+    """health: (host, port) to serve /healthz, /readyz and /metrics on (actor/health.py), or
+    None; when_done: "wait" stays up, not ready, once every worker was told the run is over,
+    until a signal (then 0), for orchestrators that restart whatever exits."""
     ctx = workers_context()
     cpus = cpu_plan(workers, pin)
     stopping = stop_on_signals()
@@ -195,6 +197,17 @@ def supervise(address: str, workers: int, seed: int | None = None, pin: str = "a
             log.warning("actor %d %s; restarting (%d)", i, why, restarts[i])
             time.sleep(min(5.0, 0.2 * (restarts[i] - 1)))
             procs[i] = start(i)
+    if when_done == "wait" and not stopping and not gave_up:
+        log.info("the run is over: waiting until stopped (--when-done wait)")
+        if probes is not None:
+            probes.over, probes.running = True, []
+        while not stopping:
+            time.sleep(0.5)
+            if probes is not None:
+                probes.turned = time.monotonic()
+        if probes is not None:
+            probes.stop()
+        return 0
     if probes is not None:
         probes.stop()
     stop_workers([p for i, p in procs.items() if i not in done])  # the done ones' groups were killed when seen

@@ -33,6 +33,9 @@ class ActorOptions:
                            "/readyz 200 while every worker hears from its learner, else 503 and, worker by "
                            "worker, what is missing (a learner away, a key it does not list)", min=0, max=65535)
     health_host: str = opt("127.0.0.1", "interface for --health-port (0.0.0.0 for a Kubernetes probe)")
+    when_done: str = opt("exit", "what the actor does when the learner says the run is over: exit (0; a Job's "
+                         "pods complete) or wait (stay up, not ready, until stopped, then exit 0: a Deployment's "
+                         "pods, which are restarted whenever they exit)", ["exit", "wait"])
     stale_s: float = opt(30.0, "/readyz says 503 once a worker has heard nothing from its learner for this long "
                          "(it hears a status reply to every heartbeat, each second)", min=1.0, max=3600.0)
 

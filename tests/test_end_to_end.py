@@ -331,8 +331,32 @@ def test_a_learner_told_to_serve_when_done_stays_up_with_its_final_weights(tmp_p
         with PolicyClient(f"tcp://127.0.0.1:{p + 3}") as c:
             assert c.info()["version"] == final["run/weights_version"]
             np.testing.assert_allclose(c.act(obs)["q"], q, rtol=1e-5, atol=1e-6)
-        late = run_cmd(actor, timeout=60)
-        assert late.returncode == 0 and "over" in late.stderr, late.stderr[-3000:]
+        # a late actor is told to leave too; one of a Deployment's (--when-done wait) stays up,
+        # not ready, saying why, and exits 0 when stopped (a Deployment restarts what exits)
+        late_log = tmp_path / "late.log"
+        with open(late_log, "w") as fh:
+            late = subprocess.Popen([*actor, "--when-done", "wait", "--health-port", str(p + 5)], stdout=fh,
+                                    stderr=subprocess.STDOUT)
+        said = {}
+
+        def readyz() -> str:
+            try:
+                said["body"] = urllib.request.urlopen(f"http://127.0.0.1:{p + 5}/readyz", timeout=5).read().decode()
+            except urllib.error.HTTPError as e:
+                said["body"] = e.read().decode()
+            except OSError as e:
+                said["body"] = repr(e)
+            return said["body"]
+
+        try:
+            wait_until(lambda: "the run is over" in readyz(), 60,
+                       lambda: f"the late actor waiting, not ready; /readyz: {said.get('body')}\n{text_of(late_log)}")
+            assert late.poll() is None and "over" in text_of(late_log), text_of(late_log)[-3000:]
+            assert urllib.request.urlopen(f"http://127.0.0.1:{p + 5}/healthz", timeout=5).status == 200
+        finally:
+            late.terminate()
+            late.wait(30)
+        assert late.returncode == 0, text_of(late_log)[-3000:]
     finally:
         stop(learner)
     out = log.read_text()

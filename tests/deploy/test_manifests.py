@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from doomfleet.cli import build_parser
+from learner.catalogue import catalogue
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "..")
 DEPLOY = os.path.join(ROOT, "deploy")
@@ -346,3 +347,47 @@ def test_the_study_runs_indexed_workers_against_its_database_validated_like_the_
     shipped = read(os.path.join(ROOT, "studies", "basic_dqn.toml"))
     assert spec.space == shipped.space and spec.trials == shipped.trials and spec.objective == shipped.objective
     assert os.path.samefile(spec.preset, shipped.preset)
+
+
+def test_the_autoscaled_actors_are_prods_in_a_deployment_scaled_on_their_credit_wait(tmp_path):
+    """overlays/autoscale: prod's run with its actors' Job replaced by a Deployment of the same pod
+    (but for a Deployment's restart policy and --when-done=wait), a HorizontalPodAutoscaler on
+    the actors' unblocked share, and what Prometheus needs to read it from each actor's
+    /metrics: validated as the overlays are (schemas, the ServiceMonitor's CRD, checkov)."""
+    import jsonschema
+
+    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", "overlays", "autoscale"))
+    assert r.returncode == 0, r.stderr
+    path = tmp_path / "all.yaml"
+    path.write_text(r.stdout)
+    v = run(tool("kubernetes-validate"), "--strict", str(path))
+    assert v.returncode == 0 and "ERROR" not in v.stdout + v.stderr, v.stdout + v.stderr
+    no_failed_check_and_every_skip_says_why(checkov(str(path), "kubernetes"))
+    docs = [d for d in yaml.safe_load_all(r.stdout) if d]
+    prod = [d for d in yaml.safe_load_all(run(tool("kubectl"), "kustomize",
+                                               os.path.join(DEPLOY, "k8s", "overlays", "prod")).stdout) if d]
+    assert not [d for d in docs if d["kind"] == "Job"]
+    deployment, job = of_kind(docs, "Deployment", "doomfleet-actor"), of_kind(prod, "Job", "doomfleet-actor")
+    assert "replicas" not in deployment["spec"]  # the autoscaler's to set
+    pod, job_pod = deployment["spec"]["template"], job["spec"]["template"]
+    assert deployment["spec"]["selector"]["matchLabels"].items() <= pod["metadata"]["labels"].items()
+    c = pod["spec"]["containers"][0]
+    assert "--when-done=wait" in c["args"]
+    parses(c["args"])
+    same = {**pod, "spec": {**pod["spec"], "containers": [{**c, "args": [a for a in c["args"] if a != "--when-done=wait"]}]}}
+    assert same == {**job_pod, "spec": {k: v for k, v in job_pod["spec"].items() if k != "restartPolicy"}}
+    hpa = of_kind(docs, "HorizontalPodAutoscaler", "doomfleet-actor")
+    assert hpa["spec"]["scaleTargetRef"] == {"apiVersion": "apps/v1", "kind": "Deployment", "name": "doomfleet-actor"}
+    assert hpa["spec"]["metrics"][0]["pods"]["metric"]["name"] == "doomfleet_actor_unblocked_ratio"
+    # the figure it is made from is one an actor serves, on the port the ServiceMonitor scrapes
+    assert "doomfleet_actor_credit_wait_seconds_by_worker" in {m.prometheus for m in catalogue().family("actor")}
+    health = f"--health-port={c['ports'][0]['containerPort']}"
+    assert health in c["args"] and c["ports"][0]["name"] == "health"
+    service, monitor = of_kind(docs, "Service", "doomfleet-actor"), of_kind(docs, "ServiceMonitor", "doomfleet-actor")
+    assert service["spec"]["selector"].items() <= pod["metadata"]["labels"].items()
+    assert service["spec"]["ports"][0]["targetPort"] == "health" and monitor["spec"]["endpoints"][0]["port"] == "health"
+    assert monitor["spec"]["selector"]["matchLabels"].items() <= service["metadata"]["labels"].items()
+    jsonschema.validate(monitor, json.load(open(os.path.join(os.path.dirname(__file__), "servicemonitor.schema.json"))))
+    opened = of_kind(docs, "NetworkPolicy", "doomfleet-actor-metrics")["spec"]["ingress"][0]
+    assert opened["ports"] == [{"port": 9101, "protocol": "TCP"}]
+    assert opened["from"][0]["namespaceSelector"]["matchLabels"] == {"kubernetes.io/metadata.name": "monitoring"}
