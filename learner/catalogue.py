@@ -10,7 +10,7 @@ from common import actor_metrics
 from common.metric_names import FAMILIES, Catalogue
 from learner import actors, rank, wire
 from learner.algos import registry
-from learner.run import checkpoints, epochs, metrics
+from learner.run import checkpoints, disk, epochs, metrics
 from serving import hook
 
 
@@ -18,7 +18,7 @@ def catalogue() -> Catalogue:
     """The declarations of the learner's parts, of every registered algorithm, of the policy
     service, of the epochs' rows and of an actor supervisor's own endpoint."""
     algos = [m for a in registry.ALGORITHMS.values() for m in a.metrics]
-    return Catalogue([*metrics.METRICS, *actors.METRICS, *wire.METRICS, *checkpoints.METRICS, *rank.METRICS,
+    return Catalogue([*metrics.METRICS, *actors.METRICS, *wire.METRICS, *checkpoints.METRICS, *disk.METRICS, *rank.METRICS,
                       *hook.METRICS, *epochs.METRICS, *algos, *actor_metrics.METRICS])
 
 

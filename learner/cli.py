@@ -156,6 +156,8 @@ def run(args, children=None, beside=None) -> int:
         if group is not None:
             Group.leave()
         _stop(procs)
+    if learner.final_failed:  # an orchestrator starts it again, and it resumes from the last good checkpoint
+        return 1
     log.info("done: %s", run_dir)
     return 0
 

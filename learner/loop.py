@@ -61,6 +61,7 @@ class Loop:
                  should_stop: Callable[[], bool]):
         self.p, self.r, self.budget, self.host, self.ports, self.should_stop = parts, run, budget, host, ports, should_stop
         self.finished = False  # the budget is spent: actors are told to leave
+        self.final_failed = False  # the final checkpoint could not be written (a full disk): resume from the last good one
 
     @property
     def c(self):
@@ -156,10 +157,15 @@ class Loop:
                 self._align()
                 if self.finished and p.publisher.changed():
                     self._publish()  # the final weights, to the actors and to the policy service
-                p.checkpoints.save(final=True)
+                try:
+                    p.checkpoints.save(final=True)
+                except OSError as e:
+                    self.final_failed, self.finished = True, False  # actors wait for the learner that resumes
+                    log.error("the final checkpoint could not be written (%s): the run resumes from its last good "
+                              "checkpoint once the disk has room", e.strerror or e)
                 row = self._report()
             p.row.close()
-            stay = ended and self.finished and serve  # only after a final checkpoint that succeeded
+            stay = ended and self.finished and serve and not self.final_failed  # only after a final checkpoint that succeeded
         finally:
             if self.finished:
                 p.desk.farewell(self.facts())

@@ -44,6 +44,7 @@ from learner.placement import Placement, place
 from learner.publisher import Exploration, Publisher
 from learner.rank import Rank
 from learner.run.checkpoints import Checkpoints
+from learner.run.disk import DiskWrites
 from learner.run.epoch_ends import EpochEnds
 from learner.run.epochs import EpochLog
 from learner.run.evaluations import Evaluations
@@ -90,12 +91,13 @@ class Learner:
         self.checkpoints = Checkpoints(self.run_state, trainer, algorithm.name, algorithm.policy_key, self.net,
                                        cfg.run.checkpoint_interval_s)
         epoch_log = EpochLog(run_dir)
+        self.disk = DiskWrites()  # what a full disk refuses: said, counted, trained on
         self.evals = Evaluations(epoch_log, os.path.join(run_dir, "config.json"), registry.eval_size(cfg),
                                  cfg.run.seed + EVAL_SEED, enabled=cfg.run.evaluate and p.rank == 0,
-                                 epsilon=algorithm.eval_epsilon(cfg))
+                                 epsilon=algorithm.eval_epsilon(cfg), disk=self.disk)
         self.epochs = EpochEnds(registry.epoch_size(cfg), cfg.run.epochs, self.run_state, trainer,
                                 self.experience.stats, self.checkpoints, self.evals, epoch_log,
-                                lambda: {"charts/epsilon": self.explore.epsilon})
+                                lambda: {"charts/epsilon": self.explore.epsilon}, self.disk)
         settings = registry.actor_settings(cfg, algorithm)  # each rank's actors play other games than another rank's
         settings = dataclasses.replace(settings, seed=settings.seed + 1_000_003 * p.rank)
         self.desk = Desk(self.wire, self.actors, self.gate, self.rejected, {
@@ -104,10 +106,11 @@ class Learner:
             settings.send_window, ActorSeeds(cfg.run.seed, p.rank, self.run_state.count_start()))
         self.telemetry = Telemetry(cfg.service.host, p.ports.metrics, catalogue()) if p.ports.metrics else None
         self.row = MetricRow(run_dir, epoch_log, [self._run_figures, self.actors.figures, self.experience.figures,
-                                                  self._rejections, self.checkpoints.figures, self.wire.figures,
+                                                  self._rejections, self.checkpoints.figures, self.disk.figures,
+                                                  self.wire.figures,
                                                   *(h.metrics for h in hooks), trainer.metrics,
                                                   *([self.rank.metrics] if self.rank else [])], self.telemetry,
-                             algorithm.progress)
+                             algorithm.progress, self.disk)
         self.stopping = False  # set by a signal: the loop ends at its next turn (a group's: the turn its ranks agree on)
         self.loop = Loop(Parts(self.wire, self.desk, self.actors, trainer, self.experience, self.explore, self.publisher,
                                self.run_state, self.checkpoints, self.epochs, self.evals, self.row, self.telemetry,
@@ -120,6 +123,7 @@ class Learner:
         return self.loop.run(max_seconds)
 
     finished = property(lambda self: self.loop.finished)  # the budget is spent: actors are told to leave
+    final_failed = property(lambda self: self.loop.final_failed)  # its final checkpoint could not be written
 
     c = property(lambda self: self.run_state.c)  # the run's counters (a group's: every rank's, as of the last turn)
     replay = property(lambda self: self.trainer.replay)  # a replay trainer's memory

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from typing import Callable
 
 from learner.algos.base import Trainer
 from learner.run.checkpoints import Checkpoints
+from learner.run.disk import RETRY_S, DiskWrites
 from learner.run.epochs import EpochLog, write_train
 from learner.run.evaluations import Evaluations
 from learner.run.metrics import Stats
@@ -22,17 +24,27 @@ log = logging.getLogger("learner")
 
 class EpochEnds:
     def __init__(self, size: int, epochs: int, run_state: RunState, trainer: Trainer, stats: Stats,
-                 checkpoints: Checkpoints, evals: Evaluations, epoch_log: EpochLog, figures: Callable[[], dict]):
+                 checkpoints: Checkpoints, evals: Evaluations, epoch_log: EpochLog, figures: Callable[[], dict],
+                 disk: DiskWrites | None = None):
         """size: observations an epoch; epochs: the run's; figures() -> what else an epoch's row
-        says of the learner at its end (the exploration rate)."""
+        says of the learner at its end (the exploration rate); disk: the run directory's writes
+        (an epoch's end a full disk refuses is tried again every RETRY_S)."""
         self.size, self.epochs, self.run_state, self.trainer, self.stats = size, epochs, run_state, trainer, stats
         self.checkpoints, self.evals, self.epoch_log, self.figures = checkpoints, evals, epoch_log, figures
+        self.disk = disk or DiskWrites()
+        self._retry_at = 0.0
 
     def due(self) -> None:
-        """End every epoch the run's observations have passed."""
+        """End every epoch the run's observations have passed (one the disk refused: later)."""
         c = self.run_state.c
         while c.observations >= (c.epoch + 1) * self.size:
-            self._end()
+            if time.monotonic() < self._retry_at:
+                return
+            k = c.epoch
+            if not self.disk.attempt(f"the end of epoch {k + 1}", self._end):
+                c.epoch = k  # ended again once the disk has room (the training episodes it took are lost)
+                self._retry_at = time.monotonic() + RETRY_S
+                return
 
     def _end(self) -> None:
         c, k = self.run_state.c, self.run_state.c.epoch + 1

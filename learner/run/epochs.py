@@ -101,10 +101,21 @@ class EpochLog:
     def scalars(self, row: dict, step: int) -> None:
         """Numeric entries of a row whose names have a section (charts/..., eval/...)."""
         w = self.tb()
-        for k, v in row.items():
-            if "/" in k and _finite_or_none(v) is not None:
-                w.add_scalar(k, v, step)
-        w.flush()
+        try:
+            for k, v in row.items():
+                if "/" in k and _finite_or_none(v) is not None:
+                    w.add_scalar(k, v, step)
+            w.flush()
+        except OSError:  # a full disk: TensorBoard's writer keeps failing once it has, so a new one next time
+            self._drop_tb()
+            raise
+
+    def _drop_tb(self) -> None:
+        tb, self._tb = self._tb, None
+        try:
+            tb.close()
+        except Exception:  # noqa: BLE001 - its writer thread died of the same error: nothing to save
+            pass
 
     def append(self, row: dict) -> None:
         with open(self.jsonl, "a") as fh:
@@ -122,7 +133,10 @@ class EpochLog:
 
     def close(self) -> None:
         if self._tb is not None:
-            self._tb.close()
+            try:
+                self._tb.close()
+            except OSError as e:  # what it still held is lost: the metrics rows keep every figure
+                log.error("TensorBoard's last events could not be written (%s)", e.strerror or e)
             self._tb = None
 
 

@@ -27,9 +27,12 @@ class Evaluations:
     evaluation into the epoch's row."""
 
     def __init__(self, epoch_log: EpochLog, config_path: str, observations: int, seed: int, enabled: bool,
-                 random_policy: bool = False, command: tuple = EVALUATE, epsilon: float | None = None):
+                 random_policy: bool = False, command: tuple = EVALUATE, epsilon: float | None = None,
+                 disk=None):
         """epsilon: an epsilon-greedy head's exploration while evaluated (the algorithm's;
-        None: the evaluator's default)."""
+        None: the evaluator's default); disk: learner/run/disk.DiskWrites, through which the
+        epochs' rows are written (one a full disk refuses is lost, said and counted)."""
+        self.disk = disk
         self.log, self.config_path, self.command = epoch_log, config_path, list(command)
         self.observations, self.seed, self.enabled, self.epsilon = observations, seed, enabled, epsilon
         self.random_policy = random_policy
@@ -95,7 +98,10 @@ class Evaluations:
             except (OSError, ValueError) as e:
                 self.failures += 1
                 log.error("epoch %d: evaluation result unusable (%s); the row has no eval figures", epoch, e)
-        self.log.append(row)
+        if self.disk is None:
+            self.log.append(row)
+        else:
+            self.disk.attempt(f"epoch {epoch}'s row", lambda: self.log.append(row))
         if row.get("eval/score_mean") is not None:
             log.info("epoch %d: eval score %.2f ± %.2f over %d episodes (%d observations), kills %.2f; "
                      "train score %s", epoch, row["eval/score_mean"], row["eval/score_std"], row["eval/episodes"],

@@ -120,8 +120,11 @@ class MetricRow:
     the run started or resumed. Every progress interval it goes to metrics.jsonl, TensorBoard,
     the progress line and the Prometheus endpoint (learner/telemetry.py)."""
 
-    def __init__(self, run_dir: str, epoch_log, parts: list, telemetry=None, progress=lambda row: []):
+    def __init__(self, run_dir: str, epoch_log, parts: list, telemetry=None, progress=lambda row: [], disk=None):
+        """disk: learner/run/disk.DiskWrites, through which rows go to the run directory (a row a
+        full disk refuses is lost, not the learner)."""
         self.run_dir, self.epoch_log, self.parts, self.telemetry = run_dir, epoch_log, list(parts), telemetry
+        self.disk = disk
         self.progress = progress  # the algorithm's parts of the progress line
         self.reporter: Reporter | None = None
 
@@ -140,7 +143,10 @@ class MetricRow:
         row = self.build()
         if self.telemetry is not None:
             self.telemetry.publish(row)
-        self.reporter.report(row, observations)
+        if self.disk is None:
+            self.reporter.report(row, observations)
+        else:
+            self.disk.attempt("a metrics row", lambda: self.reporter.report(row, observations))
         return row
 
     def close(self) -> None:

@@ -62,16 +62,32 @@ def line_start(path: str) -> str:
 
 
 class MetricsWriter:
-    """Appends one JSON object per line to metrics.jsonl; flushed after every row."""
+    """Appends one JSON object per line to metrics.jsonl, each row in one write. A row the disk
+    refuses (full) is cut off again, so the file keeps whole lines, and the OSError raised."""
 
     def __init__(self, path: str):
         name = os.path.join(path, "metrics.jsonl")
-        self._fh = open(name, "a")
-        self._fh.write(line_start(name))  # a row torn by a killed learner stays on its own line
+        self._fd = os.open(name, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            self._append(line_start(name).encode())  # a row torn by a killed learner stays on its own line
+        except OSError:
+            pass  # (a full disk: the next row tries again)
 
     def write(self, row: dict) -> None:
-        self._fh.write(json.dumps(row) + "\n")
-        self._fh.flush()
+        self._append((json.dumps(row) + "\n").encode())
+
+    def _append(self, data: bytes) -> None:
+        size = os.fstat(self._fd).st_size
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self._fd, view):]
+        except OSError:
+            try:
+                os.ftruncate(self._fd, size)  # no torn row left behind
+            except OSError:
+                pass
+            raise
 
     def close(self) -> None:
-        self._fh.close()
+        os.close(self._fd)
