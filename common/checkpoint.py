@@ -3,7 +3,9 @@
 A checkpoint is a torch file of tensors and plain values, read back with weights_only=True.
 It is written to a temporary file, fsynced, renamed into place, and only then named in
 `latest.json` together with its sha256; a file that does not match its checksum is refused, so
-a checkpoint is either whole or ignored.
+a checkpoint is either whole or ignored. Each file's sha256 is also kept beside it
+(`NAME.pt.sha256`), so that where the latest is damaged or gone a learner resumes from the newest
+earlier one that is whole (`load_newest_good`).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from common.files import atomic_write
 
 CHECKPOINT_FORMAT = 2  # 2: the policy network named by policy_key, networks described with a head
 MANIFEST = "latest.json"
+SIDECAR = ".sha256"  # NAME.pt.sha256: the file's checksum, for a resume that passes over a damaged latest
 
 
 class CheckpointError(RuntimeError):
@@ -41,7 +44,9 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
     path = os.path.join(folder, name)
     state = dict(state, format=CHECKPOINT_FORMAT)
     atomic_write(path, lambda fh: torch.save(state, fh), durable=True)
-    manifest = {"file": name, "sha256": _sha256(path), "format": CHECKPOINT_FORMAT}
+    digest = _sha256(path)
+    atomic_write(path + SIDECAR, digest, durable=True)
+    manifest = {"file": name, "sha256": digest, "format": CHECKPOINT_FORMAT}
     atomic_write(os.path.join(folder, MANIFEST), json.dumps(manifest), durable=True)
     if keep:
         pattern = re.compile(r"^ckpt_[\d_]+\.pt$")
@@ -49,6 +54,8 @@ def save(folder: str, name: str, state: dict, keep: int = 0) -> str:
         for f in periodic[:-keep]:
             if f != name:
                 os.unlink(os.path.join(folder, f))
+                if os.path.exists(os.path.join(folder, f + SIDECAR)):
+                    os.unlink(os.path.join(folder, f + SIDECAR))
     return path
 
 
@@ -185,6 +192,42 @@ def load_latest(folder: str) -> dict:
     """The checkpoint named by folder/latest.json, verified against its checksum."""
     name, digest = _manifest(folder)
     return load_file(os.path.join(folder, name), digest)
+
+
+def load_newest_good(folder: str) -> tuple:
+    """(state, its file name, [(file, why) passed over]): the checkpoint latest.json names,
+    verified; where it is damaged, missing or unnamed, the newest other checkpoint file (by the
+    time it was written) that loads and matches the checksum kept beside it. CheckpointError when
+    none does (naming what was tried)."""
+    passed, named = [], _manifest_name(folder)
+    try:
+        name, digest = _manifest(folder)
+        return load_file(os.path.join(folder, name), digest), name, passed
+    except CheckpointError as e:
+        passed.append((named or MANIFEST, str(e)))
+    files = [f for f in os.listdir(folder) if f.endswith(".pt") and not f.startswith(".") and f != named]
+    for f in sorted(files, key=lambda f: os.path.getmtime(os.path.join(folder, f)), reverse=True):
+        path = os.path.join(folder, f)
+        try:
+            with open(path + SIDECAR) as fh:
+                digest = fh.read().strip()
+        except OSError:
+            digest = None  # written before checksums were kept beside the files: loaded unchecked
+        try:
+            return load_file(path, digest), f, passed
+        except CheckpointError as e:
+            passed.append((f, str(e)))
+    raise CheckpointError(f"no checkpoint in {folder} loads: " + "; ".join(f"{f}: {why}" for f, why in passed)[:2000])
+
+
+def _manifest_name(folder: str) -> str | None:
+    """The file latest.json names, if it can be read at all (its file may be the damaged one)."""
+    try:
+        with open(os.path.join(folder, MANIFEST)) as fh:
+            name = json.load(fh).get("file")
+        return name if isinstance(name, str) else None
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def replay_snapshot(folder: str, state: dict | None = None) -> dict:

@@ -1,6 +1,8 @@
 """A learner whose run directory's disk fills (a small tmpfs, filled to the last byte while it
 trains): it says so, keeps its last good checkpoint, trains on, writes again once there is room,
-and finishes its run; metrics.jsonl keeps whole lines throughout."""
+and finishes its run; metrics.jsonl keeps whole lines throughout. Then its final checkpoint is
+damaged on disk: the learner resumed passes over it, says so, and carries the run on from the
+newest checkpoint that is whole."""
 import glob
 import json
 import os
@@ -9,9 +11,9 @@ import sys
 
 import pytest
 from conftest import text_of, wait_until
-from procs import metrics_rows, stop
+from procs import learner_and_actors_to_the_end, metrics_rows, stop
 
-from common.checkpoint import load_latest
+from common.checkpoint import load_file, load_latest
 
 pytestmark = pytest.mark.slow
 
@@ -84,3 +86,19 @@ def test_a_full_disk_loses_rows_not_the_run(small_disk, base_port):
     assert rows[-1]["run/observations"] >= 3000
     assert rows[-1]["run/checkpoint_failures"] + rows[-1]["run/write_failures"] > 0
     assert not [f for f in os.listdir(ckpts) if f.startswith(".tmp-")]  # no half-written file left
+
+    # the final checkpoint damaged between restarts (a bad sector, a copy cut short)
+    final = json.load(open(os.path.join(ckpts, "latest.json")))["file"]
+    newest_whole = max((f for f in periodic() if os.path.basename(f) != final), key=os.path.getmtime)
+    whole = load_file(newest_whole)["counters"]
+    with open(os.path.join(ckpts, final), "r+b") as fh:
+        fh.seek(os.path.getsize(os.path.join(ckpts, final)) // 2)
+        fh.write(b"\xff" * 256)
+    (rc, out), _ = learner_and_actors_to_the_end(
+        [sys.executable, "-m", "learner", "--resume", run_dir, "--service.port", str(base_port),
+         "--run.total_observations", str(rows[-1]["run/observations"] + 300)],
+        [sys.executable, "-m", "actor", "--learner", f"tcp://127.0.0.1:{base_port}", "--workers", "1"], timeout=180)
+    assert rc == 0, out[-3000:]
+    assert f"checkpoint {final} cannot be used" in out, out[-3000:]
+    assert f"resuming from {os.path.basename(newest_whole)}" in out, out[-3000:]
+    assert f"at {whole['observations']} observations" in out, out[-3000:]

@@ -173,7 +173,14 @@ class RunState:
                  f" with the replay memory ({ReplayCounters.of(arrays).size} transitions)" if snapshot else "")
 
     def load_latest(self) -> dict:
-        return checkpoint.load_latest(self.ckpt_dir)
+        """The latest checkpoint; where it is damaged or missing, the newest earlier one that is
+        whole (said: a resume from it loses what came after it)."""
+        state, name, passed = checkpoint.load_newest_good(self.ckpt_dir)
+        for f, why in passed:
+            log.error("checkpoint %s cannot be used (%s): passed over", f, why)
+        if passed:
+            log.warning("resuming from %s, the newest checkpoint that is whole", name)
+        return state
 
     def checkpoints_by_turn(self) -> dict:
         """{(observations, updates): file} of the periodic and final checkpoints on disk (their
@@ -191,7 +198,7 @@ class RunState:
         name = self.checkpoints_by_turn()[turn]
         latest = checkpoint.latest_file(self.ckpt_dir) if os.path.isfile(os.path.join(self.ckpt_dir, "latest.json")) else ""
         if os.path.basename(latest) == name:
-            return self.load_latest()
+            return checkpoint.load_latest(self.ckpt_dir)  # that turn's file, verified, or CheckpointError
         return checkpoint.load_file(os.path.join(self.ckpt_dir, name))
 
     def replay_snapshot(self, state: dict) -> dict:

@@ -60,7 +60,7 @@ def test_latest_is_the_last_saved(tmp_path):
 def test_save_creates_the_folder_and_leaves_no_temporary_files(tmp_path):
     folder = tmp_path / "a" / "b"
     save(str(folder), "ckpt_1.pt", _state())
-    assert sorted(os.listdir(folder)) == ["ckpt_1.pt", "latest.json"]
+    assert sorted(os.listdir(folder)) == ["ckpt_1.pt", "ckpt_1.pt.sha256", "latest.json"]  # (its checksum beside it)
 
 
 def test_manifest_records_file_and_checksum(tmp_path):
@@ -202,7 +202,11 @@ def test_pickled_code_is_never_executed_even_with_a_valid_checksum(tmp_path):
 # --------------------------------------------------------------------------------------------
 
 def _ckpts(folder):
-    return sorted(f for f in os.listdir(folder) if f.startswith("ckpt_"))
+    """The checkpoint files; each one's checksum file goes with it."""
+    files = set(os.listdir(folder))
+    out = sorted(f for f in files if f.startswith("ckpt_") and f.endswith(".pt"))
+    assert {f for f in files if f.endswith(".sha256")} == {f + ".sha256" for f in out}, files
+    return out
 
 
 def test_keep_prunes_the_oldest_periodic_files(tmp_path):
@@ -286,3 +290,42 @@ def test_large_arrays_come_back_as_read_only_maps_of_the_file(tmp_path):
     assert bytes(back["frame_blocks"]) == b"abcdefg" and back["empty"].shape == (0, 3)
     assert not isinstance(back["counters"], np.memmap) and back["counters"].tolist() == list(range(7))
     assert "absent" not in back
+
+
+def test_a_damaged_latest_is_passed_over_for_the_newest_whole_one(tmp_path):
+    """load_newest_good: latest.json's file, verified; where it is damaged (or latest.json is),
+    the newest other file that matches the checksum kept beside it; a damaged older one is
+    passed over too, and none whole is an error naming what was tried."""
+    import os
+    import time
+
+    from common.checkpoint import CheckpointError, load_newest_good, save
+
+    folder = str(tmp_path)
+    for k in (1, 2, 3):
+        save(folder, f"ckpt_{k}.pt", {"counters": {"observations": k}})
+        os.utime(os.path.join(folder, f"ckpt_{k}.pt"), (time.time() + k, time.time() + k))  # written in that order
+    state, name, passed = load_newest_good(folder)
+    assert (state["counters"]["observations"], name, passed) == (3, "ckpt_3.pt", [])
+
+    def damage(name):  # (its time of writing kept: the order is the learner's)
+        path = os.path.join(folder, name)
+        times = (os.path.getatime(path), os.path.getmtime(path))
+        with open(path, "r+b") as fh:
+            fh.seek(40)
+            fh.write(b"\xff" * 16)
+        os.utime(path, times)
+
+    damage("ckpt_3.pt")
+    state, name, passed = load_newest_good(folder)
+    assert (state["counters"]["observations"], name) == (2, "ckpt_2.pt")
+    assert [f for f, _ in passed] == ["ckpt_3.pt"] and "checksum" in passed[0][1]
+    damage("ckpt_2.pt")
+    state, name, passed = load_newest_good(folder)
+    assert (name, [f for f, _ in passed]) == ("ckpt_1.pt", ["ckpt_3.pt", "ckpt_2.pt"])
+    with open(os.path.join(folder, "latest.json"), "w") as fh:
+        fh.write("{not json")
+    assert load_newest_good(folder)[1] == "ckpt_1.pt"  # a torn latest.json: ckpt_3 is no longer named, still damaged
+    damage("ckpt_1.pt")
+    with pytest.raises(CheckpointError, match="no checkpoint .* loads"):
+        load_newest_good(folder)
