@@ -205,7 +205,11 @@ def load_newest_good(folder: str) -> tuple:
         return load_file(os.path.join(folder, name), digest), name, passed
     except CheckpointError as e:
         passed.append((named or MANIFEST, str(e)))
-    files = [f for f in os.listdir(folder) if f.endswith(".pt") and not f.startswith(".") and f != named]
+        first = e
+    files = [f for f in (os.listdir(folder) if os.path.isdir(folder) else ())
+             if f.endswith(".pt") and not f.startswith(".") and f != named]
+    if not files:
+        raise first  # nothing else to try: the latest's own reason
     for f in sorted(files, key=lambda f: os.path.getmtime(os.path.join(folder, f)), reverse=True):
         path = os.path.join(folder, f)
         try:

@@ -47,7 +47,7 @@ def test_a_checkpoint_with_its_replay_snapshot_and_only_the_latest_snapshot_kept
     assert float(state["w"][0]) == 2.0
     np.testing.assert_array_equal(rs.replay_snapshot(state)["frames"], arrays["frames"])
     files = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
-    assert sum(f.startswith("replay_") for f in files) == 1 and sum(f.startswith("ckpt_") for f in files) == 2
+    assert sum(f.startswith("replay_") for f in files) == 1 and sum(f.startswith("ckpt_") and f.endswith(".pt") for f in files) == 2
 
 
 def test_a_background_checkpoint_holds_a_copy_of_the_moment(tmp_path):
