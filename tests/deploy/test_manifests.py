@@ -307,20 +307,26 @@ def test_the_systemd_units_commands_parse_and_a_finished_run_stays_stopped(unit)
         assert lines["KillMode"] == "mixed"
 
 
-def test_the_study_runs_indexed_workers_against_its_database_validated_like_the_overlays(tmp_path):
-    """deploy/k8s/study: N `doomfleet study` workers as an Indexed Job against a PostgreSQL
-    StatefulSet, schema-valid, checkov-clean, its command and study file doomfleet's own (the
-    study file the one in studies/, with the preset where the image keeps it)."""
-    from doomfleet.study.spec import parse, read
-
-    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", "study"))
+def validated_like_the_overlays(folder: str, tmp_path) -> list:
+    """deploy/k8s/FOLDER built with kustomize, schema-valid (kubernetes-validate --strict) and
+    checkov-clean (every skip with its reason); its documents."""
+    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", folder))
     assert r.returncode == 0, r.stderr
     path = tmp_path / "all.yaml"
     path.write_text(r.stdout)
     v = run(tool("kubernetes-validate"), "--strict", str(path))
     assert v.returncode == 0 and "ERROR" not in v.stdout + v.stderr, v.stdout + v.stderr
     no_failed_check_and_every_skip_says_why(checkov(str(path), "kubernetes"))
-    docs = [d for d in yaml.safe_load_all(r.stdout) if d]
+    return [d for d in yaml.safe_load_all(r.stdout) if d]
+
+
+def test_the_study_runs_indexed_workers_against_its_database_validated_like_the_overlays(tmp_path):
+    """deploy/k8s/study: N `doomfleet study` workers as an Indexed Job against a PostgreSQL
+    StatefulSet, schema-valid, checkov-clean, its command and study file doomfleet's own (the
+    study file the one in studies/, with the preset where the image keeps it)."""
+    from doomfleet.study.spec import parse, read
+
+    docs = validated_like_the_overlays("study", tmp_path)
     job, db = of_kind(docs, "Job", "doomfleet-study-worker"), of_kind(docs, "StatefulSet", "doomfleet-study-db")
     assert job["spec"]["completionMode"] == "Indexed" and job["spec"]["parallelism"] == job["spec"]["completions"] > 1
     c = job["spec"]["template"]["spec"]["containers"][0]
@@ -356,14 +362,7 @@ def test_the_autoscaled_actors_are_prods_in_a_deployment_scaled_on_their_credit_
     /metrics: validated as the overlays are (schemas, the ServiceMonitor's CRD, checkov)."""
     import jsonschema
 
-    r = run(tool("kubectl"), "kustomize", os.path.join(DEPLOY, "k8s", "overlays", "autoscale"))
-    assert r.returncode == 0, r.stderr
-    path = tmp_path / "all.yaml"
-    path.write_text(r.stdout)
-    v = run(tool("kubernetes-validate"), "--strict", str(path))
-    assert v.returncode == 0 and "ERROR" not in v.stdout + v.stderr, v.stdout + v.stderr
-    no_failed_check_and_every_skip_says_why(checkov(str(path), "kubernetes"))
-    docs = [d for d in yaml.safe_load_all(r.stdout) if d]
+    docs = validated_like_the_overlays("overlays/autoscale", tmp_path)
     prod = [d for d in yaml.safe_load_all(run(tool("kubectl"), "kustomize",
                                                os.path.join(DEPLOY, "k8s", "overlays", "prod")).stdout) if d]
     assert not [d for d in docs if d["kind"] == "Job"]
