@@ -317,6 +317,16 @@ def test_unknown_field_is_rejected():
     assert _reason(encode("hello", meta)) == "unknown_field"
 
 
+def test_an_unknown_field_is_unknown_whatever_it_holds():
+    """PROTOCOL.md: a field the kind does not have is `unknown_field`, its value never looked at
+    (an extension type in it included); in a known field the same value is a `bad_field`."""
+    ext = msgpack.ExtType(5, b"\x00" * 8)
+    frames = _repack(encode("hello", _sample("hello")[0]), lambda h: h["meta"].update(surprise={"deep": [ext]}))
+    assert _reason(frames) == "unknown_field"
+    frames = _repack(encode("hello", _sample("hello")[0]), lambda h: h["meta"].update(host=ext))
+    assert _reason(frames) == "bad_field"
+
+
 def test_meta_that_is_not_a_map_is_rejected():
     frames = _repack(encode("error", {"reason": "x", "detail": "d"}), lambda h: h.update(meta=["reason", "x"]))
     assert _reason(frames) == "bad_header"

@@ -163,6 +163,9 @@ def test_malformed_requests_get_an_error_and_the_server_carries_on(dqn_server):
             c.act_batch(np.zeros((2, 6, 30, 40), np.uint8))
         with pytest.raises(PolicyServerError, match="session"):
             c.request("act", {}, {"screens": np.zeros((1, 3, 120, 160), np.uint8)})
+        with pytest.raises(PolicyServerError, match="bad_shape"):  # screens come alone (PROTOCOL.md, act)
+            c.request("act", {"session": "s1"}, {"screens": np.zeros((1, 3, 120, 160), np.uint8),
+                                                 "obs": np.zeros((1, 6, 60, 80), np.uint8)})
         with pytest.raises(PolicyServerError, match="epsilon"):
             c.act(np.zeros((6, 60, 80), np.uint8), epsilon=2.0)
         assert c.act(np.zeros((6, 60, 80), np.uint8))["action"] in (0, 1, 2)
