@@ -109,7 +109,14 @@ def test_random_sigkills_lose_and_mix_up_nothing(tmp_path, base_port):
             return r and r[-1].get("actors/live") == 3 and r[-1]["actors/version_min"] is not None and (
                 r[-1]["run/weights_version"] - r[-1]["actors/version_min"] <= 10)
 
-        wait_until(caught_up, 30, "three actors on current weights after the last kill")
+        def seen() -> str:
+            table, r = table_file(run_dir), rows(run_dir)[-1:]
+            keep = ("actors/live", "actors/version_min", "run/weights_version", "run/observations")
+            return (f"three actors on current weights after the last kill (at {max(killed.values(), default=0):.1f}); "
+                    f"the table at {table['time']:.1f}: {[(a['pid'], a['alive'], a['joined']) for a in table['actors']]}; "
+                    f"the last row: {({k: r[0].get(k) for k in keep} if r else None)}")
+
+        wait_until(caught_up, 60, seen)  # (on a loaded machine, beside the suite, 30 s was once too few)
         table = actor_table(run_dir)
         assert sum(a["alive"] for a in table) == 3 and dead, (table, dead)
         learner.send_signal(signal.SIGTERM)  # a final checkpoint with the replay memory
