@@ -54,6 +54,7 @@ class SupervisorHealth:
         self.stats, self.restarts = stats, restarts if restarts is not None else {}
         self.running: list = []
         self.over = False  # the run is over and the supervisor waits to be stopped (--when-done wait)
+        self._registry = None  # /metrics' (made at its first scrape: the supervisor imports prometheus_client then)
         self.turned = time.monotonic()
         self._endpoint = Endpoint(host, port, {"/healthz": self._live, "/readyz": self._ready,
                                                "/metrics": self._metrics}, "--health-port")
@@ -69,21 +70,19 @@ class SupervisorHealth:
         ok, body = readiness(time.monotonic(), list(self.heard), dict(self.started), list(self.running), self.stale_s)
         return 200 if ok else 503, body.encode(), TEXT
 
+    def collect(self):  # the registry's collector protocol (/metrics)
+        stats = self.stats if self.stats is not None else []
+        return actor_metrics.families(stats, list(self.running) if stats else [], dict(self.restarts),
+                                      list(self.heard), time.monotonic())
+
     def _metrics(self):
         from prometheus_client import CollectorRegistry, generate_latest
         from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
-        supervisor = self
-
-        class Collector:
-            def collect(self):
-                stats = supervisor.stats if supervisor.stats is not None else []
-                return actor_metrics.families(stats, list(supervisor.running) if stats else [],
-                                              dict(supervisor.restarts), list(supervisor.heard), time.monotonic())
-
-        registry = CollectorRegistry(auto_describe=False)
-        registry.register(Collector())
-        return 200, generate_latest(registry), CONTENT_TYPE_LATEST
+        if self._registry is None:
+            self._registry = CollectorRegistry(auto_describe=False)
+            self._registry.register(self)
+        return 200, generate_latest(self._registry), CONTENT_TYPE_LATEST
 
     def start(self) -> None:
         self._endpoint.start()

@@ -48,12 +48,9 @@ def write_slot(stats, index: int, counters: dict) -> None:
 
 def families(stats, running: list, restarts: dict, heard: list, now: float) -> list:
     """The metric families of the supervisor's state (prometheus_client's, for a collector)."""
-    from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
     def family(figure: str):
-        m = BY_FIGURE[figure]
-        kind = CounterMetricFamily if m.kind == "counter" else GaugeMetricFamily
-        return kind(m.prometheus, m.help, labels=[m.tag] if m.tag else None)
+        return BY_FIGURE[figure].prometheus_family()
 
     out = {figure: family(figure) for figure, _ in WORKER}
     for i in running:

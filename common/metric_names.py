@@ -97,6 +97,13 @@ class Metric:
                 break
         return PREFIX + base + (f"_by_{self.tag}" if self.tag else "")
 
+    def prometheus_family(self):
+        """An empty prometheus_client metric family of this metric's name, help, kind and label."""
+        from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+        kind = CounterMetricFamily if self.kind == "counter" else GaugeMetricFamily
+        return kind(self.prometheus, self.help, labels=[self.tag] if self.tag else None)
+
     def matches(self, key: str) -> str | None:
         """The tag a row's key fills in (or "" for the name itself); None: not this metric's key."""
         if self.tag is None:

@@ -19,7 +19,6 @@ import logging
 import time
 
 from prometheus_client import CollectorRegistry, generate_latest
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
 from common.health import TEXT, Endpoint
 from common.metric_names import Catalogue
@@ -40,8 +39,7 @@ def families(row: dict, cat: Catalogue) -> list:
             continue
         family = out.get(m.name)
         if family is None:
-            kind = CounterMetricFamily if m.kind == "counter" else GaugeMetricFamily
-            family = out[m.name] = kind(m.prometheus, m.help, labels=[m.tag] if m.tag else None)
+            family = out[m.name] = m.prometheus_family()
         family.add_metric([tag] if m.tag else [], value)
     return list(out.values())
 
